@@ -1,0 +1,170 @@
+"""G-code text -> words, with no machine state.
+
+A line is ``[N<n>] <code> <word>... [*<checksum>] [; comment]`` where comments may also be in parentheses.
+The lexer is strict where a firmware would be surprised (``G1 X1..2``, ``G1 Xnan``, ``G1 X`` are errors
+with a column) and lenient where slicers are (``G1X10Y5``, lower-case letters, ``E.5``).
+
+Commands whose parameters are free text (``M117 Hello``, ``M118``, ``M23 file.gco``) and Klipper-style
+extended commands (``SET_VELOCITY_LIMIT ACCEL=500``) are returned with ``words`` left unparsed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from ..errors import ParseError
+
+__all__ = ["Words", "split_comment", "lex", "number_decimals", "TEXT_COMMANDS"]
+
+#: Commands whose arguments are text, not letter+number words.
+TEXT_COMMANDS = frozenset({"M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928", "M16", "M808"})
+
+_WORD_RE = re.compile(r"\s*([A-Za-z])\s*([^A-Za-z\s;(]*)")
+
+
+@dataclass(frozen=True, slots=True)
+class Words:
+    """One lexed line: ``code`` like ``"G1"`` (upper-case, leading zeros dropped) or ``None``.
+
+    ``words`` maps an upper-case letter to its number text exactly as written (``"-.5"``), so a writer
+    can reproduce the input's precision. ``extended`` is True for Klipper-style commands.
+    """
+
+    code: str | None
+    words: dict[str, str]
+    extended: bool = False
+    unparsed: bool = False
+
+
+def split_comment(raw: str) -> str:
+    """Return the code part of a line, without ``;`` and ``( )`` comments, N word and checksum."""
+    semi = raw.find(";")
+    code = raw if semi < 0 else raw[:semi]
+    if "(" in code:
+        code = re.sub(r"\([^)]*\)?", " ", code)
+    star = code.find("*")
+    if star >= 0:
+        code = code[:star]
+    return code
+
+
+def number_decimals(text: str) -> int:
+    """Digits after the decimal point in a number as written: ``"1.50"`` -> 2, ``"3"`` -> 0."""
+    dot = text.find(".")
+    return 0 if dot < 0 else len(text) - dot - 1
+
+
+def _bad(message: str, raw: str, col: int, file: str | None, line_no: int | None) -> ParseError:
+    return ParseError(message, file=file, line=line_no, col=col, source_line=raw)
+
+
+def _check_number(letter: str, text: str, raw: str, file, line_no) -> None:
+    if _is_plain_number(text):
+        return
+    col = _col_of(raw, letter + text)
+    if not text:
+        raise _bad(f"word '{letter}' has no number", raw, col, file, line_no)
+    try:
+        value = float(text)
+    except ValueError:
+        raise _bad(f"malformed number '{text}' in word '{letter}{text}'", raw, col, file, line_no) from None
+    if not math.isfinite(value):
+        raise _bad(f"number '{text}' in word '{letter}{text}' is not finite", raw, col, file, line_no)
+    raise _bad(f"malformed number '{text}' in word '{letter}{text}'", raw, col, file, line_no)
+
+
+def _col_of(raw: str, token: str) -> int:
+    pos = raw.find(token)
+    if pos < 0:
+        pos = raw.upper().find(token.upper())
+    return (pos if pos >= 0 else 0) + 1
+
+
+def lex(raw: str, *, file: str | None = None, line_no: int | None = None) -> Words:
+    """Lex one line. Raises :class:`ParseError` (with column) on malformed words.
+
+    >>> lex("G1 X10 Y-.5 E0.1234 ; perimeter").words
+    {'X': '10', 'Y': '-.5', 'E': '0.1234'}
+    """
+    code = split_comment(raw)
+    parts = code.split()
+    if not parts:
+        return Words(None, {})
+    head = parts[0]
+    if head[:1] in "Nn" and head[1:].isdigit():  # line number word
+        parts = parts[1:]
+        if not parts:
+            return Words(None, {})
+        head = parts[0]
+    if "_" in head or (len(head) > 1 and head[1:2].isalpha()):
+        # Klipper/RRF-style extended command (SET_PIN, EXCLUDE_OBJECT_START, M98?): pass through.
+        return Words(head.upper(), {}, extended=True)
+    letter = head[:1].upper()
+    if letter not in "GMTD":
+        # A bare parameter line ("X10 Y5" after a modal G1) is legal G-code; keep words, no code.
+        return Words(None, _words(" ".join(parts), raw, file, line_no))
+    number, rest = _split_head(head)
+    if not number:
+        raise _bad(f"command '{head}' has no number", raw, _col_of(raw, head), file, line_no)
+    if letter == "T":
+        return Words("T" + number, {})
+    canonical = letter + _canonical_number(number)
+    tail = head[len(letter) + len(number):] + (" " + " ".join(parts[1:]) if len(parts) > 1 else "")
+    if canonical in TEXT_COMMANDS or not tail.strip():
+        return Words(canonical, {})
+    if letter == "G":
+        return Words(canonical, _words(tail, raw, file, line_no))
+    # M codes carry vendor dialects (RRF's quoted strings, Marlin's M486 A<name>): a word we cannot
+    # read is left as text; the reader asks for numbers it needs through `number()`, which is strict.
+    try:
+        return Words(canonical, _words(tail, raw, file, line_no))
+    except ParseError:
+        return Words(canonical, {}, unparsed=True)
+
+
+def _split_head(head: str) -> tuple[str, str]:
+    i = 1
+    while i < len(head) and (head[i].isdigit() or head[i] == "."):
+        i += 1
+    return head[1:i], head[i:]
+
+
+def _canonical_number(number: str) -> str:
+    if "." in number:
+        whole, frac = number.split(".", 1)
+        return str(int(whole or "0")) + "." + frac
+    return str(int(number))
+
+
+def _is_plain_number(text: str) -> bool:
+    body = text[1:] if text[:1] in "+-" else text
+    return body.replace(".", "", 1).isdigit()
+
+
+def _words(text: str, raw: str, file, line_no) -> dict[str, str]:
+    words: dict[str, str] = {}
+    for w in text.split():  # fast path: space-separated words, plain numbers
+        if len(w) < 2 or not w[0].isalpha() or not _is_plain_number(w[1:]):
+            break
+        words[w[0].upper()] = w[1:]
+    else:
+        return words
+    words = {}
+    pos = 0
+    stripped = text.rstrip()
+    while pos < len(stripped):
+        m = _WORD_RE.match(stripped, pos)
+        if not m or m.end() == pos:
+            rest = stripped[pos:].strip()
+            raise _bad(f"unexpected text '{rest}'", raw, _col_of(raw, rest[:8]), file, line_no)
+        letter, number = m.group(1).upper(), m.group(2)
+        after = stripped[m.end():m.end() + 3].lower()
+        if not number and after in ("nan", "inf"):
+            raise _bad(f"number '{after}' in word '{letter}{after}' is not finite", raw,
+                       _col_of(raw, m.group(1) + stripped[m.end():m.end() + 3]), file, line_no)
+        _check_number(letter, number, raw, file, line_no)
+        words[letter] = number
+        pos = m.end()
+    return words

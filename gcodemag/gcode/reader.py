@@ -1,0 +1,333 @@
+"""Modal G-code reader: text lines -> absolute move records, the way a firmware tracks state.
+
+The reader is fed chunks of lines and keeps the modal state between them, so a file of any size is read
+in constant memory. For each chunk it returns a :class:`Chunk`: the raw lines (untouched), the motion
+records as numpy arrays, and the other commands (``M106``, ``SET_PIN``, ``;TYPE:`` ...) as events.
+
+Coordinates in the records are *machine* (bed) millimetres: G92 offsets and G20 inches are applied, so a
+pole map in bed coordinates can be evaluated on them directly. ``e_mm`` is the filament advanced by the
+move in millimetres (positive for extrusion), whatever the E mode.
+
+State tracked: G90/G91 (on Marlin and Klipper they also set the E mode until M82/M83 says otherwise),
+M82/M83, G92 on any axes, G20/G21, modal G0/G1/G2/G3 and F, G2/G3 in I/J and R forms (XY plane), G10/G11
+firmware retraction, G28 homing (to 0 on the homed axes), N words and ``*`` checksums.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParseError
+from .lexer import lex
+
+__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
+
+
+class Kind:
+    """Move kinds (int8 codes in ``MOVE_DTYPE['kind']``)."""
+
+    TRAVEL = 0        #: displacement, no E
+    EXTRUDE = 1       #: displacement and E increasing
+    RETRACT = 2       #: E decreasing, no displacement
+    UNRETRACT = 3     #: E increasing, no displacement
+    WIPE = 4          #: displacement with E decreasing (PrusaSlicer's wipe)
+    FW_RETRACT = 5    #: G10
+    FW_UNRETRACT = 6  #: G11
+    HOME = 7          #: G28
+    NAMES = ("travel", "extrude", "retract", "unretract", "wipe", "fw_retract", "fw_unretract", "home")
+
+
+FLAG_REL_XYZ = 1
+FLAG_REL_E = 2
+FLAG_INCH = 4
+
+#: One record per motion line. Positions are machine mm; ``e0`` is the logical E before the move (mm).
+MOVE_DTYPE = np.dtype([
+    ("line", np.int64),        # 1-based line number in the file
+    ("idx", np.int32),         # index of the line within its chunk
+    ("kind", np.int8),
+    ("arc", np.int8),          # 0 line, 2 clockwise, 3 counter-clockwise
+    ("flags", np.uint8),       # FLAG_* modes in force for this line
+    ("feature", np.int16),     # index into GcodeReader.features (slicer ;TYPE: comment), -1 unknown
+    ("x0", np.float64), ("y0", np.float64), ("z0", np.float64),
+    ("x1", np.float64), ("y1", np.float64), ("z1", np.float64),
+    ("e_mm", np.float64), ("e0", np.float64),
+    ("feed_mm_s", np.float64),
+    ("cx", np.float64), ("cy", np.float64),  # arc centre, machine mm
+    ("turns", np.int16),       # extra full turns of an arc (G2/G3 P word minus one)
+])
+
+_MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
+# The common slicer line, read without the general lexer. Anything else takes the careful path.
+_FAST_G1 = re.compile(r"G[01](?: [XYZEF]-?(?:\d+\.?\d*|\.\d+))+ *\r?\n?\Z")
+_FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
+_LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
+
+
+@dataclass(slots=True)
+class Chunk:
+    """What the reader found in one chunk of lines.
+
+    lines : list of str, exactly as read (line endings kept)
+    first_line : 1-based file line number of ``lines[0]``
+    moves : (n,) MOVE_DTYPE structured array
+    events : list of (idx, code, words) for every non-motion command and layer/feature comment;
+        ``code`` is e.g. ``"M106"``, ``"SET_PIN"``, ``";TYPE"`` (words = {"": name}), ``";LAYER"``.
+    """
+
+    lines: list[str]
+    first_line: int
+    moves: np.ndarray
+    events: list[tuple[int, str, dict[str, str]]] = field(default_factory=list)
+
+
+class GcodeReader:
+    """Reads G-code chunk by chunk, tracking the modal state between chunks.
+
+    Parameters
+    ----------
+    file : str
+        Name used in error messages.
+    g90_sets_e : bool
+        Marlin/Klipper: G90/G91 also set the E mode unless M82/M83 was given. RepRapFirmware: False.
+    """
+
+    def __init__(self, *, file: str = "<input>", g90_sets_e: bool = True) -> None:
+        self.file = file
+        self.g90_sets_e = g90_sets_e
+        self.pos = [0.0, 0.0, 0.0, 0.0]      # logical X Y Z E in mm
+        self.offset = [0.0, 0.0, 0.0]        # machine = logical + offset (G92 on X/Y/Z)
+        self.rel_xyz = False
+        self.e_mode: bool | None = None      # None: follows G90/G91; True relative (M83); False (M82)
+        self.inch = False
+        self.motion = 1
+        self.feed_mm_s = 0.0
+        self.features: list[str] = []
+        self._feature_ids: dict[str, int] = {}
+        self.feature = -1
+        self.line_no = 0                      # lines read so far
+
+    # -- public ------------------------------------------------------------------------------------
+    def read_chunk(self, lines: list[str]) -> Chunk:
+        """Read the next chunk of lines (in file order). Raises :class:`ParseError` on a bad line."""
+        first = self.line_no + 1
+        rows: list[tuple] = []
+        events: list[tuple[int, str, dict[str, str]]] = []
+        fast = _FAST_G1.match
+        for i, raw in enumerate(lines):
+            c = raw[:1]
+            if c == ";":
+                if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
+                    self._comment(i, raw, events)
+                continue
+            if c == "G" and fast(raw, 0, raw.find(";") if ";" in raw else len(raw)):
+                self._fast_g1(i, first + i, raw, rows)
+                continue
+            if not raw.strip():
+                continue
+            self._line(i, first + i, raw, rows, events)
+        self.line_no += len(lines)
+        moves = np.array(rows, dtype=MOVE_DTYPE) if rows else np.zeros(0, dtype=MOVE_DTYPE)
+        return Chunk(lines, first, moves, events)
+
+    @property
+    def rel_e(self) -> bool:
+        return self.rel_xyz if self.e_mode is None else self.e_mode
+
+    def machine_position(self) -> tuple[float, float, float]:
+        x, y, z, _ = self.pos
+        ox, oy, oz = self.offset
+        return x + ox, y + oy, z + oz
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _flags(self) -> int:
+        return (FLAG_REL_XYZ if self.rel_xyz else 0) | (FLAG_REL_E if self.rel_e else 0) | (
+            FLAG_INCH if self.inch else 0)
+
+    def _comment(self, i: int, raw: str, events: list) -> None:
+        text = raw.strip()
+        for prefix in _FEATURE_PREFIXES:
+            if text.startswith(prefix):
+                name = text[len(prefix):].strip()
+                fid = self._feature_ids.get(name)
+                if fid is None:
+                    fid = self._feature_ids[name] = len(self.features)
+                    self.features.append(name)
+                self.feature = fid
+                events.append((i, ";TYPE", {"": name}))
+                return
+        events.append((i, ";LAYER", {"": text}))
+
+    def _fast_g1(self, i: int, line_no: int, raw: str, rows: list) -> None:
+        # Only the plain form "G1 X.. Y.. E.. F.." in mm reaches here (regex-checked, no comments in
+        # the code part); the general path handles everything else.
+        if self.inch:
+            self._line(i, line_no, raw, rows, [])
+            return
+        semi = raw.find(";")
+        parts = (raw if semi < 0 else raw[:semi]).split()
+        self.motion = 1 if parts[0] == "G1" else 0
+        x, y, z, e = self.pos
+        nx, ny, nz, ne = x, y, z, e
+        rel = self.rel_xyz
+        rel_e = self.rel_e
+        has_e = False
+        for w in parts[1:]:
+            a = w[0]
+            v = float(w[1:])
+            if a == "X":
+                nx = x + v if rel else v
+            elif a == "Y":
+                ny = y + v if rel else v
+            elif a == "Z":
+                nz = z + v if rel else v
+            elif a == "E":
+                ne = e + v if rel_e else v
+                has_e = True
+            else:
+                self.feed_mm_s = v / 60.0
+        self._emit(i, line_no, rows, nx, ny, nz, ne if has_e else e, 0, 0.0, 0.0, 0)
+
+    def _emit(self, i, line_no, rows, nx, ny, nz, ne, arc, cx, cy, turns) -> None:
+        x, y, z, e = self.pos
+        de = ne - e
+        moved = nx != x or ny != y or nz != z or (arc and turns)
+        if arc and nx == x and ny == y:
+            moved = True  # a full circle
+        if moved:
+            kind = Kind.EXTRUDE if de > 0 else (Kind.WIPE if de < 0 else Kind.TRAVEL)
+        elif de > 0:
+            kind = Kind.UNRETRACT
+        elif de < 0:
+            kind = Kind.RETRACT
+        else:
+            self.pos = [nx, ny, nz, ne]
+            return
+        ox, oy, oz = self.offset
+        rows.append((line_no, i, kind, arc, self._flags(), self.feature,
+                     x + ox, y + oy, z + oz, nx + ox, ny + oy, nz + oz, de, e, self.feed_mm_s,
+                     cx + ox, cy + oy, turns))
+        self.pos = [nx, ny, nz, ne]
+
+    def _number(self, words: dict[str, str], letter: str) -> float:
+        return float(words[letter])
+
+    def _line(self, i: int, line_no: int, raw: str, rows: list, events: list) -> None:
+        w = lex(raw, file=self.file, line_no=line_no)
+        code = w.code
+        if code is None:
+            if not w.words:
+                return
+            code = "G%d" % self.motion  # bare parameters continue the modal motion
+        if code in _MOTION:
+            self._motion(i, line_no, raw, _MOTION[code], w.words, rows)
+            return
+        words = w.words
+        if code == "G90":
+            self.rel_xyz = False
+        elif code == "G91":
+            self.rel_xyz = True
+        elif code == "M82":
+            self.e_mode = False
+        elif code == "M83":
+            self.e_mode = True
+        elif code == "G20":
+            self.inch = True
+        elif code == "G21":
+            self.inch = False
+        elif code == "G92":
+            self._set_position(words)
+        elif code == "G28":
+            self._home(i, line_no, words, rows)
+        elif code in ("G10", "G11") and not words:
+            x, y, z = self.machine_position()
+            kind = Kind.FW_RETRACT if code == "G10" else Kind.FW_UNRETRACT
+            rows.append((line_no, i, kind, 0, self._flags(), self.feature,
+                         x, y, z, x, y, z, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0))
+        if self.g90_sets_e is False and code in ("G90", "G91") and self.e_mode is None:
+            self.e_mode = False  # RepRapFirmware: G90/G91 never touch E; absolute until M83
+        events.append((i, code, words))
+
+    def _scale(self) -> float:
+        return 25.4 if self.inch else 1.0
+
+    def _set_position(self, words: dict[str, str]) -> None:
+        k = self._scale()
+        if not words:  # bare G92: all axes to zero
+            words = {"X": "0", "Y": "0", "Z": "0", "E": "0"}
+        for axis, letter in enumerate("XYZ"):
+            if letter in words:
+                machine = self.pos[axis] + self.offset[axis]
+                self.pos[axis] = float(words[letter]) * k
+                self.offset[axis] = machine - self.pos[axis]
+        if "E" in words:
+            self.pos[3] = float(words["E"]) * k
+
+    def _home(self, i, line_no, words, rows) -> None:
+        axes = [a for a in "XYZ" if a in words] or ["X", "Y", "Z"]
+        x0, y0, z0 = self.machine_position()
+        for axis, letter in enumerate("XYZ"):
+            if letter in axes:
+                self.pos[axis] = 0.0
+                self.offset[axis] = 0.0
+        x1, y1, z1 = self.machine_position()
+        rows.append((line_no, i, Kind.HOME, 0, self._flags(), self.feature,
+                     x0, y0, z0, x1, y1, z1, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0))
+
+    def _motion(self, i, line_no, raw, motion, words, rows) -> None:
+        self.motion = motion
+        k = self._scale()
+        x, y, z, e = self.pos
+        rel = self.rel_xyz
+        vals = {}
+        for letter in "XYZEFIJRP":
+            if letter in words:
+                vals[letter] = float(words[letter])
+        nx = (x + vals["X"] * k if rel else vals["X"] * k) if "X" in vals else x
+        ny = (y + vals["Y"] * k if rel else vals["Y"] * k) if "Y" in vals else y
+        nz = (z + vals["Z"] * k if rel else vals["Z"] * k) if "Z" in vals else z
+        ne = (e + vals["E"] * k if self.rel_e else vals["E"] * k) if "E" in vals else e
+        if "F" in vals:
+            self.feed_mm_s = vals["F"] * k / 60.0
+        if motion < 2:
+            self._emit(i, line_no, rows, nx, ny, nz, ne, 0, 0.0, 0.0, 0)
+            return
+        turns = max(int(vals.get("P", 1)) - 1, 0)
+        if "R" in vals:
+            cx, cy = _centre_from_radius(x, y, nx, ny, vals["R"] * k, motion == 2, raw, line_no,
+                                         self.file)
+        elif "I" in vals or "J" in vals:
+            cx, cy = x + vals.get("I", 0.0) * k, y + vals.get("J", 0.0) * k
+        else:
+            raise ParseError(f"G{motion} needs I/J or R", file=self.file, line=line_no, col=1,
+                             source_line=raw)
+        if abs(math.hypot(nx - cx, ny - cy) - math.hypot(x - cx, y - cy)) > 0.05 * k + 1e-6 * abs(cx):
+            col = max(raw.find("I"), raw.find("R"), 0) + 1
+            raise ParseError("arc end point is not on the arc's circle (radius mismatch > 0.05 mm)",
+                             file=self.file, line=line_no, col=col, source_line=raw)
+        self._emit(i, line_no, rows, nx, ny, nz, ne, motion, cx, cy, turns)
+
+
+def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file) -> tuple[float, float]:
+    """Centre of an R-form arc (Marlin: negative R takes the long way round)."""
+    dx, dy = x1 - x0, y1 - y0
+    chord = math.hypot(dx, dy)
+    if chord == 0.0:
+        raise ParseError("an R-form arc cannot be a full circle", file=file, line=line_no,
+                         col=raw.upper().find("R") + 1, source_line=raw)
+    h2 = r * r - chord * chord / 4.0
+    if h2 < -1e-9 * max(1.0, r * r):
+        raise ParseError(f"arc radius {abs(r):g} is smaller than half the chord ({chord / 2:g})",
+                         file=file, line=line_no, col=raw.upper().find("R") + 1, source_line=raw)
+    h = math.sqrt(max(h2, 0.0))
+    mx, my = (x0 + x1) / 2.0, (y0 + y1) / 2.0
+    ux, uy = -dy / chord, dx / chord  # left normal of the chord
+    # The centre lies left of the chord for a short counter-clockwise arc, right for a short clockwise.
+    sign = -1.0 if clockwise else 1.0
+    if r < 0:
+        sign = -sign
+    return mx + sign * h * ux, my + sign * h * uy

@@ -1,0 +1,161 @@
+"""The pole map: ordered regions -> target polarity at any point of the bed.
+
+A *domain* is one (region, stripe) pair, or the default. ``domain_ids(points)`` gives each point the
+domain that applies there (regions in file order, the later one winning on overlaps and on shared
+boundaries); ``domains[id]`` says its polarity and where it came from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .shapes import Shape
+
+__all__ = ["POLARITIES", "Stripes", "Region", "Domain", "PoleMap"]
+
+POLARITIES = ("N", "S", "off")
+
+
+@dataclass(frozen=True)
+class Stripes:
+    """len(pattern) stripes along unit ``axis`` between ``edges[0]`` and ``edges[-1]`` (mm).
+
+    A stripe covers [start, end) except the last, which covers [start, to]: a point exactly on an
+    inner edge takes the upper stripe.
+    """
+
+    axis: np.ndarray
+    edges: np.ndarray          # (k + 1,) increasing
+    pattern: tuple[str, ...]   # polarity per stripe: "N", "S" or "off"
+
+    def coordinate(self, pts: np.ndarray) -> np.ndarray:
+        return pts @ self.axis
+
+    def index(self, s: np.ndarray) -> np.ndarray:
+        """Stripe index per coordinate, -1 outside [from, to]."""
+        idx = np.searchsorted(self.edges[1:-1], s, side="right")
+        outside = (s < self.edges[0]) | (s > self.edges[-1])
+        return np.where(outside, -1, idx)
+
+    def translated(self, d: np.ndarray) -> "Stripes":
+        return Stripes(self.axis, self.edges + float(d @ self.axis), self.pattern)
+
+
+@dataclass(frozen=True)
+class Region:
+    name: str
+    index: int                 # position in the map (0-based)
+    shape: Shape
+    polarity: str | None = None
+    stripes: Stripes | None = None
+
+    @property
+    def n_domains(self) -> int:
+        return len(self.stripes.pattern) if self.stripes is not None else 1
+
+    def translated(self, d: np.ndarray) -> "Region":
+        return Region(self.name, self.index, self.shape.translated(d), self.polarity,
+                      self.stripes.translated(d) if self.stripes is not None else None)
+
+
+@dataclass(frozen=True)
+class Domain:
+    polarity: str
+    region: str | None         # None for the map's default
+    stripe: int | None = None  # 0-based stripe index
+    stripes: int | None = None  # number of stripes in the region
+
+    def label(self) -> str:
+        if self.region is None:
+            return f"{self.polarity}, default"
+        text = f'{self.polarity}, region "{self.region}"'
+        if self.stripe is not None:
+            text += f", stripe {self.stripe + 1}/{self.stripes}"
+        return text
+
+
+@dataclass
+class PoleMap:
+    regions: list[Region]
+    default: str = "off"
+    frame: str = "bed"
+    extent: tuple[np.ndarray, np.ndarray] | None = None
+    source: str = "<map>"
+    offset_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    domains: list[Domain] = field(init=False)
+    _first_id: list[int] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.domains = [Domain(self.default, None)]
+        self._first_id = []
+        for r in self.regions:
+            self._first_id.append(len(self.domains))
+            if r.stripes is None:
+                self.domains.append(Domain(r.polarity, r.name))
+            else:
+                k = len(r.stripes.pattern)
+                self.domains.extend(Domain(p, r.name, i, k) for i, p in enumerate(r.stripes.pattern))
+        self.polarity_of = np.array([d.polarity for d in self.domains], dtype=object)
+        self._planes = self._collect_planes()
+
+    # -- evaluation ---------------------------------------------------------------------------------
+    def domain_ids(self, pts: np.ndarray) -> np.ndarray:
+        """pts : (n, 3) float, bed mm -> (n,) int domain id (0 = default)."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(pts), dtype=np.int32)
+        for r, first in zip(self.regions, self._first_id):
+            inside = r.shape.contains(pts)
+            if r.stripes is None:
+                out[inside] = first
+            else:
+                idx = r.stripes.index(r.stripes.coordinate(pts))
+                hit = inside & (idx >= 0)
+                out[hit] = first + idx[hit]
+        return out
+
+    def polarity_at(self, pts: np.ndarray) -> np.ndarray:
+        """(n, 3) bed mm -> (n,) array of "N" / "S" / "off"."""
+        return self.polarity_of[self.domain_ids(pts)]
+
+    def region_of_domain(self, domain_id: int) -> int | None:
+        """Index of the region a domain id belongs to (None for the default)."""
+        if domain_id == 0:
+            return None
+        for k in range(len(self._first_id) - 1, -1, -1):
+            if domain_id >= self._first_id[k]:
+                return k
+        return None
+
+    # -- boundaries --------------------------------------------------------------------------------
+    def _collect_planes(self) -> tuple[np.ndarray, np.ndarray]:
+        seen: dict[tuple, None] = {}
+        for r in self.regions:
+            planes = list(r.shape.planes())
+            if r.stripes is not None:
+                planes += [(r.stripes.axis, float(e)) for e in r.stripes.edges]
+            for n, d in planes:
+                key = tuple(np.round(np.append(n, d), 12))
+                seen.setdefault(key, None)
+        if not seen:
+            return np.zeros((0, 3)), np.zeros(0)
+        arr = np.array(list(seen))
+        return arr[:, :3].copy(), arr[:, 3].copy()
+
+    @property
+    def planes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every boundary plane of the map: normals (k, 3) and offsets (k,), n . p = d."""
+        return self._planes
+
+    def segment_crossings(self, p0: np.ndarray, p1: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        out = []
+        for r in self.regions:
+            out.extend(r.shape.segment_crossings(p0, p1))
+        return out
+
+    def translated(self, d) -> "PoleMap":
+        d = np.asarray(d, dtype=float)
+        extent = None if self.extent is None else (self.extent[0] + d, self.extent[1] + d)
+        return PoleMap([r.translated(d) for r in self.regions], self.default, self.frame, extent,
+                       self.source, self.offset_mm + d)

@@ -1,0 +1,321 @@
+"""Printer profiles: TOML files that say how this printer drives the coil and how it moves.
+
+Shipped profiles live in the repository's ``profiles/`` folder and inside the installed package
+(``gcodemag/profiles``). ``--profile`` takes a shipped name or a path to a user file; a user file may
+``extends = "sandraw-s180"`` and override only what differs. Every key is checked against one schema
+(:data:`SCHEMA`), which also documents the profile format; an unknown key is an error naming the
+nearest valid key.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from .errors import ProfileError
+
+__all__ = ["Profile", "SCHEMA", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs"]
+
+DEFAULT_PROFILE = "sandraw-s180"
+SYNC_MODES = ("stop", "inline", "immediate")
+FIRMWARES = ("marlin", "klipper", "reprapfirmware")
+
+# section -> key -> (type, default, help). A default of ... means required (after `extends`).
+_NUM = (int, float)
+SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
+    "profile": {
+        "name": (str, ..., "profile name"),
+        "description": (str, "", "one line for `gcodemag profiles`"),
+        "firmware": (str, "marlin", "marlin | klipper | reprapfirmware (G90/G91 E-mode rules)"),
+        "extends": (str, None, "name or path of a profile this one overrides"),
+    },
+    "coil": {
+        "sync": (str, ..., "stop | inline | immediate: when the firmware executes the command"),
+        "n": (list, ..., "commands that set N (field along +Z, north pole up)"),
+        "s": (list, ..., "commands that set S"),
+        "off": (list, ..., "commands that switch the coil off"),
+        "turns": (int, 100, "coil turns"),
+        "current_a": (_NUM, 3.0, "coil current, A"),
+        "field_mt": (_NUM, 19.0, "field at the nozzle at full current, mT"),
+        "min_align_field_mt": (_NUM, 10.0, "weakest field that still aligns the powder, mT"),
+        "pwm": (bool, False, "the driver takes a duty (PWM) value in the commands' {duty} field"),
+        "resistance_20c_ohm": (_NUM, 0.5, "coil resistance at 20 C, ohm"),
+        "switch_time_s": (_NUM, 0.005, "driver switching time (relay or H-bridge), s"),
+        "transition_mm": (_NUM, 0.2, "material after a switch whose orientation is undefined, mm"),
+        "min_interval_s": (_NUM, 0.0, "firmware's minimum time between output changes, s"),
+    },
+    "variables": {},  # free-form: values substituted into {name} fields of the coil commands
+    "planner": {
+        "max_feedrate_mm_s": (dict, ..., "{x, y, z, e} max feedrates, mm/s"),
+        "max_accel_mm_s2": (dict, ..., "{x, y, z, e} max accelerations, mm/s^2"),
+        "print_accel_mm_s2": (_NUM, ..., "acceleration of printing moves (M204 P)"),
+        "retract_accel_mm_s2": (_NUM, ..., "acceleration of E-only moves (M204 R)"),
+        "travel_accel_mm_s2": (_NUM, ..., "acceleration of travel moves (M204 T)"),
+        "jerk_mm_s": (dict, None, "{x, y, z, e} classic jerk, mm/s (when no junction deviation)"),
+        "junction_deviation_mm": (_NUM, None, "junction deviation, mm (replaces jerk)"),
+        "square_corner_velocity_mm_s": (_NUM, None, "Klipper square corner velocity, mm/s"),
+        "planner_blocks": (int, 16, "planner buffer length (BLOCK_BUFFER_SIZE)"),
+        "min_segment_time_s": (_NUM, 0.02, "minimum segment time when the buffer runs low, s"),
+        "min_feedrate_mm_s": (_NUM, 0.0, "minimum printing feedrate, mm/s"),
+        "min_travel_feedrate_mm_s": (_NUM, 0.0, "minimum travel feedrate, mm/s"),
+        "retract_length_mm": (_NUM, 0.8, "firmware retraction length for G10/G11, mm"),
+        "retract_speed_mm_s": (_NUM, 35.0, "firmware retraction speed, mm/s"),
+        "home_time_s": (_NUM, 15.0, "time assumed for a G28, s"),
+    },
+    "thermal": {
+        "r_th_fan_k_w": (_NUM, ..., "coil-to-ambient thermal resistance with the fan on, K/W"),
+        "r_th_nofan_k_w": (_NUM, ..., "coil-to-ambient thermal resistance with the fan off, K/W"),
+        "heat_capacity_j_k": (_NUM, ..., "heat capacity of coil and former, J/K"),
+        "ambient_c": (_NUM, 25.0, "ambient temperature, C"),
+        "alpha_per_k": (_NUM, 0.00393, "copper's temperature coefficient of resistance, 1/K"),
+        "fan": (str, "always", "always | file: coil fan always on, or follows the file's M106/M107"),
+    },
+    "limits": {
+        "max_coil_temp_c": (_NUM, ..., "hottest the coil may get, C"),
+        "max_duty_r": (_NUM, 1.0, "largest on-time fraction over the duty window"),
+        "duty_window_s": (_NUM, 60.0, "rolling window for the duty limit, s"),
+        "min_toggle_interval_s": (_NUM, 0.0, "shortest allowed time between coil switches, s"),
+        "max_toggles": (int, 100000, "most switches in one print (relay wear)"),
+        "min_fidelity_r": (_NUM, 0.999, "least fraction of material (by E) with the right polarity"),
+    },
+    "stream": {
+        "cancel": (list, ["M104 S0", "M140 S0", "M107", "M84"], "sent after the coil-off commands on cancel"),
+        "command_buffer": (int, 4, "firmware command buffer (Marlin BUFSIZE)"),
+        "max_line_bytes": (int, 96, "firmware's longest command line (Marlin MAX_CMD_SIZE)"),
+        "dialect": (str, "marlin", "marlin | klipper host protocol"),
+    },
+}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A resolved printer profile. ``data`` holds every section with defaults filled in."""
+
+    name: str
+    source: str
+    data: Mapping[str, Mapping[str, Any]]
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self.data[section]
+
+    @property
+    def sync(self) -> str:
+        return self.data["coil"]["sync"]
+
+    @property
+    def firmware(self) -> str:
+        return self.data["profile"]["firmware"]
+
+    def coil_commands(self, polarity: str, duty_r: float = 1.0) -> tuple[str, ...]:
+        """G-code lines that set ``polarity`` ("N", "S" or "off"), variables substituted."""
+        key = {"N": "n", "S": "s", "off": "off"}[polarity]
+        variables = dict(self.data["variables"])
+        variables.setdefault("duty", round(255 * duty_r))
+        variables.setdefault("duty_r", round(duty_r, 3))
+        return tuple(_render(cmd, variables, self.source) for cmd in self.data["coil"][key])
+
+    def describe(self) -> str:
+        lines = [f"# {self.name} ({self.source})"]
+        for section, values in self.data.items():
+            lines.append(f"[{section}]")
+            for k, v in values.items():
+                if v is not None:
+                    lines.append(f"{k} = {_toml_value(v)}")
+        return "\n".join(lines)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return repr(v)
+
+
+def _render(cmd: str, variables: dict, source: str) -> str:
+    try:
+        return cmd.format_map(variables)
+    except KeyError as exc:
+        raise ProfileError(f"coil command {cmd!r} uses {{{exc.args[0]}}}, which [variables] does not "
+                           "define", file=source) from None
+    except (ValueError, IndexError) as exc:
+        raise ProfileError(f"coil command {cmd!r}: {exc}", file=source) from None
+
+
+def profile_dirs() -> list[Path]:
+    """Where shipped profiles are looked for: inside the package, then the source tree."""
+    here = Path(__file__).resolve().parent
+    return [d for d in (here / "profiles", here.parent / "profiles") if d.is_dir()]
+
+
+def list_profiles() -> list[str]:
+    names: dict[str, None] = {}
+    for d in profile_dirs():
+        for p in sorted(d.glob("*.toml")):
+            names.setdefault(p.stem, None)
+    return list(names)
+
+
+def _find(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or "/" in name_or_path:
+        if not p.is_file():
+            raise ProfileError(f"profile file not found: {name_or_path}")
+        return p
+    for d in profile_dirs():
+        cand = d / f"{name_or_path}.toml"
+        if cand.is_file():
+            return cand
+    known = list_profiles()
+    near = difflib.get_close_matches(name_or_path, known, n=1)
+    hint = f" (did you mean '{near[0]}'?)" if near else ""
+    raise ProfileError(f"unknown profile '{name_or_path}'{hint}; shipped: {', '.join(known)}")
+
+
+def _read(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ProfileError(f"cannot read profile: {exc.strerror}", file=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ProfileError(f"TOML syntax error: {exc}", file=str(path)) from None
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in base.items()}
+    for section, values in over.items():
+        if isinstance(values, dict) and isinstance(out.get(section), dict):
+            merged = dict(out[section])
+            for k, v in values.items():
+                if isinstance(v, dict) and isinstance(merged.get(k), dict):
+                    merged[k] = {**merged[k], **v}
+                else:
+                    merged[k] = v
+            out[section] = merged
+        else:
+            out[section] = values
+    return out
+
+
+def load_profile(name_or_path: str | None = None, *, _seen: tuple[str, ...] = ()) -> Profile:
+    """Load a shipped profile by name, or a user profile file (which may extend a shipped one)."""
+    path = _find(name_or_path or DEFAULT_PROFILE)
+    raw = _resolve(path, _seen)
+    data = _validate(raw, str(path))
+    return Profile(data["profile"]["name"], str(path), MappingProxyType(data))
+
+
+def _resolve(path: Path, seen: tuple[str, ...]) -> dict:
+    key = str(path.resolve())
+    if key in seen:
+        raise ProfileError("profiles extend each other in a loop", file=str(path))
+    raw = _read(path)
+    parent = raw.get("profile", {}).get("extends") if isinstance(raw.get("profile"), dict) else None
+    if parent:
+        ppath = _find(parent) if not (path.parent / parent).is_file() else path.parent / parent
+        base = _resolve(ppath, seen + (key,))
+        base.get("profile", {}).pop("extends", None)
+        raw = _merge(base, raw)
+    return raw
+
+
+def _validate(raw: dict, source: str) -> dict:
+    out: dict[str, dict] = {}
+    for section in raw:
+        if section not in SCHEMA:
+            near = difflib.get_close_matches(section, SCHEMA, n=1)
+            hint = f" (did you mean [{near[0]}]?)" if near else ""
+            raise ProfileError(f"unknown section [{section}]{hint}", file=source)
+        if not isinstance(raw[section], dict):
+            raise ProfileError(f"[{section}] must be a table", file=source)
+    for section, keys in SCHEMA.items():
+        given = raw.get(section, {})
+        if section == "variables":
+            out[section] = dict(given)
+            continue
+        values: dict[str, Any] = {}
+        for k, v in given.items():
+            if k not in keys:
+                near = difflib.get_close_matches(k, keys, n=1)
+                hint = f" (did you mean '{near[0]}'?)" if near else ""
+                raise ProfileError(f"option '{k}' is not valid in section [{section}]{hint}",
+                                   file=source)
+        for k, (typ, default, _) in keys.items():
+            if k in given:
+                v = given[k]
+                ok = isinstance(v, typ) and not (typ in (_NUM, int) and isinstance(v, bool))
+                if not ok:
+                    raise ProfileError(f"[{section}] {k} = {v!r}: expected {_type_name(typ)}",
+                                       file=source)
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise ProfileError(f"[{section}] {k} must be finite", file=source)
+                values[k] = v
+            elif default is ...:
+                raise ProfileError(f"[{section}] is missing required option '{k}'", file=source)
+            else:
+                values[k] = default
+        out[section] = values
+    _check_semantics(out, source)
+    return out
+
+
+def _type_name(typ) -> str:
+    if typ is _NUM:
+        return "a number"
+    return {str: "a string", int: "an integer", bool: "true or false", list: "a list of strings",
+            dict: "a table"}.get(typ, str(typ))
+
+
+def _check_semantics(d: dict, source: str) -> None:
+    def err(msg):
+        return ProfileError(msg, file=source)
+    if d["profile"]["firmware"] not in FIRMWARES:
+        raise err(f"[profile] firmware must be one of {', '.join(FIRMWARES)}")
+    if d["coil"]["sync"] not in SYNC_MODES:
+        raise err(f"[coil] sync must be one of {', '.join(SYNC_MODES)}, got {d['coil']['sync']!r}")
+    for k in ("n", "s", "off"):
+        cmds = d["coil"][k]
+        if not cmds or not all(isinstance(c, str) and c.strip() for c in cmds):
+            raise err(f"[coil] {k} must be a non-empty list of G-code lines")
+    if not d["stream"]["cancel"] or not all(isinstance(c, str) for c in d["stream"]["cancel"]):
+        raise err("[stream] cancel must be a list of G-code lines")
+    if d["stream"]["dialect"] not in ("marlin", "klipper"):
+        raise err("[stream] dialect must be marlin or klipper")
+    for k in ("max_feedrate_mm_s", "max_accel_mm_s2"):
+        _axes_table(d["planner"], k, err)
+    if d["planner"]["jerk_mm_s"] is not None:
+        _axes_table(d["planner"], "jerk_mm_s", err)
+    if (d["planner"]["jerk_mm_s"] is None and d["planner"]["junction_deviation_mm"] is None
+            and d["planner"]["square_corner_velocity_mm_s"] is None):
+        raise err("[planner] needs jerk_mm_s, junction_deviation_mm or square_corner_velocity_mm_s")
+    if d["thermal"]["fan"] not in ("always", "file"):
+        raise err("[thermal] fan must be \"always\" or \"file\"")
+    for section, keys in (("thermal", ("r_th_fan_k_w", "r_th_nofan_k_w", "heat_capacity_j_k")),
+                          ("coil", ("current_a", "resistance_20c_ohm"))):
+        for k in keys:
+            if d[section][k] <= 0:
+                raise err(f"[{section}] {k} must be > 0")
+    variables = dict(d["variables"], duty=255, duty_r=1.0)
+    for k in ("n", "s", "off"):
+        for cmd in d["coil"][k]:
+            _render(cmd, variables, source)
+
+
+def _axes_table(planner: dict, key: str, err) -> None:
+    table = planner[key]
+    for axis in table:
+        if axis not in ("x", "y", "z", "e"):
+            raise err(f"[planner] {key}: unknown axis '{axis}' (use x, y, z, e)")
+    for axis in "xyze":
+        v = table.get(axis)
+        if not isinstance(v, _NUM) or isinstance(v, bool) or v <= 0:
+            raise err(f"[planner] {key}.{axis} must be a positive number")
