@@ -311,7 +311,9 @@ def slice_cura(v: Variant, out: Path, meshes, defs: Path) -> None:
                 cmd += ["-s", f"{k}={_cura_value(val)}"]
         parts = ([(p, ex - 1) for p, ex in ASSEMBLIES[v.part]] if two else [(v.part, 0)])
         for name, e in parts:
-            cmd += [f"-e{e}", "-l", str(MESHES / f"{name}.stl"),
+            # copied next to the definitions so that ;MESH: names the file, not a path
+            shutil.copy2(MESHES / f"{name}.stl", tmp)
+            cmd += [f"-e{e}", "-l", f"{name}.stl",
                     "-s", f"mesh_position_x={pos_x:g}", "-s", f"mesh_position_y={pos_y:g}",
                     "-s", "mesh_position_z=0"]
         cmd += v.args + ["-o", str(out)]
