@@ -110,6 +110,8 @@ class GcodeReader:
         self._feature_ids: dict[str, int] = {}
         self.feature = -1
         self.line_no = 0                      # lines read so far
+        #: (line number, offset) at every change of the G92/G28 offset; the first entry is line 0.
+        self.offset_log: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
 
     # -- public ------------------------------------------------------------------------------------
     def read_chunk(self, lines: list[str]) -> Chunk:
@@ -240,7 +242,7 @@ class GcodeReader:
         elif code == "G21":
             self.inch = False
         elif code == "G92":
-            self._set_position(words)
+            self._set_position(words, line_no)
         elif code == "G28":
             self._home(i, line_no, words, rows)
         elif code in ("G10", "G11") and not words:
@@ -255,7 +257,11 @@ class GcodeReader:
     def _scale(self) -> float:
         return 25.4 if self.inch else 1.0
 
-    def _set_position(self, words: dict[str, str]) -> None:
+    def _log_offset(self, line_no: int) -> None:
+        if tuple(self.offset) != self.offset_log[-1][1]:
+            self.offset_log.append((line_no, tuple(self.offset)))
+
+    def _set_position(self, words: dict[str, str], line_no: int) -> None:
         k = self._scale()
         if not words:  # bare G92: all axes to zero
             words = {"X": "0", "Y": "0", "Z": "0", "E": "0"}
@@ -266,6 +272,7 @@ class GcodeReader:
                 self.offset[axis] = machine - self.pos[axis]
         if "E" in words:
             self.pos[3] = float(words["E"]) * k
+        self._log_offset(line_no)
 
     def _home(self, i, line_no, words, rows) -> None:
         axes = [a for a in "XYZ" if a in words] or ["X", "Y", "Z"]
@@ -274,6 +281,7 @@ class GcodeReader:
             if letter in axes:
                 self.pos[axis] = 0.0
                 self.offset[axis] = 0.0
+        self._log_offset(line_no)
         x1, y1, z1 = self.machine_position()
         rows.append((line_no, i, Kind.HOME, 0, self._flags(), self.feature,
                      x0, y0, z0, x1, y1, z1, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0))

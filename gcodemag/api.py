@@ -1,0 +1,129 @@
+"""The documented Python API over files. The CLI is a thin wrapper over these functions."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from . import __version__
+from .errors import InputError
+from .io import atomic_write, open_gcode_lines
+from .polemap import PoleMap, load_pole_map
+from .process import ProcessOptions, ProcessSummary, Processor, part_offset
+from .profiles import Profile, load_profile
+
+__all__ = ["process", "default_output_path", "resolve_map", "resolve_profile", "write_json"]
+
+
+def resolve_profile(profile: str | Profile | None) -> Profile:
+    return profile if isinstance(profile, Profile) else load_profile(profile)
+
+
+def resolve_map(pole_map: str | os.PathLike | PoleMap) -> PoleMap:
+    return pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
+
+
+def default_output_path(input_path: str) -> str:
+    p = Path(input_path)
+    return str(p.with_name(p.stem + ".mag" + (p.suffix or ".gcode")))
+
+
+def write_json(path: str, data: dict) -> None:
+    atomic_write(path, [json.dumps(data, indent=2, default=_json_default) + "\n"])
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def process(input: str, pole_map: str | os.PathLike | PoleMap, *, profile: str | Profile | None = None,
+            output: str | None = None, in_place: bool = False, report: str | None = None,
+            coil_off_on_travel_mm: float | None = None, annotate_moves: bool = False,
+            reprocess: bool = False) -> ProcessSummary:
+    """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
+
+    Parameters
+    ----------
+    input : str
+        G-code file from the slicer, or ``"-"`` for stdin.
+    pole_map : path or PoleMap
+        The pole map (TOML, see the README).
+    profile : str or Profile, optional
+        Shipped profile name, path to a profile file, or a loaded profile. Default ``sandraw-s180``.
+    output : str, optional
+        Where to write (``"-"`` for stdout). Default: ``<input stem>.mag.gcode`` beside the input.
+    in_place : bool
+        Replace the input (what slicer post-processing expects). Atomic: on any error the input is
+        left untouched.
+    report : str, optional
+        Write the summary as JSON here.
+    coil_off_on_travel_mm, annotate_moves, reprocess
+        See :class:`gcodemag.ProcessOptions`.
+
+    Returns
+    -------
+    ProcessSummary
+    """
+    prof = resolve_profile(profile)
+    pmap = resolve_map(pole_map)
+    if in_place:
+        if input == "-":
+            raise InputError("--in-place needs a file, not stdin")
+        if output is not None:
+            raise InputError("give either an output file or in-place editing, not both")
+        output = input
+    elif output is None:
+        output = "-" if input == "-" else default_output_path(input)
+    elif output != "-" and input != "-" and _same_file(input, output):
+        output = input  # writing over the input is in-place editing; still atomic
+    spool = None
+    try:
+        if input == "-" and pmap.frame == "part":
+            # The part frame needs two passes over the file: keep stdin in a temporary file.
+            spool = tempfile.NamedTemporaryFile("w", delete=False, suffix=".gcode", encoding="utf-8",
+                                                errors="surrogateescape", newline="")
+            with open_gcode_lines("-") as lines:
+                shutil.copyfileobj(lines, spool)
+            spool.close()
+            input_path = spool.name
+        else:
+            input_path = input
+        warnings: list[str] = []
+        name = "<stdin>" if input == "-" else input
+        if pmap.frame == "part":
+            with open_gcode_lines(input_path) as lines:
+                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+            pmap = pmap.translated(offset)
+        header = (f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
+                  " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
+        options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
+                                 annotate_moves=annotate_moves, reprocess=reprocess, header=header)
+        proc = Processor(pmap, prof, options, file=name)
+        with open_gcode_lines(input_path) as lines:
+            atomic_write(output, proc.run(lines))
+        summary = proc.summary
+        summary.warnings[:0] = warnings
+    finally:
+        if spool is not None:
+            os.unlink(spool.name)
+    if report:
+        data = {"gcodemag": __version__, "input": input, "output": output,
+                "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
+        write_json(report, data)
+    return summary
+
+
+def _same_file(a: str, b: str) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False

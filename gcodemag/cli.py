@@ -1,0 +1,107 @@
+"""The ``gcodemag`` command: thin click wrappers over the Python API (same names and options).
+
+This is the only module that prints, reads the terminal or exits. Exit codes: 0 success, 1 a check
+failed (``check``), 2 bad input (a clear message, never a traceback), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from . import __version__
+from .errors import GcodemagError
+
+EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+
+
+def _fail(exc: GcodemagError) -> None:
+    click.echo(f"gcodemag: error: {exc}", err=True)
+    sys.exit(exc.exit_code)
+
+
+class _Group(click.Group):
+    """Turns every GcodemagError into a message and exit code 2 (no tracebacks for users)."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except GcodemagError as exc:
+            _fail(exc)
+        except KeyboardInterrupt:
+            click.echo("gcodemag: interrupted", err=True)
+            sys.exit(130)
+        except BrokenPipeError:
+            sys.exit(0)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="gcodemag")
+def main() -> None:
+    """Program the magnetisation of 3D-printed magnetic soft robots from slicer G-code."""
+
+
+def _echo_summary(s, output: str) -> None:
+    err = output == "-"  # keep stdout clean when the G-code goes there
+    mm = s.length_mm
+    click.echo(f"wrote {output}" if output != "-" else "wrote <stdout>", err=err)
+    if s.frame == "part":
+        ox, oy, oz = s.frame_offset_mm
+        click.echo(f"frame part: map offset on the bed X{ox:+.3f} Y{oy:+.3f} Z{oz:+.3f} mm", err=err)
+    click.echo(f"extrusion moves {s.extrusion_moves}, split {s.split_moves} (+{s.pieces_added} "
+               f"pieces), coil toggles {s.toggles}, pauses {s.pauses}", err=err)
+    click.echo(f"extruded length N {mm['N']:.1f} mm, S {mm['S']:.1f} mm, off {mm['off']:.1f} mm", err=err)
+    for w in s.warnings:
+        click.echo(f"warning: {w}", err=True)
+
+
+@main.command()
+@click.argument("input", metavar="INPUT")
+@click.option("--pole-map", "pole_map", required=True, metavar="MAP", help="Pole map (TOML).")
+@click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
+@click.option("-o", "--output", default=None, metavar="OUT",
+              help="Output file ('-' for stdout) [INPUT stem + .mag.gcode].")
+@click.option("--in-place", is_flag=True, help="Edit INPUT in place (slicer post-processing).")
+@click.option("--report", default=None, metavar="REPORT.json", help="Write the summary as JSON.")
+@click.option("--coil-off-on-travel", "coil_off_on_travel_mm", type=click.FloatRange(min=0),
+              default=None, metavar="MM", help="Switch the coil off for travel longer than MM.")
+@click.option("--annotate-moves", is_flag=True, help="Append '; pole=N|S|off' to every extrusion.")
+@click.option("--reprocess", is_flag=True, help="Strip an earlier run's coil lines and redo.")
+def process(input, pole_map, profile, output, in_place, report, coil_off_on_travel_mm,
+            annotate_moves, reprocess):
+    """Give every extrusion of INPUT its polarity and insert the coil commands.
+
+    As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
+    gcodemag process --pole-map /path/map.toml --in-place
+    """
+    from .api import default_output_path, process as run
+    if in_place and output:
+        raise click.UsageError("give -o/--output or --in-place, not both")
+    summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
+                  coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
+                  reprocess=reprocess)
+    shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
+    _echo_summary(summary, shown)
+
+
+@main.command()
+@click.argument("name", required=False)
+def profiles(name):
+    """List the shipped profiles, or show one (NAME or a path) with every value resolved."""
+    from .profiles import list_profiles, load_profile
+    if name:
+        click.echo(load_profile(name).describe())
+        return
+    for n in list_profiles():
+        p = load_profile(n)
+        click.echo(f"{n:16s} sync={p.sync:9s} {p['profile']['description']}")
+
+
+def _json(data) -> str:
+    return json.dumps(data, indent=2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,103 @@
+"""Recognise a profile's coil commands in G-code, wherever they came from (gcodemag or a hand edit).
+
+A profile's command for a polarity may be several lines (``M400``, ``M42 P5 S255``, ``M42 P4 S255``);
+the state changes when the whole sequence has been seen, in order. Template fields (``{duty}``,
+``{duty_r}``) match any number, and the matched duty is reported, so files written with a lowered duty
+(the thermal guard's PWM mode) are understood too. Comments and spacing are ignored.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from .profiles import Profile
+
+__all__ = ["CoilMatcher", "CoilEvent"]
+
+
+@dataclass(frozen=True, slots=True)
+class CoilEvent:
+    polarity: str        # "N", "S" or "off"
+    duty_r: float        # 0..1 (1 when the command has no duty field)
+
+
+def _normalise(code: str) -> str:
+    semi = code.find(";")
+    if semi >= 0:
+        code = code[:semi]
+    return " ".join(code.split()).upper()
+
+
+class CoilMatcher:
+    """Feed code lines in file order; ``feed`` returns a :class:`CoilEvent` when a command completes."""
+
+    def __init__(self, profile: Profile) -> None:
+        variables = dict(profile["variables"])
+        coil = profile["coil"]
+        self._seqs: list[tuple[str, list[re.Pattern]]] = []
+        for pol, key in (("N", "n"), ("S", "s"), ("off", "off")):
+            pats = []
+            for tmpl in coil[key]:
+                pats.append(_compile(tmpl, variables))
+            self._seqs.append((pol, pats))
+        self._maxlen = max(len(p) for _, p in self._seqs)
+        self._recent: list[tuple[str, dict]] = []
+        self.first_words = frozenset(_normalise(t).split(" ", 1)[0] for key in ("n", "s", "off")
+                                     for t in coil[key])
+
+    def is_candidate(self, code_text: str) -> bool:
+        """Cheap test: could this line be part of a coil command?"""
+        s = code_text.lstrip()
+        head = s.split(None, 1)[0].upper() if s else ""
+        return head in self.first_words
+
+    def feed(self, code_text: str) -> CoilEvent | None:
+        line = _normalise(code_text)
+        if not any(p.match(line) for _, pats in self._seqs for p in pats):
+            return None
+        self._recent.append((line, {}))
+        del self._recent[:-self._maxlen]
+        best = None
+        for pol, pats in self._seqs:
+            k = len(pats)
+            if len(self._recent) < k:
+                continue
+            tail = self._recent[-k:]
+            groups = {}
+            ok = True
+            for (text, _), p in zip(tail, pats):
+                m = p.match(text)
+                if not m:
+                    ok = False
+                    break
+                groups.update({g: v for g, v in m.groupdict().items() if v is not None})
+            if ok and (best is None or k > best[0]):
+                best = (k, pol, groups)
+        if best is None:
+            return None
+        _, pol, groups = best
+        duty = 1.0
+        if "duty_r" in groups:
+            duty = float(groups["duty_r"])
+        elif "duty" in groups:
+            duty = float(groups["duty"]) / 255.0
+        if pol == "off":
+            duty = 0.0
+        return CoilEvent(pol, max(0.0, min(duty, 1.0)))
+
+
+def _compile(template: str, variables: dict) -> re.Pattern:
+    parts = re.split(r"(\{\w+\})", template)
+    out = []
+    for part in parts:
+        m = re.fullmatch(r"\{(\w+)\}", part)
+        if m is None:
+            out.append(re.escape(" ".join(part.split(" ")).upper()))
+        elif m.group(1) in ("duty", "duty_r"):
+            out.append(r"(?P<%s>[-+]?\d*\.?\d+)" % m.group(1))
+        else:
+            out.append(re.escape(str(variables[m.group(1)]).upper()))
+    text = "".join(out)
+    text = re.sub(r"(\\ )+", " ", text).strip()
+    return re.compile(text + r"\Z")

@@ -1,0 +1,528 @@
+"""The pipeline: slicer G-code lines + pole map + profile -> magnetised G-code lines.
+
+Pure: lines in, lines out (see :mod:`gcodemag.api` for files). Per chunk of lines the reader gives the
+moves, :mod:`gcodemag.split` gives every extrusion move its domain (splitting it where domains meet),
+and the emitter below writes the lines back, inserting the profile's coil commands at each change of
+target polarity. Lines that are not split are passed through as the very same strings.
+
+Coil policy: the coil is switched off at the start (safety), switched to a move's polarity right before
+the move, kept as it is over travel (fewest toggles) unless ``coil_off_on_travel_mm`` says otherwise,
+switched off before every pause (M0, M1, M25, M125, M226, M600, M601, PAUSE) and restored before the
+next extrusion, and switched off right after the last extrusion.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import asdict, dataclass, field
+from typing import Iterable, Iterator
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError
+from .gcode.lexer import lex, number_decimals
+from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, GcodeReader, Kind
+from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
+from .polemap.model import PoleMap
+from .profiles import Profile
+from .split import arc_geometry, arc_pieces, arc_point, line_pieces
+
+__all__ = ["ProcessOptions", "ProcessSummary", "DomainStats", "Processor", "process_lines",
+           "PAUSE_CODES", "MARK", "HEADER_PREFIX", "is_marked", "part_offset", "NON_OBJECT_FEATURES"]
+
+PAUSE_CODES = frozenset({"M0", "M1", "M25", "M125", "M226", "M600", "M601", "PAUSE"})
+MARK = "; gcodemag"                      # every line gcodemag inserts carries this comment
+HEADER_PREFIX = "; gcodemag-processed "  # the header line that marks a processed file
+ANNOTATION = " ; pole="
+#: Slicer feature names (lower-case substrings) that are not the object: left out of frame="part".
+NON_OBJECT_FEATURES = ("skirt", "brim", "wipe", "prime", "purge")
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessOptions:
+    """Options of :func:`gcodemag.process` (same names as the CLI flags)."""
+
+    coil_off_on_travel_mm: float | None = None
+    annotate_moves: bool = False
+    reprocess: bool = False
+    header: str = ""             # text after HEADER_PREFIX in the header line
+    chunk_lines: int = 16384
+
+
+@dataclass
+class DomainStats:
+    """One domain of the map as printed: which input lines deposit it and how much."""
+
+    polarity: str
+    region: str | None
+    stripe: int | None
+    stripes: int | None
+    label: str
+    first_line: int | None = None
+    last_line: int | None = None
+    moves: int = 0
+    length_mm: float = 0.0
+    e_mm: float = 0.0
+
+
+@dataclass
+class ProcessSummary:
+    lines_in: int = 0
+    lines_out: int = 0
+    extrusion_moves: int = 0
+    split_moves: int = 0
+    pieces_added: int = 0
+    toggles: int = 0
+    coil_commands: int = 0
+    pauses: int = 0
+    removed_lines: int = 0
+    length_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
+    e_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
+    frame: str = "bed"
+    frame_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    domains: list[DomainStats] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["frame_offset_mm"] = list(self.frame_offset_mm)
+        return d
+
+
+def is_marked(raw: str) -> bool:
+    """True for a line gcodemag inserted (coil command, dwell, header)."""
+    return MARK in raw and (raw.startswith(HEADER_PREFIX) or raw.rstrip("\r\n").find(MARK) >= 0
+                            and _inserted(raw))
+
+
+def _inserted(raw: str) -> bool:
+    # An inserted line is "<command> ; gcodemag..." or a pure "; gcodemag..." comment; a user's line
+    # that merely mentions gcodemag in a comment has other text before it.
+    pos = raw.find(MARK)
+    tail = raw[pos + len(MARK):pos + len(MARK) + 1]
+    return tail in (":", "", "\r", "\n", " ")
+
+
+class Processor:
+    """Streams lines through the pipeline. Use :meth:`run`; read :attr:`summary` afterwards."""
+
+    def __init__(self, pole_map: PoleMap, profile: Profile, options: ProcessOptions | None = None,
+                 *, file: str = "<input>") -> None:
+        self.map = pole_map
+        self.profile = profile
+        self.opt = options or ProcessOptions()
+        self.file = file
+        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.summary = ProcessSummary(frame=pole_map.frame,
+                                      frame_offset_mm=tuple(float(v) for v in pole_map.offset_mm))
+        self.summary.domains = [DomainStats(d.polarity, d.region, d.stripe, d.stripes, d.label())
+                                for d in pole_map.domains]
+        self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
+        self._actual = "off"
+        self._pending: list[str] | None = None  # lines since the last extrusion
+        self._pending_pauses: set[int] = set()
+        self._pending_travel_mm = 0.0
+        self._nl = "\n"
+        self._last_raw = ""
+        self._warned_n = False
+
+    # -- public ------------------------------------------------------------------------------------
+    def run(self, lines: Iterable[str]) -> Iterator[str]:
+        """Yield the output text, one string per chunk of input lines."""
+        chunk: list[str] = []
+        first = True
+        size = self.opt.chunk_lines
+        for raw in lines:
+            chunk.append(raw)
+            if len(chunk) >= size:
+                yield "".join(self._chunk(chunk, first))
+                first = False
+                chunk = []
+        if chunk or first:
+            yield "".join(self._chunk(chunk, first))
+        yield "".join(self._finish())
+        self._regions_warnings()
+
+    # -- chunk processing --------------------------------------------------------------------------
+    def _chunk(self, lines: list[str], first: bool) -> list[str]:
+        out: list[str] = []
+        if first:
+            self._start(lines, out)
+        reader = self.reader
+        chunk = reader.read_chunk(lines)
+        self.summary.lines_in += len(lines)
+        if lines:
+            self._last_raw = lines[-1]
+        moves = chunk.moves
+        n = len(lines)
+        act = np.zeros(n, dtype=np.int8)           # 0 copy, 1 extrusion, 2 pause, 3 drop, 4 travel
+        ext = moves[moves["kind"] == Kind.EXTRUDE]
+        doms = np.zeros(len(ext), dtype=np.int32)
+        splits: dict[int, list] = {}
+        if len(ext):
+            is_arc = ext["arc"] != 0
+            lr = np.nonzero(~is_arc)[0]
+            p0 = np.column_stack([ext["x0"][lr], ext["y0"][lr], ext["z0"][lr]])
+            p1 = np.column_stack([ext["x1"][lr], ext["y1"][lr], ext["z1"][lr]])
+            d, sp = line_pieces(self.map, p0, p1)
+            doms[lr] = d
+            for r, pieces in sp.items():
+                splits[int(lr[r])] = pieces
+            if is_arc.any():
+                ar = np.nonzero(is_arc)[0]
+                d, sp = arc_pieces(self.map, ext[ar])
+                doms[ar] = d
+                for r, pieces in sp.items():
+                    splits[int(ar[r])] = pieces
+            act[ext["idx"]] = 1
+        travel_len = {}
+        if self.opt.coil_off_on_travel_mm is not None:
+            tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
+            act[tr["idx"]] = 4
+            lens = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
+                           (tr["z1"] - tr["z0"]) ** 2)
+            travel_len = dict(zip(tr["idx"].tolist(), lens.tolist()))
+        for i, code, _ in chunk.events:
+            if code in PAUSE_CODES:
+                act[i] = 2
+        if self.opt.reprocess:
+            for i, raw in enumerate(lines):
+                if MARK in raw and is_marked(raw):
+                    act[i] = 3
+        self._stats(ext, doms, splits)
+        self._emit(lines, act.tolist(), ext, doms, splits, travel_len, out)
+        return out
+
+    def _start(self, lines: list[str], out: list[str]) -> None:
+        if lines:
+            self._nl = line_ending(lines[0]) or "\n"
+        for k, raw in enumerate(lines[:12]):
+            if raw.startswith(HEADER_PREFIX) or (MARK + ":") in raw:
+                if not self.opt.reprocess:
+                    raise InputError(
+                        f"this file was already processed by gcodemag (line {k + 1}); run on the "
+                        "slicer's original, or pass --reprocess to strip the coil commands and redo it",
+                        file=self.file, line=k + 1, source_line=raw)
+        header = HEADER_PREFIX + (self.opt.header or f"by gcodemag {__version__}") + self._nl
+        pre: list[str] = []
+        if lines and lines[0].startswith(";") and not lines[0].startswith(HEADER_PREFIX):
+            pre.append(lines.pop(0))
+            self.reader.line_no += 1  # that line is passed through without being read as G-code
+            self.summary.lines_in += 1
+        out.extend(pre)
+        out.append(header)
+        out.extend(self._coil_lines("off", "start, coil off before the first extrusion"))
+
+    def _offset_at(self, line_no: int) -> tuple[float, float, float]:
+        """G92/G28 offset (machine = logical + offset) in force at a line: pieces are written back in
+        the file's logical coordinates."""
+        log = self.reader.offset_log
+        k = bisect.bisect_right(log, line_no, key=lambda item: item[0]) - 1
+        return log[max(k, 0)][1]
+
+    def _stats(self, ext, doms, splits) -> None:
+        s = self.summary
+        s.extrusion_moves += len(ext)
+        s.split_moves += len(splits)
+        if not len(ext):
+            return
+        length = _move_lengths(ext)
+        e = ext["e_mm"]
+        lines_no = ext["line"]
+        whole = np.ones(len(ext), dtype=bool)
+        if splits:
+            whole[list(splits)] = False
+        dw = doms[whole]
+        if len(dw):
+            counts = np.bincount(dw, minlength=len(s.domains))
+            lsum = np.bincount(dw, weights=length[whole], minlength=len(s.domains))
+            esum = np.bincount(dw, weights=e[whole], minlength=len(s.domains))
+            for k in np.nonzero(counts)[0].tolist():
+                sel = lines_no[whole][dw == k]
+                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(sel[0]), int(sel[-1]))
+        for r, pieces in splits.items():
+            s.pieces_added += len(pieces) - 1
+            for t0, t1, k in pieces:
+                f = t1 - t0
+                self._add(k, 1, float(length[r] * f), float(e[r] * f), int(lines_no[r]), int(lines_no[r]))
+
+    def _add(self, k, moves, length, e, first, last) -> None:
+        d = self.summary.domains[k]
+        d.moves += moves
+        d.length_mm += length
+        d.e_mm += e
+        d.first_line = first if d.first_line is None else min(d.first_line, first)
+        d.last_line = last if d.last_line is None else max(d.last_line, last)
+        self.summary.length_mm[d.polarity] += length
+        self.summary.e_mm[d.polarity] += e
+
+    # -- emitting ----------------------------------------------------------------------------------
+    def _coil_lines(self, polarity: str, why: str) -> list[str]:
+        cmds = self._coil[polarity]
+        nl = self._nl
+        self.summary.coil_commands += 1
+        first = f"{cmds[0]} {MARK}: {why}{nl}"
+        return [first] + [f"{c} {MARK}{nl}" for c in cmds[1:]]
+
+    def _switch(self, polarity: str, dom: int, out: list[str]) -> None:
+        if polarity != self._actual:
+            label = self.map.domains[dom].label()
+            out.extend(self._coil_lines(polarity, label))
+            self._actual = polarity
+            self.summary.toggles += 1
+
+    def _resolve_pending(self, out: list[str], end: bool) -> None:
+        """Write the lines since the last extrusion, with the coil switched off where needed."""
+        pending = self._pending
+        if pending is None:
+            return
+        limit = self.opt.coil_off_on_travel_mm
+        if self._actual != "off" and (end or (limit is not None and self._pending_travel_mm > limit)):
+            why = "after the last extrusion" if end else f"travel of {self._pending_travel_mm:.1f} mm"
+            out.extend(self._coil_lines("off", why))
+            self._actual = "off"
+            self.summary.toggles += 1
+        if self._pending_pauses:
+            for j, raw in enumerate(pending):
+                if j in self._pending_pauses and self._actual != "off":
+                    out.extend(self._coil_lines("off", "before pause; restored before the next "
+                                                       "extrusion"))
+                    self._actual = "off"
+                    self.summary.toggles += 1
+                out.append(raw)
+        else:
+            out.extend(pending)
+        self._pending = []
+        self._pending_pauses = set()
+        self._pending_travel_mm = 0.0
+
+    def _emit(self, lines, act, ext, doms, splits, travel_len, out) -> None:
+        pol_of = self.map.polarity_of
+        row_of_idx = {}
+        if len(ext):
+            row_of_idx = dict(zip(ext["idx"].tolist(), range(len(ext))))
+        annotate = self.opt.annotate_moves
+        for i, raw in enumerate(lines):
+            a = act[i]
+            if a == 0:
+                if self._pending is None:
+                    out.append(raw)
+                else:
+                    self._pending.append(raw)
+                continue
+            if a == 3:
+                self.summary.removed_lines += 1
+                continue
+            if self.opt.reprocess and ANNOTATION in raw:
+                raw = _strip_annotation(raw)
+            if a == 2:
+                self.summary.pauses += 1
+                if self._pending is None:
+                    out.append(raw)
+                else:
+                    self._pending_pauses.add(len(self._pending))
+                    self._pending.append(raw)
+                continue
+            if a == 4:
+                self._pending_travel_mm += travel_len.get(i, 0.0)
+                (out if self._pending is None else self._pending).append(raw)
+                continue
+            r = row_of_idx[i]
+            self._resolve_pending(out, end=False)
+            if self._pending is None:
+                self._pending = []
+            pieces = splits.get(r)
+            if pieces is None:
+                dom = int(doms[r])
+                pol = pol_of[dom]
+                self._switch(pol, dom, out)
+                out.append(_annotated(raw, pol) if annotate else raw)
+                continue
+            for text, (t0, t1, dom) in zip(self._piece_texts(raw, ext[r], pieces), pieces):
+                pol = pol_of[dom]
+                self._switch(pol, dom, out)
+                out.append(_annotated(text, pol) if annotate else text)
+
+    def _finish(self) -> list[str]:
+        out: list[str] = []
+        if self._pending is not None:
+            if self._pending == [] and self._last_raw and not line_ending(self._last_raw):
+                out.append(self._nl)  # the file's last line had no newline; our off line follows it
+            self._resolve_pending(out, end=True)
+        if self._actual != "off":
+            out.extend(self._coil_lines("off", "end of file"))
+            self._actual = "off"
+        return out
+
+    def _regions_warnings(self) -> None:
+        hit = {d.region for d in self.summary.domains if d.moves and d.region is not None}
+        for r in self.map.regions:
+            if r.name not in hit:
+                self.summary.warnings.append(f'{self.map.source}: region "{r.name}" matches no '
+                                             "extrusion move")
+
+    # -- writing pieces ----------------------------------------------------------------------------
+    def _piece_texts(self, raw: str, row, pieces) -> list[str]:
+        """The G-code lines for the pieces of one split move, in the input's style."""
+        nl = line_ending(raw)
+        body = raw[: len(raw) - len(nl)] if nl else raw
+        semi = body.find(";")
+        comment = body[semi:] if semi >= 0 else ""
+        code_text = body[:semi] if semi >= 0 else body
+        w = lex(code_text, file=self.file, line_no=int(row["line"])).words
+        head = code_text.split()[0].upper()
+        if head[:1] == "N":
+            head = code_text.split()[1].upper()
+            if not self._warned_n:
+                self.summary.warnings.append(f"{self.file}: split moves drop their N line numbers and "
+                                             "checksums (a host adds its own when streaming)")
+                self._warned_n = True
+        flags = int(row["flags"])
+        inch = bool(flags & FLAG_INCH)
+        rel = bool(flags & FLAG_REL_XYZ)
+        rel_e = bool(flags & FLAG_REL_E)
+        k = 25.4 if inch else 1.0
+        off = self._offset_at(int(row["line"]))
+        ends_t = [p[1] for p in pieces]
+        fr = [p[1] - p[0] for p in pieces]
+        arc = int(row["arc"])
+        p0 = np.array([row["x0"], row["y0"], row["z0"]])
+        p1 = np.array([row["x1"], row["y1"], row["z1"]])
+        if arc:
+            cmd = "G2" if arc == 2 else "G3"
+            rad, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"],
+                                          row["cy"], arc == 2, int(row["turns"]))
+            pts = arc_point(row["cx"], row["cy"], rad, a0, sweep, row["z0"], row["z1"],
+                            np.asarray(ends_t))
+        else:
+            cmd = head if head in ("G0", "G1", "G00", "G01") else "G1"
+            pts = p0[None, :] + np.asarray(ends_t)[:, None] * (p1 - p0)[None, :]
+        cols: dict[str, list[str]] = {}
+        for ax, letter in enumerate("XYZ"):
+            if letter not in w and not (arc and letter in "XY"):
+                continue
+            text = w.get(letter)
+            dec = max(number_decimals(text) if text else 3, 4 if inch else 3)
+            logical = (pts[:, ax] - off[ax]) / k
+            if rel:
+                start = (p0[ax] - off[ax]) / k
+                if text is None:
+                    text = fmt_number((p1[ax] - p0[ax]) / k, dec)
+                cols[letter] = split_relative(text, list(logical - start), dec)
+            else:
+                vals = [fmt_number(v, dec) for v in logical[:-1]]
+                cols[letter] = vals + [text if text is not None else fmt_number(logical[-1], dec)]
+        if arc:
+            dec_ij = max(number_decimals(w.get("I", "0.000")), number_decimals(w.get("J", "0.000")), 3)
+            starts = np.vstack([p0[None, :], pts[:-1]])
+            cols["I"] = [fmt_number((row["cx"] - s[0]) / k, dec_ij) for s in starts]
+            cols["J"] = [fmt_number((row["cy"] - s[1]) / k, dec_ij) for s in starts]
+        etext = w["E"]
+        if rel_e:
+            cols["E"] = split_e_relative(etext, fr, min_decimals=4)
+        else:
+            dec = max(number_decimals(etext), 4)
+            e0 = row["e0"] / k
+            e1 = float(etext)
+            cols["E"] = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends_t[:-1]] + [etext]
+        extra = [f"{L}{v}" for L, v in w.items() if L not in "XYZEFIJRP"]
+        out = []
+        for j in range(len(pieces)):
+            words = [cmd] + [f"{L}{cols[L][j]}" for L in ("X", "Y", "Z", "I", "J") if L in cols]
+            words.append(f"E{cols['E'][j]}")
+            if j == 0:
+                if "F" in w:
+                    words.append(f"F{w['F']}")
+                words += extra
+            text = " ".join(words)
+            if j == 0 and comment:
+                text += " " + comment
+            out.append(text + (nl or self._nl))
+        if not nl:
+            out[-1] = out[-1][: -len(self._nl)]
+        return out
+
+
+def _move_lengths(rows) -> np.ndarray:
+    dx = rows["x1"] - rows["x0"]
+    dy = rows["y1"] - rows["y0"]
+    dz = rows["z1"] - rows["z0"]
+    length = np.sqrt(dx * dx + dy * dy + dz * dz)
+    arcs = np.nonzero(rows["arc"] != 0)[0]
+    for j in arcs.tolist():
+        r = rows[j]
+        rad, _, sweep = arc_geometry(r["x0"], r["y0"], r["x1"], r["y1"], r["cx"], r["cy"],
+                                     r["arc"] == 2, int(r["turns"]))
+        length[j] = float(np.hypot(abs(sweep) * rad, dz[j]))
+    return length
+
+
+def _annotated(raw: str, pol: str) -> str:
+    nl = line_ending(raw)
+    return raw[: len(raw) - len(nl)] + ANNOTATION + pol + nl
+
+
+def _strip_annotation(raw: str) -> str:
+    nl = line_ending(raw)
+    pos = raw.rfind(ANNOTATION)
+    return raw[:pos] + nl
+
+
+def process_lines(lines: Iterable[str], pole_map: PoleMap, profile: Profile,
+                  options: ProcessOptions | None = None, *, file: str = "<input>"
+                  ) -> tuple[Iterator[str], Processor]:
+    """Pure core: returns (output text iterator, processor whose ``summary`` fills as it runs)."""
+    proc = Processor(pole_map, profile, options, file=file)
+    return proc.run(lines), proc
+
+
+def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>",
+                firmware: str = "marlin") -> tuple[np.ndarray, list[str]]:
+    """Bed offset that puts the map's ``extent`` XY centre on the XY centre of the object's extrusions.
+
+    Skirt, brim, wipe/prime tower and purge lines are left out where the slicer marks them with
+    feature comments. Returns (offset (3,), warnings).
+    """
+    reader = GcodeReader(file=file, g90_sets_e=firmware != "reprapfirmware")
+    lo = np.full(2, np.inf)
+    hi = np.full(2, -np.inf)
+    chunk: list[str] = []
+    marked = False
+
+    def take(ch):
+        nonlocal lo, hi, marked
+        c = reader.read_chunk(ch)
+        m = c.moves[c.moves["kind"] == Kind.EXTRUDE]
+        if reader.features:
+            marked = True
+        if not len(m):
+            return
+        if reader.features:
+            bad = [k for k, name in enumerate(reader.features)
+                   if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
+            m = m[~np.isin(m["feature"], bad)]
+        if not len(m):
+            return
+        xs = np.concatenate([m["x0"], m["x1"]])
+        ys = np.concatenate([m["y0"], m["y1"]])
+        lo = np.minimum(lo, [xs.min(), ys.min()])
+        hi = np.maximum(hi, [xs.max(), ys.max()])
+
+    for raw in lines:
+        chunk.append(raw)
+        if len(chunk) >= 16384:
+            take(chunk)
+            chunk = []
+    take(chunk)
+    warnings = []
+    if not np.all(np.isfinite(lo)):
+        raise InputError("frame = \"part\": the file has no extrusion moves to place the map on",
+                         file=file)
+    if not marked:
+        warnings.append(f"{file}: no feature comments (;TYPE:); skirt and brim could not be left out "
+                        "of the part's centre (frame = \"part\")")
+    ext_lo, ext_hi = pole_map.extent
+    centre = (lo + hi) / 2.0
+    map_centre = (ext_lo[:2] + ext_hi[:2]) / 2.0
+    return np.array([centre[0] - map_centre[0], centre[1] - map_centre[1], 0.0]), warnings

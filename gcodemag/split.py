@@ -1,0 +1,178 @@
+"""Exact domain pieces of extrusion moves: where a segment or an arc crosses the pole map's boundaries.
+
+For straight moves every boundary is found analytically (planes of boxes, half-spaces, stripes and
+polygon edges; cylinder walls by the quadratic; meshes by ray casting). The candidate crossings are a
+superset; the domain is then evaluated at the middle of each interval between them, and only the
+crossings where the domain really changes are kept. Arcs are sampled along the angle and every change
+is bisected to 1e-10 of the sweep, so any boundary shape splits them into sub-arcs (a domain narrower than
+the sampling step, 0.1 mm or 2 degrees, could be missed on an arc; none is on a straight move).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .polemap.model import PoleMap
+from .polemap.shapes import TOL_MM
+
+__all__ = ["line_pieces", "arc_pieces", "arc_geometry", "arc_point"]
+
+#: A piece list for one move: list of (t_start, t_end, domain_id), t in [0, 1] along the move.
+Pieces = list[tuple[float, float, int]]
+
+
+def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, dict[int, Pieces]]:
+    """Domains of straight moves.
+
+    p0, p1 : (m, 3) float, bed mm
+    Returns (domain (m,) int for every move's middle, {row: pieces} for the moves that must be split).
+    """
+    m = len(p0)
+    d = p1 - p0
+    length = np.sqrt(np.einsum("ij,ij->i", d, d))
+    mid = pmap.domain_ids((p0 + p1) * 0.5)
+    if m == 0:
+        return mid, {}
+    tol_t = TOL_MM / np.maximum(length, 1e-12)
+    cand: dict[int, list[float]] = {}
+    normals, offsets = pmap.planes
+    if len(offsets):
+        den = d @ normals.T
+        num = offsets[None, :] - p0 @ normals.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        ok = (den != 0.0) & (t > tol_t[:, None]) & (t < 1.0 - tol_t[:, None])
+        rows, cols = np.nonzero(ok)
+        for r, tt in zip(rows.tolist(), t[rows, cols].tolist()):
+            cand.setdefault(r, []).append(tt)
+    for rows, ts in pmap.segment_crossings(p0, p1):
+        keep = (ts > tol_t[rows]) & (ts < 1.0 - tol_t[rows])
+        for r, tt in zip(rows[keep].tolist(), ts[keep].tolist()):
+            cand.setdefault(r, []).append(tt)
+    if not cand:
+        return mid, {}
+    # Evaluate the domain in the middle of every interval of every candidate row at once.
+    order = sorted(cand)
+    bounds_per_row = []
+    mids = []
+    for r in order:
+        ts = _dedupe([0.0, *sorted(cand[r]), 1.0], tol_t[r])
+        bounds_per_row.append(ts)
+        a = np.asarray(ts[:-1])
+        b = np.asarray(ts[1:])
+        tm = (a + b) * 0.5
+        mids.append(p0[r] + tm[:, None] * d[r])
+    ids = pmap.domain_ids(np.concatenate(mids))
+    out: dict[int, Pieces] = {}
+    k = 0
+    for r, ts in zip(order, bounds_per_row):
+        n = len(ts) - 1
+        pieces = _merge(ts, ids[k:k + n].tolist())
+        k += n
+        if len(pieces) > 1:
+            out[r] = pieces
+        else:
+            mid[r] = pieces[0][2]
+    return mid, out
+
+
+def _dedupe(ts: list[float], tol: float) -> list[float]:
+    out = [ts[0]]
+    for t in ts[1:-1]:
+        if t - out[-1] > tol:
+            out.append(t)
+    if ts[-1] - out[-1] <= tol and len(out) > 1:
+        out.pop()
+    out.append(ts[-1])
+    return out
+
+
+def _merge(ts: list[float], ids: list[int]) -> Pieces:
+    pieces: Pieces = []
+    start = ts[0]
+    for j, dom in enumerate(ids):
+        if j + 1 < len(ids) and ids[j + 1] == dom:
+            continue
+        pieces.append((start, ts[j + 1], dom))
+        start = ts[j + 1]
+    return pieces
+
+
+def arc_geometry(x0, y0, x1, y1, cx, cy, clockwise: bool, turns: int = 0) -> tuple[float, float, float]:
+    """(radius, start angle, signed sweep) of an XY arc; a zero sweep is a full circle."""
+    r = math.hypot(x0 - cx, y0 - cy)
+    a0 = math.atan2(y0 - cy, x0 - cx)
+    a1 = math.atan2(y1 - cy, x1 - cx)
+    sweep = a1 - a0
+    if clockwise:
+        if sweep >= -1e-12:
+            sweep -= 2 * math.pi
+        sweep -= 2 * math.pi * turns
+    else:
+        if sweep <= 1e-12:
+            sweep += 2 * math.pi
+        sweep += 2 * math.pi * turns
+    return r, a0, sweep
+
+
+def arc_point(cx, cy, r, a0, sweep, z0, z1, t):
+    """Point(s) at fraction t of an arc (helical in Z). t may be an array."""
+    a = a0 + sweep * np.asarray(t)
+    z = z0 + (z1 - z0) * np.asarray(t)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a), np.broadcast_to(z, np.shape(a))], axis=-1)
+
+
+def arc_pieces(pmap: PoleMap, rows: np.ndarray) -> tuple[np.ndarray, dict[int, Pieces]]:
+    """Domains of arc moves (MOVE_DTYPE rows with arc != 0). Same return shape as line_pieces."""
+    n = len(rows)
+    dom = np.zeros(n, dtype=np.int32)
+    out: dict[int, Pieces] = {}
+    if n == 0:
+        return dom, out
+    geo = []
+    samples = []
+    counts = []
+    for row in rows:
+        r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
+                                    row["arc"] == 2, int(row["turns"]))
+        length = math.hypot(abs(sweep) * r, row["z1"] - row["z0"])
+        k = max(4, math.ceil(length / 0.1), math.ceil(abs(sweep) / math.radians(2.0)))
+        t = np.linspace(0.0, 1.0, k + 1)
+        geo.append((r, a0, sweep, length))
+        samples.append(arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"],
+                                 (t[:-1] + t[1:]) * 0.5))
+        counts.append(k)
+    ids = pmap.domain_ids(np.concatenate(samples))
+    k0 = 0
+    for j, (row, (r, a0, sweep, length), k) in enumerate(zip(rows, geo, counts)):
+        seg = ids[k0:k0 + k]
+        k0 += k
+        if np.all(seg == seg[0]):
+            dom[j] = seg[0]
+            continue
+        change = np.nonzero(seg[1:] != seg[:-1])[0]
+        ts = [0.0]
+        for c in change.tolist():
+            lo, hi = (c + 0.5) / k, (c + 1.5) / k
+            a_id = seg[c]
+            for _ in range(34):
+                tm = (lo + hi) * 0.5
+                p = arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"], tm)
+                if pmap.domain_ids(p[None, :])[0] == a_id:
+                    lo = tm
+                else:
+                    hi = tm
+            ts.append((lo + hi) * 0.5)
+        ts.append(1.0)
+        tol_t = TOL_MM / max(length, 1e-12)
+        ts = _dedupe(ts, tol_t)
+        tm = (np.asarray(ts[:-1]) + np.asarray(ts[1:])) * 0.5
+        mids = arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"], tm)
+        pieces = _merge(ts, pmap.domain_ids(mids).tolist())
+        if len(pieces) > 1:
+            out[j] = pieces
+        else:
+            dom[j] = pieces[0][2]
+    return dom, out
