@@ -45,10 +45,11 @@ def _json_default(o):
     raise TypeError(type(o).__name__)
 
 
-def process(input: str, pole_map: str | os.PathLike | PoleMap, *, profile: str | Profile | None = None,
-            output: str | None = None, in_place: bool = False, report: str | None = None,
-            coil_off_on_travel_mm: float | None = None, annotate_moves: bool = False,
-            reprocess: bool = False) -> ProcessSummary:
+def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
+            profile: str | Profile | None = None, output: str | None = None, in_place: bool = False,
+            report: str | None = None, coil_off_on_travel_mm: float | None = None,
+            annotate_moves: bool = False, reprocess: bool = False,
+            poles_from_tools: str | None = None) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
@@ -68,13 +69,20 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap, *, profile: str |
         Write the summary as JSON here.
     coil_off_on_travel_mm, annotate_moves, reprocess
         See :class:`gcodemag.ProcessOptions`.
+    poles_from_tools : str, optional
+        Painted poles, e.g. ``"T0=N,T1=S"``: where no map region applies, each tool's extrusions get
+        that polarity (a map, if also given, overrides it in its regions).
 
     Returns
     -------
     ProcessSummary
     """
+    from .tools import parse_tool_poles
     prof = resolve_profile(profile)
-    pmap = resolve_map(pole_map)
+    tool_polarity = parse_tool_poles(poles_from_tools) if poles_from_tools is not None else None
+    if pole_map is None and tool_polarity is None:
+        raise InputError("give a pole map (--pole-map) or painted poles (--poles-from-tools)")
+    pmap = resolve_map(pole_map) if pole_map is not None else PoleMap([], source="<tools>")
     if in_place:
         if input == "-":
             raise InputError("--in-place needs a file, not stdin")
@@ -99,14 +107,15 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap, *, profile: str |
             input_path = input
         warnings: list[str] = []
         name = "<stdin>" if input == "-" else input
-        if pmap.frame == "part":
+        if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
                 offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
             pmap = pmap.translated(offset)
         header = (f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
                   " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
-                                 annotate_moves=annotate_moves, reprocess=reprocess, header=header)
+                                 annotate_moves=annotate_moves, reprocess=reprocess, header=header,
+                                 tool_polarity=tool_polarity)
         proc = Processor(pmap, prof, options, file=name)
         with open_gcode_lines(input_path) as lines:
             atomic_write(output, proc.run(lines))

@@ -59,7 +59,9 @@ def _echo_summary(s, output: str) -> None:
 
 @main.command()
 @click.argument("input", metavar="INPUT")
-@click.option("--pole-map", "pole_map", required=True, metavar="MAP", help="Pole map (TOML).")
+@click.option("--pole-map", "pole_map", default=None, metavar="MAP", help="Pole map (TOML).")
+@click.option("--poles-from-tools", default=None, metavar="T0=N,T1=S",
+              help="Painted poles: each tool's extrusions get this polarity.")
 @click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
 @click.option("-o", "--output", default=None, metavar="OUT",
               help="Output file ('-' for stdout) [INPUT stem + .mag.gcode].")
@@ -69,8 +71,8 @@ def _echo_summary(s, output: str) -> None:
               default=None, metavar="MM", help="Switch the coil off for travel longer than MM.")
 @click.option("--annotate-moves", is_flag=True, help="Append '; pole=N|S|off' to every extrusion.")
 @click.option("--reprocess", is_flag=True, help="Strip an earlier run's coil lines and redo.")
-def process(input, pole_map, profile, output, in_place, report, coil_off_on_travel_mm,
-            annotate_moves, reprocess):
+def process(input, pole_map, poles_from_tools, profile, output, in_place, report,
+            coil_off_on_travel_mm, annotate_moves, reprocess):
     """Give every extrusion of INPUT its polarity and insert the coil commands.
 
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
@@ -81,7 +83,7 @@ def process(input, pole_map, profile, output, in_place, report, coil_off_on_trav
         raise click.UsageError("give -o/--output or --in-place, not both")
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
                   coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
-                  reprocess=reprocess)
+                  reprocess=reprocess, poles_from_tools=poles_from_tools)
     shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
     _echo_summary(summary, shown)
 

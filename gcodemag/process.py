@@ -36,7 +36,8 @@ MARK = "; gcodemag"                      # every line gcodemag inserts carries t
 HEADER_PREFIX = "; gcodemag-processed "  # the header line that marks a processed file
 ANNOTATION = " ; pole="
 #: Slicer feature names (lower-case substrings) that are not the object: left out of frame="part".
-NON_OBJECT_FEATURES = ("skirt", "brim", "wipe", "prime", "purge")
+#: PrusaSlicer marks its start G-code (the purge line) as ;TYPE:Custom.
+NON_OBJECT_FEATURES = ("skirt", "brim", "wipe", "prime", "purge", "custom")
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,6 +49,9 @@ class ProcessOptions:
     reprocess: bool = False
     header: str = ""             # text after HEADER_PREFIX in the header line
     chunk_lines: int = 16384
+    #: Painted poles: ((tool, polarity), ...). Where no map region applies, a move takes the polarity
+    #: of the tool that prints it; T commands are then not passed to the printer.
+    tool_polarity: tuple[tuple[int, str], ...] | None = None
 
 
 @dataclass
@@ -77,6 +81,7 @@ class ProcessSummary:
     coil_commands: int = 0
     pauses: int = 0
     removed_lines: int = 0
+    tool_changes_removed: int = 0
     length_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
     e_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
     frame: str = "bed"
@@ -118,6 +123,15 @@ class Processor:
                                       frame_offset_mm=tuple(float(v) for v in pole_map.offset_mm))
         self.summary.domains = [DomainStats(d.polarity, d.region, d.stripe, d.stripes, d.label())
                                 for d in pole_map.domains]
+        pols = list(pole_map.polarity_of)
+        self._labels = [d.label() for d in pole_map.domains]
+        self._tool_dom: dict[int, int] = {}
+        for tool, pol in (self.opt.tool_polarity or ()):
+            self._tool_dom[tool] = len(pols)
+            pols.append(pol)
+            self._labels.append(f"{pol}, painted with tool T{tool}")
+            self.summary.domains.append(DomainStats(pol, f"tool T{tool}", None, None, self._labels[-1]))
+        self._pol_of = np.array(pols, dtype=object)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
         self._actual = "off"
         self._pending: list[str] | None = None  # lines since the last extrusion
@@ -176,6 +190,8 @@ class Processor:
                 for r, pieces in sp.items():
                     splits[int(ar[r])] = pieces
             act[ext["idx"]] = 1
+            if self._tool_dom:
+                self._paint(ext, doms, splits)
         travel_len = {}
         if self.opt.coil_off_on_travel_mm is not None:
             tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
@@ -186,6 +202,9 @@ class Processor:
         for i, code, _ in chunk.events:
             if code in PAUSE_CODES:
                 act[i] = 2
+            elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
+                act[i] = 3  # one nozzle: the printer must not switch tools
+                self.summary.tool_changes_removed += 1
         if self.opt.reprocess:
             for i, raw in enumerate(lines):
                 if MARK in raw and is_marked(raw):
@@ -220,6 +239,36 @@ class Processor:
         log = self.reader.offset_log
         k = bisect.bisect_right(log, line_no, key=lambda item: item[0]) - 1
         return log[max(k, 0)][1]
+
+    def _paint(self, ext, doms, splits) -> None:
+        """Where no map region applies (domain 0), take the polarity of the move's tool."""
+        tools = np.where(ext["tool"] < 0, 0, ext["tool"])  # firmware starts on T0
+        known = np.isin(tools, list(self._tool_dom))
+        need = (doms == 0) | np.isin(np.arange(len(ext)), list(splits))
+        bad = np.nonzero(need & ~known)[0]
+        if len(bad):
+            r = ext[bad[0]]
+            raise InputError(f"extrusion printed with tool T{int(tools[bad[0]])}, which "
+                             "--poles-from-tools gives no polarity (add e.g. "
+                             f"T{int(tools[bad[0]])}=off)", file=self.file, line=int(r["line"]))
+        lut = np.zeros(max(self._tool_dom) + 1, dtype=np.int32)
+        for tool, dom in self._tool_dom.items():
+            lut[tool] = dom
+        zero = np.nonzero(doms == 0)[0]
+        doms[zero] = lut[tools[zero]]
+        for r, pieces in list(splits.items()):
+            painted = [(t0, t1, dom if dom else int(lut[tools[r]])) for t0, t1, dom in pieces]
+            merged = [painted[0]]
+            for t0, t1, dom in painted[1:]:
+                if dom == merged[-1][2]:
+                    merged[-1] = (merged[-1][0], t1, dom)
+                else:
+                    merged.append((t0, t1, dom))
+            if len(merged) == 1:
+                del splits[r]
+                doms[r] = merged[0][2]
+            else:
+                splits[r] = merged
 
     def _stats(self, ext, doms, splits) -> None:
         s = self.summary
@@ -267,7 +316,7 @@ class Processor:
 
     def _switch(self, polarity: str, dom: int, out: list[str]) -> None:
         if polarity != self._actual:
-            label = self.map.domains[dom].label()
+            label = self._labels[dom]
             out.extend(self._coil_lines(polarity, label))
             self._actual = polarity
             self.summary.toggles += 1
@@ -298,7 +347,7 @@ class Processor:
         self._pending_travel_mm = 0.0
 
     def _emit(self, lines, act, ext, doms, splits, travel_len, out) -> None:
-        pol_of = self.map.polarity_of
+        pol_of = self._pol_of
         row_of_idx = {}
         if len(ext):
             row_of_idx = dict(zip(ext["idx"].tolist(), range(len(ext))))
@@ -501,7 +550,8 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
         if reader.features:
             bad = [k for k, name in enumerate(reader.features)
                    if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
-            m = m[~np.isin(m["feature"], bad)]
+            # Moves before the first feature comment (start G-code) are not the object either.
+            m = m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)]
         if not len(m):
             return
         xs = np.concatenate([m["x0"], m["x1"]])

@@ -59,6 +59,7 @@ MOVE_DTYPE = np.dtype([
     ("feed_mm_s", np.float64),
     ("cx", np.float64), ("cy", np.float64),  # arc centre, machine mm
     ("turns", np.int16),       # extra full turns of an arc (G2/G3 P word minus one)
+    ("tool", np.int8),         # active tool (T0, T1, ...), -1 before any T command
 ])
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
@@ -109,6 +110,7 @@ class GcodeReader:
         self.features: list[str] = []
         self._feature_ids: dict[str, int] = {}
         self.feature = -1
+        self.tool = -1
         self.line_no = 0                      # lines read so far
         #: (line number, offset) at every change of the G92/G28 offset; the first entry is line 0.
         self.offset_log: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
@@ -212,7 +214,7 @@ class GcodeReader:
         ox, oy, oz = self.offset
         rows.append((line_no, i, kind, arc, self._flags(), self.feature,
                      x + ox, y + oy, z + oz, nx + ox, ny + oy, nz + oz, de, e, self.feed_mm_s,
-                     cx + ox, cy + oy, turns))
+                     cx + ox, cy + oy, turns, self.tool))
         self.pos = [nx, ny, nz, ne]
 
     def _number(self, words: dict[str, str], letter: str) -> float:
@@ -241,6 +243,8 @@ class GcodeReader:
             self.inch = True
         elif code == "G21":
             self.inch = False
+        elif code[0] == "T" and code[1:].isdigit():
+            self.tool = int(code[1:])
         elif code == "G92":
             self._set_position(words, line_no)
         elif code == "G28":
@@ -249,7 +253,7 @@ class GcodeReader:
             x, y, z = self.machine_position()
             kind = Kind.FW_RETRACT if code == "G10" else Kind.FW_UNRETRACT
             rows.append((line_no, i, kind, 0, self._flags(), self.feature,
-                         x, y, z, x, y, z, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0))
+                         x, y, z, x, y, z, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0, self.tool))
         if self.g90_sets_e is False and code in ("G90", "G91") and self.e_mode is None:
             self.e_mode = False  # RepRapFirmware: G90/G91 never touch E; absolute until M83
         events.append((i, code, words))
@@ -284,7 +288,7 @@ class GcodeReader:
         self._log_offset(line_no)
         x1, y1, z1 = self.machine_position()
         rows.append((line_no, i, Kind.HOME, 0, self._flags(), self.feature,
-                     x0, y0, z0, x1, y1, z1, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0))
+                     x0, y0, z0, x1, y1, z1, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0, self.tool))
 
     def _motion(self, i, line_no, raw, motion, words, rows) -> None:
         self.motion = motion
