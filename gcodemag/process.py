@@ -374,8 +374,11 @@ class Processor:
                     self._pending.append(raw)
                 continue
             if a == 4:
-                self._pending_travel_mm += travel_len.get(i, 0.0)
-                (out if self._pending is None else self._pending).append(raw)
+                if self._pending is None:
+                    out.append(raw)
+                else:
+                    self._pending_travel_mm += travel_len.get(i, 0.0)
+                    self._pending.append(raw)
                 continue
             r = row_of_idx[i]
             self._resolve_pending(out, end=False)

@@ -1,0 +1,75 @@
+"""Golden cases: input + map -> expected output, byte for byte; each also stable under --reprocess."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+import gcodemag
+
+GOLDEN = pathlib.Path(__file__).parent / "golden"
+CASES = sorted(p.stem for p in GOLDEN.glob("*.gcode") if not p.name.endswith(".expected.gcode"))
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_golden(tmp_path, case):
+    out = tmp_path / "out.gcode"
+    # The header names the map file; run from the golden folder's copies so names match.
+    gcodemag.process(str(GOLDEN / f"{case}.gcode"), str(GOLDEN / f"{case}.toml"), output=str(out))
+    expected = (GOLDEN / f"{case}.expected.gcode").read_text()
+    assert out.read_text() == expected
+    again = tmp_path / "again.gcode"
+    gcodemag.process(str(out), str(GOLDEN / f"{case}.toml"), output=str(again), reprocess=True)
+    assert again.read_text() == expected
+
+
+def test_annotate_moves(tmp_path):
+    out = tmp_path / "out.gcode"
+    gcodemag.process(str(GOLDEN / "bar_abs.gcode"), str(GOLDEN / "bar_abs.toml"), output=str(out),
+                     annotate_moves=True)
+    ext = [ln for ln in out.read_text().splitlines() if " E" in ln and ln.startswith("G1 X")]
+    assert ext and all(ln.split(" ; pole=")[-1] in ("N", "S", "off") for ln in ext)
+    assert ext[0].endswith("; crosses three stripe boundaries ; pole=S")
+    again = tmp_path / "again.gcode"
+    gcodemag.process(str(out), str(GOLDEN / "bar_abs.toml"), output=str(again), reprocess=True,
+                     annotate_moves=True)
+    assert again.read_text() == out.read_text()
+
+
+def test_coil_off_on_long_travel(tmp_path):
+    src = tmp_path / "t.gcode"
+    src.write_text("G90\nM83\nG1 X1 Y1 Z0.2 F600\nG1 X4 Y1 E1\nG1 X60 Y1\nG1 X61 Y1 E1\n"
+                   "G1 X62 Y1\nG1 X63 Y1 E1\n")
+    m = gcodemag.parse_pole_map('version = 1\n[[region]]\nname = "all"\neverywhere = true\n'
+                                'polarity = "N"\n')
+    out = tmp_path / "o.gcode"
+    gcodemag.process(str(src), m, output=str(out), coil_off_on_travel_mm=10)
+    lines = out.read_text().splitlines()
+    i = lines.index("G1 X4 Y1 E1")
+    assert lines[i + 1].startswith("M5 ; gcodemag: travel of 56.0 mm")
+    assert lines[i + 2] == "G1 X60 Y1" and lines[i + 3].startswith("M3 S255")
+    # the 1 mm travel keeps the coil on
+    j = lines.index("G1 X62 Y1")
+    assert lines[j + 1] == "G1 X63 Y1 E1"
+
+
+def test_crlf_kept_and_no_final_newline(tmp_path):
+    src = tmp_path / "c.gcode"
+    src.write_bytes(b"G90\r\nM83\r\nG1 X0 Y0 Z0.2\r\nG1 X20 Y0 E2")
+    out = tmp_path / "o.gcode"
+    gcodemag.process(str(src), str(GOLDEN / "bar_abs.toml"), output=str(out))
+    data = out.read_bytes()
+    assert b"\n" not in data.replace(b"\r\n", b"")
+    assert data.endswith(b"M5 ; gcodemag: after the last extrusion\r\n")
+    assert b"G1 X5 Y0 E0.5\r\n" in data
+
+
+def test_stdin_stdout():
+    from click.testing import CliRunner
+    from gcodemag.cli import main
+    text = (GOLDEN / "bar_abs.gcode").read_text()
+    r = CliRunner().invoke(main, ["process", "-", "--pole-map", str(GOLDEN / "bar_abs.toml"), "-o",
+                                  "-"], input=text)
+    assert r.exit_code == 0
+    assert "M3 S255 ; gcodemag: N" in r.stdout
