@@ -1,0 +1,47 @@
+"""The ``gcodemag preview`` command: a thin click wrapper over :func:`gcodemag.preview.preview`."""
+
+from __future__ import annotations
+
+import click
+
+__all__ = ["add_commands"]
+
+
+def add_commands(group: click.Group) -> None:
+    """Add ``preview`` to the main click group."""
+
+    @group.command("preview")
+    @click.argument("file", metavar="FILE")
+    @click.option("--pole-map", "pole_map", default=None, metavar="MAP",
+                  help="Pole map (TOML): draw its domains, highlight beads that disagree with it.")
+    @click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
+    @click.option("-o", "--output", required=True, metavar="OUT.{png,svg,html,glb}",
+                  help="Picture to write; the extension picks the kind.")
+    @click.option("--layer", type=int, default=None, metavar="N",
+                  help="Layer number (0-based; negative from the top) [middle layer].")
+    @click.option("--z", "z_mm", type=float, default=None, metavar="Z", help="Layer nearest to Z (mm).")
+    @click.option("--layers", default=None, metavar="LIST",
+                  help="A grid of layers: 0,5,9 or 0:20:5 or all or auto.")
+    @click.option("--side-axis", type=click.Choice(["x", "y"]), default=None,
+                  help="PNG/SVG: draw the side view (section through the part's centre) along this "
+                       "axis instead of the layer map; HTML: the side view's axis [x].")
+    @click.option("--palette", type=click.Choice(["default", "colorblind"]), default="default",
+                  help="Colours: red/blue/grey, or Okabe-Ito orange/blue/grey.")
+    @click.option("--travel", is_flag=True, help="Draw travel moves as thin dashed lines.")
+    def preview(file, pole_map, profile, output, layer, z_mm, layers, side_axis, palette, travel):
+        """Draw FILE's magnetisation: layer map, side view, 3D (GLB) or an HTML report."""
+        from .api import preview as run
+        res = run(file, output, pole_map=pole_map, profile=profile, layer=layer, z_mm=z_mm,
+                  layers=layers, side_axis=side_axis, palette=palette, travel=travel)
+        tp = res.toolpath
+        what = {"layer-map": "layer map", "side-view": "side view", "glb": "3D toolpath",
+                "html": "HTML report"}[res.view]
+        click.echo(f"wrote {output} ({what}, {res.bytes / 1e6:.2f} MB)")
+        if res.view == "layer-map":
+            zs = ", ".join(f"{k} (Z {tp.layers_z_mm[k]:.2f})" for k in res.layers)
+            click.echo(f"layers {zs} of {len(tp.layers_z_mm)}")
+        click.echo(f"polarity from {tp.source}")
+        if tp.fidelity_r is not None:
+            click.echo(f"fidelity {tp.fidelity_r:.4f} of the extruded length has the map's polarity")
+        for note in res.notes:
+            click.echo(f"note: {note}", err=True)

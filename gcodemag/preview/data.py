@@ -1,0 +1,336 @@
+"""What the pictures show: every bead and travel of a G-code file with its polarity, width and layer.
+
+:func:`collect` reads a (processed) file once and returns a :class:`Toolpath`: straight segments in bed
+millimetres (arcs are sampled), each with the polarity the coil really has while it is laid
+(*realised*), the polarity the pole map asks for there (*target*), the bead's width and height, and its
+layer. Realised polarity comes from the simulator (:func:`gcodemag.sim.simulate`) when it is in the
+tree, else from the coil commands in the file with ideal switching (the state in effect for each move).
+
+A bead is placed where the DOMAIN notes put it: at its own G-code coordinates, Z being the nozzle tip,
+i.e. the top of the bead. Its width is ``w = E * A_filament / (L * h)`` with ``h`` the layer height.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from ..gcode.reader import GcodeReader, Kind
+from ..polemap.model import PoleMap
+from ..profiles import Profile
+
+__all__ = ["SEG_DTYPE", "Toolpath", "collect", "POL_OFF", "POL_N", "POL_S", "POL_NONE", "POL_NAMES",
+           "polarity_codes"]
+
+POL_OFF, POL_N, POL_S, POL_NONE = 0, 1, 2, -1
+POL_NAMES = ("off", "N", "S")
+_POL_CODE = {"off": POL_OFF, "N": POL_N, "S": POL_S}
+
+#: One row per drawn segment. kind: 1 extrusion, 0 travel. realised/target: POL_* codes.
+SEG_DTYPE = np.dtype([
+    ("line", np.int64),
+    ("kind", np.int8),
+    ("realised", np.int8),
+    ("target", np.int8),
+    ("layer", np.int32),
+    ("part", np.bool_),        # False for skirt, brim, purge, wipe tower (slicer feature comments)
+    ("x0", np.float64), ("y0", np.float64), ("z0", np.float64),
+    ("x1", np.float64), ("y1", np.float64), ("z1", np.float64),
+    ("e_mm", np.float64),
+    ("width_mm", np.float32),
+    ("height_mm", np.float32),
+])
+
+DEFAULT_FILAMENT_MM = 1.75
+_ARC_STEP_MM = 0.5
+_ARC_STEP_RAD = math.radians(10.0)
+_CHUNK_LINES = 16384
+_FILAMENT_KEYS = ("; filament_diameter =", ";Filament Diameter", "; filament_diameter=")
+
+
+def polarity_codes(names) -> np.ndarray:
+    """Array of "N"/"S"/"off" -> int8 POL_* codes."""
+    return np.array([_POL_CODE[str(n)] for n in names], dtype=np.int8)
+
+
+@dataclass
+class Toolpath:
+    """The file as drawn.
+
+    seg : (n,) SEG_DTYPE, extrusions and travels in file order (bed mm)
+    layers_z_mm : (k,) float, the Z of each layer's bead tops, increasing
+    layer_height_mm : (k,) float
+    """
+
+    file: str
+    seg: np.ndarray
+    layers_z_mm: np.ndarray
+    layer_height_mm: np.ndarray
+    filament_diameter_mm: float
+    pole_map: PoleMap | None
+    source: str                      # "simulator" or "coil commands (ideal switching)"
+    time_s: float | None = None
+    toggles: int = 0
+    fidelity_r: float | None = None
+    coil_t_s: np.ndarray | None = None
+    coil_temp_c: np.ndarray | None = None
+    summary: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def extrusions(self) -> np.ndarray:
+        return self.seg[self.seg["kind"] == 1]
+
+    def lengths_mm(self, seg: np.ndarray | None = None) -> np.ndarray:
+        s = self.seg if seg is None else seg
+        return np.sqrt((s["x1"] - s["x0"]) ** 2 + (s["y1"] - s["y0"]) ** 2 + (s["z1"] - s["z0"]) ** 2)
+
+    def layer_index(self, layer: int | None = None, z_mm: float | None = None) -> int:
+        """Layer index from a 0-based layer number or a Z (nearest layer top); the first by default."""
+        from ..errors import InputError
+        k = len(self.layers_z_mm)
+        if k == 0:
+            raise InputError("the file has no extrusion moves to draw", file=self.file)
+        if z_mm is not None:
+            return int(np.argmin(np.abs(self.layers_z_mm - z_mm)))
+        if layer is None:
+            return 0
+        if not -k <= layer < k:
+            raise InputError(f"--layer {layer}: the file has layers 0..{k - 1}", file=self.file)
+        return layer % k
+
+    def bounds_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """(min (3,), max (3,)) of the part's extrusions (all extrusions if none is marked part)."""
+        e = self.extrusions
+        if e["part"].any():
+            e = e[e["part"]]
+        if not len(e):
+            return np.zeros(3), np.ones(3)
+        lo = np.array([min(e["x0"].min(), e["x1"].min()), min(e["y0"].min(), e["y1"].min()),
+                       min(e["z0"].min(), e["z1"].min())])
+        hi = np.array([max(e["x0"].max(), e["x1"].max()), max(e["y0"].max(), e["y1"].max()),
+                       max(e["z0"].max(), e["z1"].max())])
+        return lo, hi
+
+
+def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = None, *,
+            file: str = "<input>") -> Toolpath:
+    """Read G-code lines into a :class:`Toolpath` (ideal switching from the file's coil commands).
+
+    Parameters
+    ----------
+    lines : iterable of str
+        The G-code, usually a processed file.
+    profile : Profile
+        Gives the coil commands to recognise and the firmware's E-mode rules.
+    pole_map : PoleMap, optional
+        In bed coordinates (translate a frame="part" map first). Gives each extrusion its target;
+        moves are split exactly at the map's boundaries, so unprocessed files are shown right too.
+    """
+    from ..coilstate import CoilMatcher
+    reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+    matcher = CoilMatcher(profile)
+    first_words = matcher.first_words
+    parts: list[np.ndarray] = []
+    coil_lines: list[int] = []
+    coil_pols: list[int] = []
+    filament = None
+    chunk: list[str] = []
+    part_of_feature: list[bool] = []
+    part_lines: list[np.ndarray] = []
+
+    def take(ch: list[str]) -> None:
+        c = reader.read_chunk(ch)
+        for i, code, _ in c.events:
+            if code in first_words:
+                ev = matcher.feed(ch[i])
+                if ev is not None:
+                    coil_lines.append(c.first_line + i)
+                    coil_pols.append(_POL_CODE[ev.polarity])
+        m = c.moves
+        if len(reader.features) != len(part_of_feature):
+            from ..process import NON_OBJECT_FEATURES
+            part_of_feature[:] = [not any(k in f.lower() for k in NON_OBJECT_FEATURES)
+                                  for f in reader.features]
+        keep = m[(m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)]
+        if len(keep):
+            parts.append(keep)
+            if reader.features:
+                lookup = np.array(part_of_feature + [False], dtype=bool)  # -1: before any feature
+                part_lines.append(lookup[keep["feature"]])
+            else:
+                part_lines.append(np.ones(len(keep), dtype=bool))
+
+    for raw in lines:
+        chunk.append(raw)
+        if raw[:2] == "; " or raw[:2] == ";F":
+            if filament is None and raw.startswith(_FILAMENT_KEYS):
+                filament = _parse_filament(raw)
+        if len(chunk) >= _CHUNK_LINES:
+            take(chunk)
+            chunk = []
+    take(chunk)
+    moves = np.concatenate(parts) if parts else np.zeros(0, dtype=reader.read_chunk([]).moves.dtype)
+    filament_mm = filament or DEFAULT_FILAMENT_MM
+    is_part = np.concatenate(part_lines) if part_lines else np.zeros(0, dtype=bool)
+    seg = _segments(moves, is_part)
+    # Coil state in effect for each move: the last complete coil command before its line.
+    if coil_lines:
+        cl = np.asarray(coil_lines)
+        k = np.searchsorted(cl, seg["line"], side="left") - 1
+        pol = np.asarray(coil_pols, dtype=np.int8)
+        seg["realised"] = np.where(k >= 0, pol[np.maximum(k, 0)], POL_OFF)
+    else:
+        seg["realised"] = POL_OFF
+    notes: list[str] = []
+    if pole_map is not None:
+        seg = _split_at_map(seg, pole_map)
+    tp = _finish(seg, file, filament_mm, pole_map, "coil commands (ideal switching)", notes)
+    tp.toggles = int(np.count_nonzero(np.diff(np.asarray(coil_pols))) + (1 if coil_pols and
+                                                                          coil_pols[0] else 0))
+    tp.time_s = _estimate_time_s(moves)
+    return tp
+
+
+def _parse_filament(raw: str) -> float | None:
+    text = raw.split("=", 1)[1] if "=" in raw else raw.split(":", 1)[-1]
+    try:
+        v = float(text.strip().split(",")[0].split(";")[0])
+    except ValueError:
+        return None
+    return v if 0.1 < v < 10.0 else None
+
+
+def _estimate_time_s(moves: np.ndarray) -> float:
+    """Length / feed, without acceleration (the simulator does better when it is there)."""
+    if not len(moves):
+        return 0.0
+    d = np.sqrt((moves["x1"] - moves["x0"]) ** 2 + (moves["y1"] - moves["y0"]) ** 2 +
+                (moves["z1"] - moves["z0"]) ** 2)
+    feed = np.where(moves["feed_mm_s"] > 0, moves["feed_mm_s"], 50.0)
+    return float(np.sum(d / feed))
+
+
+def _segments(moves: np.ndarray, is_part: np.ndarray) -> np.ndarray:
+    """Move records -> segment rows; arcs are sampled into chords."""
+    from ..split import arc_geometry, arc_point
+    is_arc = moves["arc"] != 0
+    straight = moves[~is_arc]
+    seg = np.zeros(len(straight), dtype=SEG_DTYPE)
+    _fill(seg, straight)
+    seg["part"] = is_part[~is_arc]
+    if not is_arc.any():
+        return seg
+    extra = []
+    for row, part in zip(moves[is_arc], is_part[is_arc]):
+        r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
+                                    row["arc"] == 2, int(row["turns"]))
+        k = max(2, math.ceil(abs(sweep) * r / _ARC_STEP_MM), math.ceil(abs(sweep) / _ARC_STEP_RAD))
+        pts = arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"], np.linspace(0, 1, k + 1))
+        s = np.zeros(k, dtype=SEG_DTYPE)
+        s["line"] = row["line"]
+        s["part"] = part
+        s["kind"] = 1 if row["kind"] == Kind.EXTRUDE else 0
+        s["x0"], s["y0"], s["z0"] = pts[:-1, 0], pts[:-1, 1], pts[:-1, 2]
+        s["x1"], s["y1"], s["z1"] = pts[1:, 0], pts[1:, 1], pts[1:, 2]
+        s["e_mm"] = row["e_mm"] / k
+        extra.append(s)
+    out = np.concatenate([seg, *extra])
+    return out[np.argsort(out["line"], kind="stable")]
+
+
+def _fill(seg: np.ndarray, m: np.ndarray) -> None:
+    seg["line"] = m["line"]
+    seg["kind"] = np.where(m["kind"] == Kind.EXTRUDE, 1, 0)
+    for k in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
+        seg[k] = m[k]
+
+
+def _split_at_map(seg: np.ndarray, pmap: PoleMap) -> np.ndarray:
+    """Give every extrusion its target, splitting segments exactly where the map's domains meet."""
+    from ..split import line_pieces
+    seg["target"] = POL_NONE
+    ext = np.nonzero(seg["kind"] == 1)[0]
+    if not len(ext):
+        return seg
+    e = seg[ext]
+    p0 = np.column_stack([e["x0"], e["y0"], e["z0"]])
+    p1 = np.column_stack([e["x1"], e["y1"], e["z1"]])
+    dom, splits = line_pieces(pmap, p0, p1)
+    tcode = polarity_codes(pmap.polarity_of)
+    seg["target"][ext] = tcode[dom]
+    if not splits:
+        return seg
+    pieces = []
+    drop = np.zeros(len(seg), dtype=bool)
+    for r, plist in splits.items():
+        i = ext[r]
+        drop[i] = True
+        row = seg[i]
+        for t0, t1, d in plist:
+            p = row.copy()
+            a, b = p0[r] + t0 * (p1[r] - p0[r]), p0[r] + t1 * (p1[r] - p0[r])
+            p["x0"], p["y0"], p["z0"] = a
+            p["x1"], p["y1"], p["z1"] = b
+            p["e_mm"] = row["e_mm"] * (t1 - t0)
+            p["target"] = tcode[d]
+            pieces.append(p)
+    out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])
+    return out[np.argsort(out["line"], kind="stable")]
+
+
+def _finish(seg: np.ndarray, file: str, filament_mm: float, pmap: PoleMap | None, source: str,
+            notes: list[str]) -> Toolpath:
+    """Layers, bead widths and heights, fidelity."""
+    ext = seg["kind"] == 1
+    if pmap is None:
+        seg["target"] = POL_NONE
+    zq = np.round(seg["z1"], 3)
+    defining = ext & seg["part"] if np.any(ext & seg["part"]) else ext
+    layers = np.unique(zq[defining]) if defining.any() else np.zeros(0)
+    if len(layers):
+        # Nearest layer top (a purge line or a z-hop is not a layer of its own).
+        k = np.clip(np.searchsorted(layers, zq), 1, max(len(layers) - 1, 1))
+        below = layers[np.maximum(k - 1, 0)]
+        above = layers[np.minimum(k, len(layers) - 1)]
+        seg["layer"] = np.where(np.abs(zq - below) <= np.abs(above - zq), k - 1, k).clip(
+            0, len(layers) - 1)
+    if ext.any() and not ext.all():
+        # A travel (z-hop, layer change) belongs to the layer of the extrusion before it.
+        last = np.maximum.accumulate(np.where(ext, np.arange(len(seg)), -1))
+        first_ext = int(np.argmax(ext))
+        owner = np.where(last >= 0, last, first_ext)
+        seg["layer"] = np.where(ext, seg["layer"], seg["layer"][owner])
+    if len(layers):
+        h = np.diff(np.concatenate([[0.0], layers]))
+        h = np.clip(h, 0.05, 1.0)
+    else:
+        h = np.zeros(0)
+    if len(layers):
+        seg["height_mm"] = h[seg["layer"]]
+        length = np.sqrt((seg["x1"] - seg["x0"]) ** 2 + (seg["y1"] - seg["y0"]) ** 2)
+        area = math.pi * filament_mm ** 2 / 4.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = seg["e_mm"] * area / (length * seg["height_mm"])
+        typical = float(np.median(w[ext & (length > 0.5)])) if np.any(ext & (length > 0.5)) else 0.45
+        # Very short or odd moves give nonsense; clamp to a believable bead.
+        w = np.where(np.isfinite(w) & (length > 1e-3), w, typical)
+        seg["width_mm"] = np.where(ext, np.clip(w, 0.1, 3.0), 0.0)
+    tp = Toolpath(file, seg, layers.astype(float), h.astype(float), filament_mm, pmap, source, notes=notes)
+    tp.fidelity_r = _fidelity(tp)
+    return tp
+
+
+def _fidelity(tp: Toolpath) -> float | None:
+    """Share of extruded length whose realised polarity is the map's target."""
+    if tp.pole_map is None:
+        return None
+    e = tp.extrusions
+    if not len(e):
+        return None
+    length = tp.lengths_mm(e)
+    total = float(length.sum())
+    return float(length[e["realised"] == e["target"]].sum() / total) if total > 0 else None
