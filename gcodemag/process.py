@@ -35,6 +35,7 @@ PAUSE_CODES = frozenset({"M0", "M1", "M25", "M125", "M226", "M600", "M601", "PAU
 MARK = "; gcodemag"                      # every line gcodemag inserts carries this comment
 HEADER_PREFIX = "; gcodemag-processed "  # the header line that marks a processed file
 ANNOTATION = " ; pole="
+SPLIT_MARK = "; gcodemag-split "  # "... ; gcodemag-split 1/3 of: <original line>"
 #: Slicer feature names (lower-case substrings) that are not the object: left out of frame="part".
 #: PrusaSlicer marks its start G-code (the purge line) as ;TYPE:Custom.
 NON_OBJECT_FEATURES = ("skirt", "brim", "wipe", "prime", "purge", "custom")
@@ -161,6 +162,8 @@ class Processor:
     # -- chunk processing --------------------------------------------------------------------------
     def _chunk(self, lines: list[str], first: bool) -> list[str]:
         out: list[str] = []
+        if self.opt.reprocess:
+            lines = self._restore(lines)
         if first:
             self._start(lines, out)
         reader = self.reader
@@ -205,13 +208,54 @@ class Processor:
             elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
                 act[i] = 3  # one nozzle: the printer must not switch tools
                 self.summary.tool_changes_removed += 1
-        if self.opt.reprocess:
-            for i, raw in enumerate(lines):
-                if MARK in raw and is_marked(raw):
-                    act[i] = 3
         self._stats(ext, doms, splits)
+        self._merge_same_polarity(doms, splits)
         self._emit(lines, act.tolist(), ext, doms, splits, travel_len, out)
         return out
+
+    def _restore(self, lines: list[str]) -> list[str]:
+        """--reprocess: give back the slicer's lines: coil lines and the header dropped, split moves
+        rejoined from the original kept on their first piece, annotations removed."""
+        kept: list[str] = []
+        for raw in lines:
+            if MARK not in raw and ANNOTATION not in raw:
+                kept.append(raw)
+                continue
+            if ANNOTATION in raw:
+                raw = _strip_annotation(raw)
+            pos = raw.find(SPLIT_MARK)
+            if pos >= 0:
+                rest = raw[pos + len(SPLIT_MARK):]
+                if rest.startswith("1/") and " of: " in rest:
+                    nl = line_ending(raw)
+                    body = rest[rest.index(" of: ") + 5:]
+                    kept.append(body[: len(body) - len(nl)] + nl if nl else body)
+                else:
+                    self.summary.removed_lines += 1
+                continue
+            if MARK in raw and is_marked(raw):
+                self.summary.removed_lines += 1
+                continue
+            kept.append(raw)
+        return kept
+
+    def _merge_same_polarity(self, doms, splits) -> None:
+        """Split only where the polarity changes; a move whose pieces agree stays one line."""
+        pol_of = self._pol_of
+        for r, pieces in list(splits.items()):
+            merged = [pieces[0]]
+            for t0, t1, dom in pieces[1:]:
+                if pol_of[dom] == pol_of[merged[-1][2]]:
+                    merged[-1] = (merged[-1][0], t1, merged[-1][2])
+                else:
+                    merged.append((t0, t1, dom))
+            if len(merged) == 1:
+                del splits[r]
+                doms[r] = merged[0][2]
+            else:
+                splits[r] = merged
+                self.summary.split_moves += 1
+                self.summary.pieces_added += len(merged) - 1
 
     def _start(self, lines: list[str], out: list[str]) -> None:
         if lines:
@@ -273,7 +317,6 @@ class Processor:
     def _stats(self, ext, doms, splits) -> None:
         s = self.summary
         s.extrusion_moves += len(ext)
-        s.split_moves += len(splits)
         if not len(ext):
             return
         length = _move_lengths(ext)
@@ -291,7 +334,6 @@ class Processor:
                 sel = lines_no[whole][dw == k]
                 self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(sel[0]), int(sel[-1]))
         for r, pieces in splits.items():
-            s.pieces_added += len(pieces) - 1
             for t0, t1, k in pieces:
                 f = t1 - t0
                 self._add(k, 1, float(length[r] * f), float(e[r] * f), int(lines_no[r]), int(lines_no[r]))
@@ -363,8 +405,6 @@ class Processor:
             if a == 3:
                 self.summary.removed_lines += 1
                 continue
-            if self.opt.reprocess and ANNOTATION in raw:
-                raw = _strip_annotation(raw)
             if a == 2:
                 self.summary.pauses += 1
                 if self._pending is None:
@@ -420,7 +460,6 @@ class Processor:
         nl = line_ending(raw)
         body = raw[: len(raw) - len(nl)] if nl else raw
         semi = body.find(";")
-        comment = body[semi:] if semi >= 0 else ""
         code_text = body[:semi] if semi >= 0 else body
         w = lex(code_text, file=self.file, line_no=int(row["line"])).words
         head = code_text.split()[0].upper()
@@ -480,7 +519,8 @@ class Processor:
             cols["E"] = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends_t[:-1]] + [etext]
         extra = [f"{L}{v}" for L, v in w.items() if L not in "XYZEFIJRP"]
         out = []
-        for j in range(len(pieces)):
+        n = len(pieces)
+        for j in range(n):
             words = [cmd] + [f"{L}{cols[L][j]}" for L in ("X", "Y", "Z", "I", "J") if L in cols]
             words.append(f"E{cols['E'][j]}")
             if j == 0:
@@ -488,8 +528,8 @@ class Processor:
                     words.append(f"F{w['F']}")
                 words += extra
             text = " ".join(words)
-            if j == 0 and comment:
-                text += " " + comment
+            # The first piece keeps the original line, so --reprocess can rejoin the move exactly.
+            text += f" {SPLIT_MARK}{j + 1}/{n}" + (f" of: {body}" if j == 0 else "")
             out.append(text + (nl or self._nl))
         if not nl:
             out[-1] = out[-1][: -len(self._nl)]

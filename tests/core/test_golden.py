@@ -62,7 +62,7 @@ def test_crlf_kept_and_no_final_newline(tmp_path):
     data = out.read_bytes()
     assert b"\n" not in data.replace(b"\r\n", b"")
     assert data.endswith(b"M5 ; gcodemag: after the last extrusion\r\n")
-    assert b"G1 X5 Y0 E0.5\r\n" in data
+    assert b"G1 X5 Y0 E0.5 ; gcodemag-split 1/3 of: G1 X20 Y0 E2\r\n" in data
 
 
 def test_stdin_stdout():

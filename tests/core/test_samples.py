@@ -10,7 +10,7 @@ import pytest
 
 import gcodemag
 from gcodemag.polemap import load_pole_map
-from gcodemag.process import MARK
+from gcodemag.process import MARK, is_marked
 from gcodemag.profiles import load_profile
 
 
@@ -30,31 +30,28 @@ def _coil(profile):
 
 
 def _split_check(inp: list[str], out: list[str]) -> tuple[int, int]:
-    """Every input line comes out identical, except extrusion moves replaced by pieces.
+    """Every input line comes out identical, except extrusion moves replaced by their pieces: the
+    first piece ends in "; gcodemag-split 1/n of: <the original line>", the others follow.
 
-    Returns (runs of consecutive changed lines, lines added). Consecutive split moves form one run
-    (their pieces cannot be told apart by text alone); a run holds only G0-G3 lines.
+    Returns (split moves, lines added).
     """
-    kept = [ln for ln in out if MARK not in ln]
+    kept = [ln for ln in out if not is_marked(ln)]
     j = 0
-    runs = 0
-    in_run = False
+    splits = 0
     for k, line in enumerate(inp):
-        if j < len(kept) and kept[j] == line:
+        if kept[j] == line:
             j += 1
-            in_run = False
             continue
-        assert re.match(r"G[0123] ", line), f"line {k + 1} changed: {line!r}"
-        nxt = inp[k + 1] if k + 1 < len(inp) else None
-        start = j
-        while j < len(kept) and kept[j] != nxt and re.match(r"G[0123] ", kept[j]):
-            j += 1
-        if not in_run:
-            runs += 1
-            assert j - start >= 2, f"line {k + 1} changed but was not split: {line!r}"
-        in_run = True
+        m = re.search(r" ; gcodemag-split 1/(\d+) of: (.*)$", kept[j].rstrip("\r\n"))
+        assert m and m.group(2) == line.rstrip("\r\n"), f"line {k + 1} changed: {line!r}"
+        n = int(m.group(1))
+        assert n >= 2
+        for q in range(2, n + 1):
+            assert re.match(r"G[0123] .* ; gcodemag-split %d/%d$" % (q, n), kept[j + q - 1].rstrip())
+        j += n
+        splits += 1
     assert j == len(kept)
-    return runs, len(kept) - len(inp)
+    return splits, len(kept) - len(inp)
 
 
 @pytest.mark.parametrize("name,map_path", CASES, ids=[c[0] + ":" + c[1].stem for c in CASES])
@@ -70,7 +67,7 @@ def test_sample_realises_map(tmp_path, name, map_path):
     # 1. byte preservation (lines kept identical, except split moves)
     runs, added = _split_check(inp_text.splitlines(keepends=True), out_text.splitlines(keepends=True))
     assert added == summary.pieces_added
-    assert (runs > 0) == (summary.split_moves > 0) and runs <= summary.split_moves
+    assert runs == summary.split_moves
 
     # 2. E and length preserved
     coil = _coil(profile)
@@ -96,9 +93,9 @@ def test_sample_realises_map(tmp_path, name, map_path):
     last_ext = max(no for *_, no in pout)
     lines = out_text.splitlines()
     off = coil["off"][-1]
-    after = [ln for ln in lines[last_ext:] if MARK in ln]
+    after = [ln for ln in lines[last_ext:] if is_marked(ln)]
     assert after and after[0].startswith(off), "coil not switched off after the last extrusion"
-    coil_lines = [ln for ln in lines if MARK in ln and not ln.startswith(";")]
+    coil_lines = [ln for ln in lines if is_marked(ln) and not ln.startswith(";")]
     assert coil_lines[-1].startswith(off)
 
 

@@ -8,22 +8,20 @@ G92 E0
 G1 Z0.2 F600
 G1 X0 Y0 F3000
 M4 S255 ; gcodemag: S, region "bar", stripe 1/4
-G1 X5 Y0 E0.5 F1200 ; crosses three stripe boundaries
+G1 X5 Y0 E0.5 F1200 ; gcodemag-split 1/3 of: G1 X20 Y0 E2.00000 F1200 ; crosses three stripe boundaries
 M3 S255 ; gcodemag: N, region "bar", stripe 2/4
-G1 X10 Y0 E1
-G1 X15 Y0 E1.5
+G1 X15 Y0 E1.5 ; gcodemag-split 2/3
 M4 S255 ; gcodemag: S, region "bar", stripe 4/4
-G1 X20 Y0 E2.00000
+G1 X20 Y0 E2.00000 ; gcodemag-split 3/3
 G1 X20 Y1 E2.10000
 M5 ; gcodemag: before pause; restored before the next extrusion
 M600
 M4 S255 ; gcodemag: S, region "bar", stripe 4/4
-G1 X15 Y1 E2.6
+G1 X15 Y1 E2.6 ; gcodemag-split 1/3 of: G1 X0 Y1 E4.10000
 M3 S255 ; gcodemag: N, region "bar", stripe 3/4
-G1 X10 Y1 E3.1
-G1 X5 Y1 E3.6
+G1 X5 Y1 E3.6 ; gcodemag-split 2/3
 M4 S255 ; gcodemag: S, region "bar", stripe 1/4
-G1 X0 Y1 E4.10000
+G1 X0 Y1 E4.10000 ; gcodemag-split 3/3
 G1 X0 Y0 E4.2
 M5 ; gcodemag: after the last extrusion
 G1 X10 Y0.5 Z0.4
