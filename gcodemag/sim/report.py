@@ -1,0 +1,187 @@
+"""``check``: simulate a G-code file, evaluate the profile's limits, and report (text and JSON).
+
+Exit codes (see :mod:`gcodemag.sim.commands`): 0 every limit passes, 1 a limit fails, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..io import open_gcode_lines
+from ..polemap.model import PoleMap
+from ..profiles import Profile
+from .timeline import SimResult, simulate
+
+__all__ = ["LimitResult", "CheckReport", "check", "evaluate_limits", "format_time"]
+
+
+@dataclass(frozen=True, slots=True)
+class LimitResult:
+    name: str
+    value: float | int | None
+    limit: float | int
+    ok: bool
+    text: str
+
+
+@dataclass
+class CheckReport:
+    """The outcome of :func:`check`: the simulation, each limit's figure and pass/fail."""
+
+    file: str
+    result: SimResult
+    limits: list[LimitResult]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return all(lim.ok for lim in self.limits)
+
+    @property
+    def summary(self) -> dict:
+        return self.result.summary
+
+    def to_dict(self, *, every_lines: int = 1000) -> dict:
+        """Everything, JSON-ready, incl. per-layer and per-line-range estimated times."""
+        r = self.result
+        return {
+            "file": self.file,
+            "ok": self.ok,
+            "limits": [{"name": x.name, "value": _clean(x.value), "limit": x.limit, "ok": x.ok}
+                       for x in self.limits],
+            "summary": _clean(r.summary),
+            "layers": [{"z_mm": z, "first_line": a, "last_line": b, "t_start_s": t0, "t_end_s": t1}
+                       for z, a, b, t0, t1 in r.layers],
+            "line_ranges": [{"first_line": a, "last_line": b, "t_start_s": t0, "t_end_s": t1}
+                            for a, b, t0, t1 in r.line_ranges(every_lines)],
+            "coil_timeline": {"t_s": _round(r.coil["t_s"]), "temp_c": _round(r.coil["temp_c"]),
+                              "on": r.coil["on"].astype(int).tolist()},
+            "switches": {"t_s": _round(r.switches.t_s), "polarity": [("off", "N", "S")[p] for p in
+                                                                    r.switches.pol.tolist()],
+                         "line": r.switches.line.tolist()},
+            "warnings": self.warnings,
+        }
+
+    def text(self) -> str:
+        """The terminal summary."""
+        s = self.summary
+        out = [f"{self.file}: {s['lines']} lines, {s['moves']} moves, profile {s['profile']} "
+               f"(sync {s['sync']})"]
+        out.append(f"estimated time {format_time(s['total_time_s'])}"
+                   + (f" (coil stops {s['stops']}, adding {s['stops_time_added_s']:.1f} s)"
+                      if s["sync"] == "stop" else ""))
+        if s.get("fidelity_r") is not None:
+            b = s["boundaries"]
+            out.append(f"placement: fidelity {s['fidelity_r']:.5f} by E, misplaced {s['misplaced_mm']:.1f} "
+                       f"mm ({s['misplaced_mm3']:.2f} mm3), undefined after switches "
+                       f"{s['undefined_mm']:.1f} mm")
+            out.append(f"boundaries: {b['count']}, landed {b['landed']} (max {b['max_mm']:.2f} mm, mean "
+                       f"{b['mean_mm']:.3f} mm), missing {b['missing']}; domains too short to resolve: "
+                       f"{s['short_domains']['count']}")
+            for w in s["worst_moves"][:5]:
+                out.append(f"  line {w['line']}: target {w['target']}, realised {w['realised']}, "
+                           f"{w['mismatch_mm']:.2f} mm wrong")
+        else:
+            out.append("placement: no pole map given")
+        out.append(f"coil: {s['toggles']} toggles, duty {s['duty_r']:.3f} overall, worst "
+                   f"{s['duty_window_s']:.0f} s window {s['duty_worst_r']:.3f}; peak {s['coil_peak_c']:.1f} "
+                   f"C, above limit {s['coil_above_limit_s']:.0f} s, steady at worst duty "
+                   f"{s['coil_steady_worst_c']:.1f} C")
+        if s["delayed_switches"] or s["dropped_switches"] or s["too_close_count"]:
+            out.append(f"firmware gating: {s['too_close_count']} toggles closer than "
+                       f"{s['min_interval_s']:g} s, {s['delayed_switches']} delayed, "
+                       f"{s['dropped_switches']} dropped")
+        for lim in self.limits:
+            out.append(f"  [{'PASS' if lim.ok else 'FAIL'}] {lim.text}")
+        for w in self.warnings:
+            out.append(f"warning: {w}")
+        out.append("all limits pass" if self.ok else "LIMITS FAILED")
+        return "\n".join(out)
+
+
+def format_time(t_s: float) -> str:
+    t = int(round(t_s))
+    h, rem = divmod(t, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h {m}m {s}s" if h else (f"{m}m {s}s" if m else f"{s}s")
+
+
+def _round(a) -> list:
+    return np.round(np.asarray(a, dtype=float), 4).tolist()
+
+
+def _clean(v):
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def evaluate_limits(summary: dict, profile: Profile, *, min_fidelity: float | None = None
+                    ) -> list[LimitResult]:
+    lim = profile["limits"]
+    out = []
+    t_max = float(lim["max_coil_temp_c"])
+    peak = summary["coil_peak_c"]
+    out.append(LimitResult("max_coil_temp_c", peak, t_max, peak <= t_max,
+                           f"coil peak {peak:.1f} C <= {t_max:g} C"))
+    d_max = float(lim["max_duty_r"])
+    d = summary["duty_worst_r"]
+    out.append(LimitResult("max_duty_r", d, d_max, d <= d_max + 1e-12,
+                           f"worst {summary['duty_window_s']:.0f} s duty {d:.3f} <= {d_max:g}"))
+    gap = float(lim["min_toggle_interval_s"])
+    close = summary["too_close_count"]
+    if gap > 0:
+        ok = close == 0
+        out.append(LimitResult("min_toggle_interval_s", close, gap, ok,
+                               f"{close} toggles closer than {gap:g} s (0 allowed)"))
+    tog = summary["toggles"]
+    tmax = int(lim["max_toggles"])
+    out.append(LimitResult("max_toggles", tog, tmax, tog <= tmax, f"{tog} toggles <= {tmax}"))
+    f_min = float(lim["min_fidelity_r"]) if min_fidelity is None else float(min_fidelity)
+    f = summary.get("fidelity_r")
+    if f is not None:
+        out.append(LimitResult("min_fidelity_r", f, f_min, f >= f_min,
+                               f"fidelity {f:.5f} >= {f_min:g}"))
+    return out
+
+
+def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
+          profile: str | Profile | None = None, *, min_fidelity: float | None = None) -> CheckReport:
+    """Simulate the G-code file ``path`` and evaluate the profile's limits.
+
+    Parameters
+    ----------
+    path : str
+        G-code file (``-`` for stdin).
+    pole_map : path or PoleMap, optional
+        The intended polarities; without it placement is not judged.
+    profile : name, path or Profile, optional
+        Default: gcodemag's default profile.
+    min_fidelity : float, optional
+        Overrides the profile's ``limits.min_fidelity_r``.
+    """
+    from ..api import resolve_map, resolve_profile
+    prof = resolve_profile(profile)
+    pmap = resolve_map(pole_map) if pole_map is not None else None
+    name = str(path)
+    with open_gcode_lines(name) as lines:
+        res = simulate(lines, prof, pmap, file=name)
+    limits = evaluate_limits(res.summary, prof, min_fidelity=min_fidelity)
+    warnings = []
+    if res.summary["coil_commands"] == 0 and pmap is not None:
+        warnings.append("no coil commands of this profile found: the coil stays off (is the file "
+                        "processed, and with this profile?)")
+    if res.summary["pauses"]:
+        warnings.append(f"{res.summary['pauses']} pause(s): their duration is not in the estimate")
+    return CheckReport(name, res, limits, warnings)

@@ -1,0 +1,167 @@
+"""Coil duty and a lumped thermal model of the coil.
+
+One node: heat capacity ``C`` (J/K), one thermal resistance to ambient ``R_th`` (K/W, fan on or off),
+power ``P = d * I^2 * R20 * (1 + alpha (T - 20))`` while the coil is on at duty ``d``. With ``d`` and
+``R_th`` constant between events the equation is linear in T,
+
+    C dT/dt = d I^2 R20 (1 - 20 alpha) + d I^2 R20 alpha T - (T - T_amb) / R_th,
+
+so each interval is integrated exactly: ``T(t) = T_inf + (T0 - T_inf) exp(b t)`` with
+``b = (d I^2 R20 alpha - 1/R_th) / C``. Temperatures are monotonic within an interval, so the peak is
+at an interval end, and the time above a limit has a closed form too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..profiles import Profile
+
+__all__ = ["CoilParams", "coil_params", "Segment", "integrate", "ThermalResult", "duty_stats",
+           "steady_state_c", "step_response_c"]
+
+
+@dataclass(frozen=True, slots=True)
+class CoilParams:
+    current_a: float
+    r20_ohm: float
+    alpha_per_k: float
+    r_th_fan_k_w: float
+    r_th_nofan_k_w: float
+    heat_capacity_j_k: float
+    ambient_c: float
+    fan_follows_file: bool
+
+
+def coil_params(profile: Profile) -> CoilParams:
+    c = profile["coil"]
+    t = profile["thermal"]
+    return CoilParams(float(c["current_a"]), float(c["resistance_20c_ohm"]), float(t["alpha_per_k"]),
+                      float(t["r_th_fan_k_w"]), float(t["r_th_nofan_k_w"]),
+                      float(t["heat_capacity_j_k"]), float(t["ambient_c"]), t["fan"] == "file")
+
+
+def _coeffs(p: CoilParams, duty_r: float, r_th: float) -> tuple[float, float]:
+    """(a, b) of dT/dt = a + b T."""
+    k = duty_r * p.current_a ** 2 * p.r20_ohm
+    a = (k * (1.0 - 20.0 * p.alpha_per_k) + p.ambient_c / r_th) / p.heat_capacity_j_k
+    b = (k * p.alpha_per_k - 1.0 / r_th) / p.heat_capacity_j_k
+    return a, b
+
+
+def step_response_c(p: CoilParams, duty_r: float, r_th: float, t0_c: float, t_s) -> np.ndarray:
+    """Temperature ``t_s`` seconds after the start of a constant (duty, R_th) interval from ``t0_c``."""
+    a, b = _coeffs(p, duty_r, r_th)
+    t_s = np.asarray(t_s, dtype=float)
+    if abs(b) < 1e-15:
+        return t0_c + a * t_s
+    t_inf = -a / b
+    return t_inf + (t0_c - t_inf) * np.exp(b * t_s)
+
+
+def steady_state_c(p: CoilParams, duty_r: float, r_th: float) -> float:
+    """Steady temperature at a constant duty (inf if the coil runs away: R rises faster than R_th)."""
+    a, b = _coeffs(p, duty_r, r_th)
+    if b >= 0:
+        return math.inf
+    return -a / b
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """A stretch of constant coil duty and fan state."""
+
+    t0_s: float
+    t1_s: float
+    duty_r: float
+    fan_on: bool
+
+
+@dataclass
+class ThermalResult:
+    t_s: np.ndarray        # sample times (every breakpoint, plus samples in long intervals)
+    temp_c: np.ndarray
+    on: np.ndarray         # bool, coil on at that time (after the breakpoint)
+    peak_c: float
+    peak_t_s: float
+    above_s: float         # time above the limit
+    first_above_t_s: float | None
+    end_temp_c: float
+
+
+def integrate(p: CoilParams, segments: list[Segment], limit_c: float, *, t0_c: float | None = None,
+              sample_dt_s: float | None = None) -> ThermalResult:
+    """Integrate the coil temperature over consecutive segments (exactly, per segment)."""
+    temp = p.ambient_c if t0_c is None else t0_c
+    ts, temps, ons = [], [], []
+    peak, peak_t, above, first = temp, 0.0, 0.0, None
+    total = segments[-1].t1_s - segments[0].t0_s if segments else 0.0
+    dt_sample = sample_dt_s if sample_dt_s is not None else max(total / 4000.0, 1.0)
+    for seg in segments:
+        dur = seg.t1_s - seg.t0_s
+        r_th = p.r_th_fan_k_w if (seg.fan_on or not p.fan_follows_file) else p.r_th_nofan_k_w
+        ts.append(seg.t0_s)
+        temps.append(temp)
+        ons.append(seg.duty_r > 0)
+        if dur <= 0:
+            continue
+        a, b = _coeffs(p, seg.duty_r, r_th)
+        if dur > 2 * dt_sample:
+            inner = np.arange(dt_sample, dur, dt_sample)
+            vals = step_response_c(p, seg.duty_r, r_th, temp, inner)
+            ts.extend((seg.t0_s + inner).tolist())
+            temps.extend(vals.tolist())
+            ons.extend([seg.duty_r > 0] * len(inner))
+        end = float(step_response_c(p, seg.duty_r, r_th, temp, dur))
+        # Time above the limit within the segment (monotonic, so one crossing at most).
+        if temp > limit_c or end > limit_c:
+            if temp > limit_c and end > limit_c:
+                above += dur
+                tc = 0.0
+            else:
+                t_inf = -a / b if abs(b) > 1e-15 else None
+                if t_inf is None:
+                    tc = (limit_c - temp) / a
+                else:
+                    tc = math.log((limit_c - t_inf) / (temp - t_inf)) / b
+                tc = min(max(tc, 0.0), dur)
+                if end > limit_c:
+                    above += dur - tc
+                else:
+                    above += tc
+                    tc = 0.0
+            if first is None:
+                first = seg.t0_s + tc
+        if end > peak:
+            peak, peak_t = end, seg.t1_s
+        temp = end
+    if segments:
+        ts.append(segments[-1].t1_s)
+        temps.append(temp)
+        ons.append(False)
+    return ThermalResult(np.asarray(ts), np.asarray(temps), np.asarray(ons, dtype=bool), float(peak),
+                         float(peak_t), float(above), first, float(temp))
+
+
+def duty_stats(t_s: np.ndarray, duty_r: np.ndarray, t_end_s: float, window_s: float
+               ) -> tuple[float, float, float]:
+    """Overall on-time fraction and the worst rolling-window fraction.
+
+    t_s : (k,) sorted times at which the duty changes to ``duty_r`` (duty 0 before ``t_s[0]``)
+    Returns (overall_r, worst_window_r, worst_window_start_s).
+    """
+    if t_end_s <= 0 or len(t_s) == 0:
+        return 0.0, 0.0, 0.0
+    t = np.concatenate([[0.0], np.clip(t_s, 0.0, t_end_s), [t_end_s]])
+    d = np.concatenate([[0.0], duty_r, [0.0]])
+    F = np.concatenate([[0.0], np.cumsum(d[:-1] * np.diff(t))])  # on-time integral at t
+    overall = float(F[-1] / t_end_s)
+    w = min(window_s, t_end_s)
+    starts = np.concatenate([t, t - w])
+    starts = np.clip(starts, 0.0, t_end_s - w)
+    vals = (np.interp(starts + w, t, F) - np.interp(starts, t, F)) / w
+    k = int(np.argmax(vals))
+    return overall, float(vals[k]), float(starts[k])
