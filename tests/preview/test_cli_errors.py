@@ -1,0 +1,96 @@
+"""The `preview` click command and the error paths of the API."""
+
+from __future__ import annotations
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from gcodemag.errors import GcodemagError, InputError
+from gcodemag.preview import parse_layers, preview
+from gcodemag.preview.commands import add_commands
+
+from .conftest import BAR_MAP
+
+
+@pytest.fixture()
+def cli():
+    from gcodemag.cli import main
+    group = type(main)(name="gcodemag")  # the main group's class: GcodemagError -> message, exit 2
+    add_commands(group)
+    return group
+
+
+def test_cli_writes_png_and_reports(cli, processed, tmp_path):
+    out = tmp_path / "bar.png"
+    r = CliRunner().invoke(cli, ["preview", str(processed["bar"]), "--pole-map", str(BAR_MAP), "-o",
+                                 str(out), "--layer", "2", "--palette", "colorblind", "--travel"])
+    assert r.exit_code == 0, r.output
+    assert out.stat().st_size > 10_000
+    assert "layer map" in r.output and "layers 2 (Z 0.60)" in r.output and "fidelity" in r.output
+
+
+@pytest.mark.parametrize("ext", ["svg", "glb", "html"])
+def test_cli_other_formats(cli, processed, tmp_path, ext):
+    out = tmp_path / f"bar.{ext}"
+    r = CliRunner().invoke(cli, ["preview", str(processed["bar"]), "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["-o", "{tmp}/x.txt"], "must end in .png, .svg, .html or .glb"),
+    (["-o", "{tmp}/x.png", "--layer", "40"], "layers 0..9"),
+    (["-o", "{tmp}/x.png", "--layer", "1", "--z", "1"], "not both"),
+    (["-o", "{tmp}/x.png", "--layers", "0,x"], "--layers"),
+    (["-o", "{tmp}/nope/x.png"], "folder does not exist"),
+    (["-o", "{tmp}/x.png", "--profile", "no-such-profile"], "no-such-profile"),
+])
+def test_cli_errors_exit_2_with_a_message(cli, processed, tmp_path, args, message):
+    argv = ["preview", str(processed["bar"])] + [a.replace("{tmp}", str(tmp_path)) for a in args]
+    r = CliRunner().invoke(cli, argv)
+    assert r.exit_code == 2, r.output
+    assert message in r.output
+    assert "Traceback" not in r.output
+    assert not list(tmp_path.glob("*.png")) and not list(tmp_path.glob(".*"))
+
+
+def test_missing_input_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        preview(str(tmp_path / "missing.gcode"), str(tmp_path / "x.png"))
+
+
+def test_file_without_extrusions(tmp_path):
+    src = tmp_path / "empty.gcode"
+    src.write_text("G28\nG1 X10 Y10 F3000\n")
+    with pytest.raises(InputError, match="no extrusion"):
+        preview(str(src), str(tmp_path / "x.png"))
+
+
+def test_bad_palette_and_side_axis(processed, tmp_path):
+    with pytest.raises(GcodemagError, match="palette"):
+        preview(str(processed["bar"]), str(tmp_path / "x.png"), palette="rainbow")
+    with pytest.raises(GcodemagError, match="side-axis"):
+        preview(str(processed["bar"]), str(tmp_path / "x.png"), side_axis="z")
+
+
+def test_parse_layers():
+    assert parse_layers("0,4,9", 10) == [0, 4, 9]
+    assert parse_layers("0:10:3", 10) == [0, 3, 6, 9]
+    assert parse_layers("-1", 10) == [9]
+    assert parse_layers("all", 3) == [0, 1, 2]
+    auto = parse_layers("auto", 95)
+    assert auto[0] == 0 and auto[-1] == 94 and len(auto) == 9
+    with pytest.raises(InputError):
+        parse_layers("12", 10)
+    with pytest.raises(InputError):
+        parse_layers("5:5", 10)
+
+
+def test_command_is_a_click_command():
+    group = click.Group()
+    add_commands(group)
+    assert "preview" in group.commands
+    params = {p.name for p in group.commands["preview"].params}
+    assert {"file", "pole_map", "profile", "output", "layer", "z_mm", "layers", "side_axis", "palette",
+            "travel"} <= params

@@ -1,0 +1,129 @@
+"""GLB round trip through trimesh, and the HTML report in a real headless Chromium."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import gcodemag
+from gcodemag.preview import preview
+from gcodemag.preview.style import PALETTES, hex_to_rgb
+
+from .cdp import chromium_path
+from .conftest import BAR_MAP, CAPSULE_MAP, SAMPLES
+from .test_pictures import BAR_X0, BAR_X1, BAR_YC, assert_snns, classify
+
+
+def _polarity_lengths(tp) -> dict[str, float]:
+    e = tp.extrusions
+    length = tp.lengths_mm(e)
+    return {name: float(length[e["realised"] == k].sum()) for k, name in enumerate(("off", "N", "S"))}
+
+
+@pytest.mark.parametrize("which, pmap", [("bar", BAR_MAP), ("capsule", CAPSULE_MAP)])
+def test_glb_loads_back_with_colours_in_proportion_to_length(processed, tmp_path, which, pmap):
+    import trimesh
+    out = tmp_path / f"{which}.glb"
+    res = preview(str(processed[which]), str(out), pole_map=str(pmap))
+    assert out.read_bytes()[:4] == b"glTF"
+    scene = trimesh.load(str(out))
+    assert isinstance(scene, trimesh.Scene)
+    lengths = _polarity_lengths(res.toolpath)
+    pal = PALETTES["default"]
+    area = {}
+    for name, geom in scene.geometry.items():
+        colours = np.unique(geom.visual.vertex_colors[:, :3], axis=0)
+        assert len(colours) == 1 and tuple(colours[0]) == hex_to_rgb(pal[name]), (name, colours)
+        assert len(geom.vertices) == 8 * len(geom.faces) // 12  # a box per bead
+        area[name] = float(geom.area)
+    assert set(area) == {k for k, v in lengths.items() if v > 0}
+    # A box's area is about 2 (w + h) L: the colour shares follow the extruded length.
+    total_a, total_l = sum(area.values()), sum(lengths.values())
+    for name in ("N", "S"):
+        assert area[name] / total_a == pytest.approx(lengths[name] / total_l, abs=0.03), name
+
+
+def test_glb_decimates_to_its_budget(capsule_toolpath):
+    from gcodemag.preview.glb import toolpath_scene
+    scene, notes = toolpath_scene(capsule_toolpath, max_segments=5000)
+    faces = sum(len(g.faces) for g in scene.geometry.values())
+    assert faces <= 12 * 5000
+    assert notes and any("simplified" in n or "every" in n for n in notes)
+
+
+def test_html_is_self_contained(processed, tmp_path):
+    out = tmp_path / "bar.html"
+    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP))
+    text = out.read_text()
+    assert "Content-Security-Policy" in text and "default-src 'none'" in text
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", text)
+    assert "<link" not in text and "@import" not in text
+    assert re.search(r"""<img[^>]+src="data:image/png;base64,""", text)
+
+
+def _open(path, expressions):
+    from .cdp import Browser
+    import tempfile
+    with tempfile.TemporaryDirectory() as profile:
+        with Browser(profile) as b:
+            return b.open(str(path), expressions)
+
+
+@pytest.mark.skipif(chromium_path() is None,
+                    reason="chromium is not installed (Debian: apt-get install chromium); CI installs it")
+def test_html_report_in_headless_chromium(processed, tmp_path):
+    pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
+    out = tmp_path / "bar.html"
+    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=5)
+    q = (BAR_X1 - BAR_X0) / 4
+    xs = [float(x) for k in range(4) for x in np.linspace(BAR_X0 + k * q + 0.6, BAR_X0 + (k + 1) * q - 0.6, 21)]
+    dys = (-0.8, -0.4, 0.0, 0.4, 0.8)
+    pts_js = "[" + ",".join(f"window.gcodemag.toScreen({x},{BAR_YC + dy})" for x in xs for dy in dys) + "]"
+    run = _open(out, {"ready": "window.gcodemag.ready", "layer": "window.gcodemag.layer",
+                      "pts": pts_js, "canvases": "document.querySelectorAll('canvas').length",
+                      "summary": "document.getElementById('summary').innerText",
+                      "layerinfo": "document.getElementById('layerinfo').textContent"})
+    assert run.console_errors == []
+    page_url = "file://" + str(out.resolve())
+    foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
+    assert foreign == [], foreign
+    assert run.values["ready"] is True and run.values["layer"] == 5 and run.values["canvases"] == 2
+    assert "fidelity" in run.values["summary"] and "Z 1.20 mm" in run.values["layerinfo"]
+    img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
+    pal = PALETTES["default"]
+    votes = []
+    per_q = 21 * len(dys)
+    pts = run.values["pts"]
+    for k in range(4):
+        counts: dict[str, int] = {}
+        for cx, cy in pts[k * per_q:(k + 1) * per_q]:
+            name = classify(img.getpixel((int(round(cx)), int(round(cy)))), pal)
+            counts[name] = counts.get(name, 0) + 1
+        votes.append(counts)
+    assert_snns(votes)
+
+
+@pytest.mark.skipif(chromium_path() is None,
+                    reason="chromium is not installed (Debian: apt-get install chromium); CI installs it")
+def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
+    pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
+    out = tmp_path / "caps.html"
+    preview(str(processed["capsule"]), str(out), pole_map=str(CAPSULE_MAP), palette="colorblind")
+    # Layer 10 (Z 2.2, lower S stripe) then the top layer (N): the slider redraws the canvas.
+    js_pt = "window.gcodemag.toScreen(106.25, 100)"
+    run = _open(out, {"a": f"(window.gcodemag.setLayer(5), {js_pt})",
+                      "mid3d": "(() => { const c = document.getElementById('c3d');"
+                               " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+                               " let n = 0; for (let i = 0; i < d.length; i += 4)"
+                               " if (d[i] !== 255 || d[i+1] !== 255 || d[i+2] !== 255) n++; return n; })()"})
+    assert run.console_errors == []
+    assert run.values["mid3d"] > 5000  # the 3D view drew the part
+    img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
+    cx, cy = run.values["a"]
+    pal = PALETTES["colorblind"]
+    names = [classify(img.getpixel((int(cx) + dx, int(cy) + dy)), pal) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    assert names.count("S") >= 6, names
