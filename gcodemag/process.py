@@ -22,7 +22,7 @@ import numpy as np
 from . import __version__
 from .errors import InputError
 from .gcode.lexer import lex, number_decimals
-from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, GcodeReader, Kind
+from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind
 from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
 from .polemap.model import PoleMap
 from .profiles import Profile
@@ -421,8 +421,9 @@ class Processor:
                     self._pending.append(raw)
                 continue
             r = row_of_idx[i]
-            self._resolve_pending(out, end=False)
-            if self._pending is None:
+            if self._pending:
+                self._resolve_pending(out, end=False)
+            elif self._pending is None:
                 self._pending = []
             pieces = splits.get(r)
             if pieces is None:
@@ -457,6 +458,7 @@ class Processor:
     # -- writing pieces ----------------------------------------------------------------------------
     def _piece_texts(self, raw: str, row, pieces) -> list[str]:
         """The G-code lines for the pieces of one split move, in the input's style."""
+        row = dict(zip(_NAMES, row.item()))  # plain floats: numpy scalar access is slow here
         nl = line_ending(raw)
         body = raw[: len(raw) - len(nl)] if nl else raw
         semi = body.find(";")
@@ -534,6 +536,9 @@ class Processor:
         if not nl:
             out[-1] = out[-1][: -len(self._nl)]
         return out
+
+
+_NAMES = MOVE_DTYPE.names
 
 
 def _move_lengths(rows) -> np.ndarray:

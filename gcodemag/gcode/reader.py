@@ -122,18 +122,67 @@ class GcodeReader:
         rows: list[tuple] = []
         events: list[tuple[int, str, dict[str, str]]] = []
         fast = _FAST_G1.match
+        append = rows.append
+        # The common line ("G1 X.. Y.. E.." in mm) is read inline with the state in locals: this loop
+        # is the hot path of every command. Any other line syncs the state back and takes _line().
+        x, y, z, e = self.pos
+        ox, oy, oz = self.offset
+        feed = self.feed_mm_s
+        rel, rel_e, flags, feature, tool = self.rel_xyz, self.rel_e, self._flags(), self.feature, self.tool
+        inch = self.inch
+        EXTRUDE, WIPE, TRAVEL, UNRETRACT, RETRACT = (Kind.EXTRUDE, Kind.WIPE, Kind.TRAVEL,
+                                                    Kind.UNRETRACT, Kind.RETRACT)
         for i, raw in enumerate(lines):
             c = raw[:1]
             if c == ";":
                 if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
                     self._comment(i, raw, events)
+                    feature = self.feature
                 continue
-            if c == "G" and fast(raw, 0, raw.find(";") if ";" in raw else len(raw)):
-                self._fast_g1(i, first + i, raw, rows)
-                continue
+            if c == "G" and not inch:
+                semi = raw.find(";")
+                if fast(raw, 0, semi if semi >= 0 else len(raw)):
+                    parts = (raw if semi < 0 else raw[:semi]).split()
+                    self.motion = 1 if parts[1:] and parts[0] == "G1" else 0
+                    nx, ny, nz, ne = x, y, z, e
+                    for w in parts[1:]:
+                        a = w[0]
+                        if a == "X":
+                            nx = x + float(w[1:]) if rel else float(w[1:])
+                        elif a == "Y":
+                            ny = y + float(w[1:]) if rel else float(w[1:])
+                        elif a == "E":
+                            ne = e + float(w[1:]) if rel_e else float(w[1:])
+                        elif a == "Z":
+                            nz = z + float(w[1:]) if rel else float(w[1:])
+                        else:
+                            feed = float(w[1:]) / 60.0
+                    de = ne - e
+                    if nx != x or ny != y or nz != z:
+                        kind = EXTRUDE if de > 0 else (WIPE if de < 0 else TRAVEL)
+                    elif de > 0:
+                        kind = UNRETRACT
+                    elif de < 0:
+                        kind = RETRACT
+                    else:
+                        continue
+                    append((first + i, i, kind, 0, flags, feature, x + ox, y + oy, z + oz,
+                            nx + ox, ny + oy, nz + oz, de, e, feed, 0.0, 0.0, 0, tool))
+                    x, y, z, e = nx, ny, nz, ne
+                    continue
             if not raw.strip():
                 continue
+            self.pos = [x, y, z, e]
+            self.feed_mm_s = feed
             self._line(i, first + i, raw, rows, events)
+            x, y, z, e = self.pos
+            ox, oy, oz = self.offset
+            feed = self.feed_mm_s
+            rel, rel_e, flags, feature, tool = (self.rel_xyz, self.rel_e, self._flags(), self.feature,
+                                                self.tool)
+            inch = self.inch
+        self.pos = [x, y, z, e]
+        self.feed_mm_s = feed
         self.line_no += len(lines)
         moves = np.array(rows, dtype=MOVE_DTYPE) if rows else np.zeros(0, dtype=MOVE_DTYPE)
         return Chunk(lines, first, moves, events)
@@ -165,36 +214,6 @@ class GcodeReader:
                 events.append((i, ";TYPE", {"": name}))
                 return
         events.append((i, ";LAYER", {"": text}))
-
-    def _fast_g1(self, i: int, line_no: int, raw: str, rows: list) -> None:
-        # Only the plain form "G1 X.. Y.. E.. F.." in mm reaches here (regex-checked, no comments in
-        # the code part); the general path handles everything else.
-        if self.inch:
-            self._line(i, line_no, raw, rows, [])
-            return
-        semi = raw.find(";")
-        parts = (raw if semi < 0 else raw[:semi]).split()
-        self.motion = 1 if parts[0] == "G1" else 0
-        x, y, z, e = self.pos
-        nx, ny, nz, ne = x, y, z, e
-        rel = self.rel_xyz
-        rel_e = self.rel_e
-        has_e = False
-        for w in parts[1:]:
-            a = w[0]
-            v = float(w[1:])
-            if a == "X":
-                nx = x + v if rel else v
-            elif a == "Y":
-                ny = y + v if rel else v
-            elif a == "Z":
-                nz = z + v if rel else v
-            elif a == "E":
-                ne = e + v if rel_e else v
-                has_e = True
-            else:
-                self.feed_mm_s = v / 60.0
-        self._emit(i, line_no, rows, nx, ny, nz, ne if has_e else e, 0, 0.0, 0.0, 0)
 
     def _emit(self, i, line_no, rows, nx, ny, nz, ne, arc, cx, cy, turns) -> None:
         x, y, z, e = self.pos

@@ -105,14 +105,22 @@ class PoleMap:
         """pts : (n, 3) float, bed mm -> (n,) int domain id (0 = default)."""
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
         out = np.zeros(len(pts), dtype=np.int32)
-        for r, first in zip(self.regions, self._first_id):
-            inside = r.shape.contains(pts)
+        # Later regions win, so walk them from the last and test only points still unclaimed.
+        todo = np.arange(len(pts))
+        for r, first in zip(reversed(self.regions), reversed(self._first_id)):
+            if not len(todo):
+                break
+            sub = pts[todo]
+            inside = r.shape.contains(sub)
             if r.stripes is None:
-                out[inside] = first
+                hit = inside
+                out[todo[hit]] = first
             else:
-                idx = r.stripes.index(r.stripes.coordinate(pts))
+                idx = r.stripes.index(r.stripes.coordinate(sub))
                 hit = inside & (idx >= 0)
-                out[hit] = first + idx[hit]
+                out[todo[hit]] = first + idx[hit]
+            if hit.any():
+                todo = todo[~hit]
         return out
 
     def polarity_at(self, pts: np.ndarray) -> np.ndarray:

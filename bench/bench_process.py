@@ -1,0 +1,90 @@
+"""Benchmark `gcodemag process` against a bare read-and-split loop over the same file, in one run.
+
+    python bench/make_bench_file.py          # once: ~1.15 M lines from PrusaSlicer
+    python bench/bench_process.py [FILE]
+
+Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
+and the peak RSS on the file repeated 4 times end to end (memory must not grow with file size).
+Each measurement runs in a fresh subprocess so RSS is its own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+DEFAULT = HERE / "out" / "bench.gcode"
+
+# A checkerboard of 10 mm boxes over the 120 x 120 mm block (bed 40..160), alternating N and S, and
+# z stripes across the whole height: many boundaries for every layer.
+MAP = ['version = 1', 'frame = "bed"', 'default = "off"']
+for i in range(12):
+    for j in range(12):
+        x0, y0 = 40 + 10 * i, 40 + 10 * j
+        MAP += ["[[region]]", f'name = "c{i}_{j}"',
+                f"box = {{ min = [{x0}, {y0}, 0], max = [{x0 + 10}, {y0 + 10}, 31] }}",
+                f'polarity = "{"N" if (i + j) % 2 else "S"}"']
+MAP += ["[[region]]", 'name = "bands"', "box = { min = [40, 40, 10.1], max = [160, 160, 20.1] }",
+        'stripes = { axis = "z", from = 10.1, to = 20.1, pattern = "NSNSNSNSNS" }']
+
+CHILD = r"""
+import resource, sys, time, json
+mode, path, map_path, out = sys.argv[1:5]
+t = time.perf_counter()
+if mode == "split":
+    n = 0
+    with open(path, encoding="utf-8", newline="") as f:
+        for line in f:
+            line.split()
+            n += 1
+else:
+    import gcodemag
+    s = gcodemag.process(path, map_path, output=out)
+    n = s.lines_in
+dt = time.perf_counter() - t
+print(json.dumps({"lines": n, "s": dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def run(mode, path, map_path, out):
+    r = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(map_path), str(out)],
+                       check=True, capture_output=True, text=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    path = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT
+    if not path.exists():
+        sys.exit(f"{path} not found: run python bench/make_bench_file.py first")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        map_path = tmp / "checker.toml"
+        map_path.write_text("\n".join(MAP) + "\n")
+        out = tmp / "out.gcode"
+        base = run("split", path, map_path, out)
+        proc = run("process", path, map_path, out)
+        big = tmp / "x4.gcode"
+        with open(big, "wb") as f:
+            data = path.read_bytes()
+            for _ in range(4):
+                f.write(data)
+        proc4 = run("process", big, map_path, out)
+        ratio = proc["s"] / base["s"]
+        print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")
+        print(f"bare split loop : {base['s']:.2f} s  {base['lines'] / base['s']:,.0f} lines/s")
+        print(f"gcodemag process: {proc['s']:.2f} s  {proc['lines'] / proc['s']:,.0f} lines/s  "
+              f"ratio {ratio:.2f}x (target <= 8x)")
+        print(f"peak RSS process: {proc['rss_mb']:.0f} MB (target <= 200 MB); file x4: "
+              f"{proc4['rss_mb']:.0f} MB in {proc4['s']:.1f} s")
+        ok = ratio <= 8 and proc["rss_mb"] <= 200 and proc4["rss_mb"] <= proc["rss_mb"] * 1.25
+        print("PASS" if ok else "FAIL")
+
+
+if __name__ == "__main__":
+    main()
