@@ -94,6 +94,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     elif output != "-" and input != "-" and _same_file(input, output):
         output = input  # writing over the input is in-place editing; still atomic
     spool = None
+    cleaner = None
     try:
         if input == "-" and pmap.frame == "part":
             # The part frame needs two passes over the file: keep stdin in a temporary file.
@@ -109,7 +110,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         name = "<stdin>" if input == "-" else input
         if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
-                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+                offset, warnings = part_offset(_cleaned(lines, name, tool_polarity, prof)[0], pmap,
+                                               file=name, firmware=prof.firmware)
             pmap = pmap.translated(offset)
         header = (f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
                   " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
@@ -118,8 +120,11 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                                  tool_polarity=tool_polarity)
         proc = Processor(pmap, prof, options, file=name)
         with open_gcode_lines(input_path) as lines:
+            lines, cleaner = _cleaned(lines, name, tool_polarity, prof)
             atomic_write(output, proc.run(lines))
         summary = proc.summary
+        if cleaner is not None:
+            warnings += cleaner.report.warnings + [_cleaner_summary(cleaner.report)]
         summary.warnings[:0] = warnings
     finally:
         if spool is not None:
@@ -127,8 +132,26 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     if report:
         data = {"gcodemag": __version__, "input": input, "output": output,
                 "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
+        if cleaner is not None:
+            data["tool_cleanup"] = cleaner.report.to_dict()
         write_json(report, data)
     return summary
+
+
+def _cleaned(lines, name, tool_polarity, prof):
+    """Painted poles: what a second extruder would need goes before the Processor sees the file."""
+    if tool_polarity is None:
+        return lines, None
+    from .tools import ToolChangeCleaner
+    cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity}, firmware=prof.firmware)
+    return cleaner.run(lines), cleaner
+
+
+def _cleaner_summary(report) -> str:
+    counts = ", ".join(f"{n} {what}" for what, n in report.counts().items()) or "nothing"
+    return (f"one nozzle: removed {counts} ({report.lines_removed} lines removed, "
+            f"{report.lines_inserted} inserted, {report.tool_changes} tool changes; every block with "
+            "its line numbers is in the --report JSON under tool_cleanup)")
 
 
 def _same_file(a: str, b: str) -> bool:
