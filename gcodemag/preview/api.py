@@ -53,15 +53,15 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map) if pole_map is not None else None
     notes: list[str] = []
-    if pmap is not None and pmap.frame == "part":
-        from ..process import part_offset
-        with open_gcode_lines(path) as lines:
-            offset, warns = part_offset(lines, pmap, file=path, firmware=prof.firmware)
-        pmap = pmap.translated(offset)
-        notes.extend(warns)
     from .simlink import toolpath_from_sim
     tp = toolpath_from_sim(path, prof, pmap)
     if tp is None:
+        if pmap is not None and pmap.frame == "part":
+            from ..process import part_offset
+            with open_gcode_lines(path) as lines:
+                offset, warns = part_offset(lines, pmap, file=path, firmware=prof.firmware)
+            pmap = pmap.translated(offset)
+            notes.extend(warns)
         from .data import collect
         with open_gcode_lines(path) as lines:
             tp = collect(lines, prof, pmap, file=path)

@@ -40,6 +40,7 @@ SEG_DTYPE = np.dtype([
     ("x0", np.float64), ("y0", np.float64), ("z0", np.float64),
     ("x1", np.float64), ("y1", np.float64), ("z1", np.float64),
     ("e_mm", np.float64),
+    ("f0", np.float32), ("f1", np.float32),  # where the segment starts and ends along its G-code move
     ("width_mm", np.float32),
     ("height_mm", np.float32),
 ])
@@ -237,6 +238,8 @@ def _segments(moves: np.ndarray, is_part: np.ndarray) -> np.ndarray:
         s["x0"], s["y0"], s["z0"] = pts[:-1, 0], pts[:-1, 1], pts[:-1, 2]
         s["x1"], s["y1"], s["z1"] = pts[1:, 0], pts[1:, 1], pts[1:, 2]
         s["e_mm"] = row["e_mm"] / k
+        f = np.linspace(0.0, 1.0, k + 1)
+        s["f0"], s["f1"] = f[:-1], f[1:]
         extra.append(s)
     out = np.concatenate([seg, *extra])
     return out[np.argsort(out["line"], kind="stable")]
@@ -247,6 +250,7 @@ def _fill(seg: np.ndarray, m: np.ndarray) -> None:
     seg["kind"] = np.where(m["kind"] == Kind.EXTRUDE, 1, 0)
     for k in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
         seg[k] = m[k]
+    seg["f0"], seg["f1"] = 0.0, 1.0
 
 
 def _split_at_map(seg: np.ndarray, pmap: PoleMap) -> np.ndarray:
@@ -276,6 +280,8 @@ def _split_at_map(seg: np.ndarray, pmap: PoleMap) -> np.ndarray:
             p["x0"], p["y0"], p["z0"] = a
             p["x1"], p["y1"], p["z1"] = b
             p["e_mm"] = row["e_mm"] * (t1 - t0)
+            f0, df = float(row["f0"]), float(row["f1"] - row["f0"])
+            p["f0"], p["f1"] = f0 + t0 * df, f0 + t1 * df
             p["target"] = tcode[d]
             pieces.append(p)
     out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])

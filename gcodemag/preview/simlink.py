@@ -1,16 +1,27 @@
 """Use the simulator (:func:`gcodemag.sim.simulate`) for realised polarity, time and coil temperature.
 
-The simulator is optional for the preview: when ``gcodemag.sim`` has no ``simulate``, the preview falls
-back to the file's coil commands with ideal switching (:func:`gcodemag.preview.data.collect`).
+The simulator times every move and says when the coil really switches under the profile's sync model;
+each drawn segment takes the polarity in effect at the middle of its time span (linear in time along
+its move), so a switch that lands early or late shows up where it lands. Without ``gcodemag.sim``
+(or without its ``simulate``) the preview falls back to the file's coil commands with ideal switching
+(:func:`gcodemag.preview.data.collect`).
+
+One parse of the file serves both when it has no arcs (the simulator's move records are the
+geometry); a file with G2/G3 is read a second time so that the arcs are drawn as arcs.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
+from ..gcode.reader import Kind
 from ..polemap.model import PoleMap
 from ..profiles import Profile
-from .data import Toolpath
+from .data import POL_OFF, SEG_DTYPE, Toolpath, _finish, _split_at_map
 
 __all__ = ["simulator_available", "toolpath_from_sim"]
+
+_TOL_S = 1e-9
 
 
 def simulator_available() -> bool:
@@ -19,7 +30,95 @@ def simulator_available() -> bool:
 
 
 def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> Toolpath | None:
-    """The toolpath with the simulator's realised polarity, or None when there is no simulator."""
+    """The toolpath with the simulator's realised polarity, or None when there is no simulator.
+
+    ``pole_map`` as loaded (a frame="part" map is placed by the simulator, as ``process`` does).
+    """
     if not simulator_available():
         return None
-    return None
+    from ..io import open_gcode_lines
+    from ..sim import simulate
+    has_arcs = False
+
+    def watch(lines):
+        nonlocal has_arcs
+        for raw in lines:
+            if not has_arcs and raw[:1] == "G" and raw[1:2] in ("2", "3") and raw[2:3] in (" ", "\n", "\r"):
+                has_arcs = True
+            yield raw
+
+    with open_gcode_lines(path) as lines:
+        res = simulate(watch(lines), profile, pole_map, file=path, with_stop_baseline=False)
+    pmap = res.pole_map
+    if has_arcs:
+        from .data import collect
+        with open_gcode_lines(path) as lines:
+            tp = collect(lines, profile, pmap, file=path)
+        seg = tp.seg
+    else:
+        seg = _segments_from_sim(res)
+        if pmap is not None:
+            seg = _split_at_map(seg, pmap)
+        tp = None
+    _realise(seg, res)
+    if tp is None:
+        tp = _finish(seg, path, float(res.filament_diameter_mm or 1.75), pmap, "", [])
+    else:
+        tp.seg = seg
+    s = res.summary
+    tp.source = f"simulator (sync model: {profile.sync})"
+    tp.time_s = float(res.total_time_s)
+    tp.toggles = int(s.get("toggles", 0))
+    if s.get("fidelity_r") is not None:
+        tp.fidelity_r = float(s["fidelity_r"])
+    tp.coil_t_s = np.asarray(res.coil.get("t_s")) if res.coil.get("t_s") is not None else None
+    tp.coil_temp_c = np.asarray(res.coil.get("temp_c")) if res.coil.get("temp_c") is not None else None
+    extra = {}
+    if "coil_peak_c" in s:
+        extra["coil peak temperature"] = f"{s['coil_peak_c']:.1f} C at {s.get('coil_peak_t_s', 0) / 60:.1f} min"
+    if s.get("coil_above_limit_s"):
+        extra["coil above its limit"] = f"{s['coil_above_limit_s']:.0f} s"
+    if "duty_r" in s and s["duty_r"] is not None:
+        extra["coil duty"] = f"{s['duty_r'] * 100:.1f} % overall, worst window {s.get('duty_worst_r', 0) * 100:.1f} %"
+    if s.get("misplaced_mm") is not None and pmap is not None:
+        extra["misplaced bead (simulated)"] = f"{s['misplaced_mm']:.1f} mm"
+    if s.get("undefined_mm") is not None:
+        extra["undefined after switches"] = f"{s['undefined_mm']:.1f} mm"
+    tp.summary.update(extra)
+    return tp
+
+
+def _segments_from_sim(res) -> np.ndarray:
+    m = res.moves
+    keep = (m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)
+    mv = m[keep]
+    seg = np.zeros(len(mv), dtype=SEG_DTYPE)
+    seg["line"] = mv["line"]
+    seg["kind"] = np.where(mv["kind"] == Kind.EXTRUDE, 1, 0)
+    for k in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
+        seg[k] = mv[k]
+    seg["f0"], seg["f1"] = 0.0, 1.0
+    if res.features:
+        from ..process import NON_OBJECT_FEATURES
+        part_of = np.array([not any(s in f.lower() for s in NON_OBJECT_FEATURES) for f in res.features]
+                           + [False], dtype=bool)
+        seg["part"] = part_of[mv["feature"]]
+    else:
+        seg["part"] = True
+    return seg
+
+
+def _realise(seg: np.ndarray, res) -> None:
+    """Polarity in effect at the middle of each segment's time span."""
+    m = res.moves
+    k = np.searchsorted(m["line"], seg["line"], side="left")
+    k = np.clip(k, 0, max(len(m) - 1, 0))
+    t0, t1 = m["t0_s"][k], m["t1_s"][k]
+    fm = 0.5 * (seg["f0"].astype(float) + seg["f1"].astype(float))
+    t_mid = t0 + fm * (t1 - t0)
+    ts, pol = res.switches.t_s, res.switches.pol
+    if len(ts):
+        j = np.searchsorted(ts, t_mid + _TOL_S, side="right") - 1
+        seg["realised"] = np.where(j >= 0, pol[np.maximum(j, 0)], POL_OFF)
+    else:
+        seg["realised"] = POL_OFF

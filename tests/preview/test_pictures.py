@@ -144,7 +144,7 @@ def test_unprocessed_file_is_split_at_the_map_and_highlighted(tmp_path):
     s_len = float(length[part["target"] == 2].sum())
     assert n_len == pytest.approx(s_len, rel=0.05)
     assert np.all(part["realised"] == 0)
-    assert tp.fidelity_r < 0.1
+    assert tp.fidelity_r < 0.3  # only the off-map purge line and skirt (coil off) are right
     out = tmp_path / "raw.png"
     res = preview(src, str(out), pole_map=str(BAR_MAP), layer=5, toolpath=tp)
     img = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3).astype(int)
