@@ -148,10 +148,11 @@ def _cleaned(lines, name, tool_polarity, prof):
 
 
 def _cleaner_summary(report) -> str:
-    counts = ", ".join(f"{n} {what}" for what, n in report.counts().items()) or "nothing"
-    return (f"one nozzle: removed {counts} ({report.lines_removed} lines removed, "
-            f"{report.lines_inserted} inserted, {report.tool_changes} tool changes; every block with "
-            "its line numbers is in the --report JSON under tool_cleanup)")
+    counts = ", ".join(f"{n} {what}" for what, n in report.counts().items())
+    return (f"one nozzle: removed {len(report.blocks)} blocks ({counts or 'none'}): "
+            f"{report.lines_removed} lines removed, {report.lines_inserted} inserted, "
+            f"{report.tool_changes} tool changes; the blocks and their lines are in --report "
+            "under tool_cleanup")
 
 
 def _same_file(a: str, b: str) -> bool:
