@@ -1,0 +1,1019 @@
+"""The Marlin host protocol (and Klipper's virtual-serial dialect) without any I/O.
+
+Everything here is a pure function of the lines fed in and the times passed in: line numbering and XOR
+checksums, parsing of every response the firmware sends, the send window, the resend history and the ack
+timeout. :class:`LinkProtocol` is the state machine; the transport (:mod:`gcodemag.stream.host`) only
+moves bytes and calls it.
+
+Firmware facts this relies on (Marlin 2.x ``GCodeQueue``):
+
+* a line is checked only if it starts with ``N``; ``M110`` is exempt from the sequence check and its own
+  ``N`` parameter becomes the last line number;
+* after a checksum or line-number error Marlin empties its receive buffer and asks for
+  ``Resend: last+1``; lines that were still on the wire then fail with line-number errors of their own;
+* ``ok`` is sent once a command is taken from the command buffer, in order; with ``ADVANCED_OK`` it reads
+  ``ok N<line> P<planner free> B<buffer free>`` where B does not yet count the command being acked free;
+* ``M105`` answers with ``ok T:...`` itself, which the protocol uses as a barrier: when it arrives, every
+  line sent before the ``M105`` has been processed.
+
+Units: times are seconds from any monotonic clock (``_s``), sizes are bytes.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import deque
+from dataclasses import dataclass
+from typing import Literal
+
+from gcodemag.errors import StreamError
+
+__all__ = [
+    "DEFAULT_LONG_COMMANDS",
+    "HANDSHAKE_COMMAND",
+    "POLL_COMMAND",
+    "ProtocolFault",
+    "ProtocolConfig",
+    "HeaterReading",
+    "Ok",
+    "Resend",
+    "CommError",
+    "PrinterError",
+    "KlipperError",
+    "Busy",
+    "TemperatureReport",
+    "Start",
+    "Info",
+    "Idle",
+    "Other",
+    "Response",
+    "Outgoing",
+    "Ack",
+    "Received",
+    "LinkProtocol",
+    "checksum",
+    "strip_comment",
+    "command_word",
+    "format_numbered",
+    "format_plain",
+    "parse_response",
+    "parse_temperatures",
+    "check_line_length",
+]
+
+#: Commands that may legitimately keep the firmware from answering for minutes (homing, probing, waits
+#: for heaters, dwell, planner drain, filament change, user prompts, PID tuning, bed tramming...).
+DEFAULT_LONG_COMMANDS = frozenset({
+    "G4", "G28", "G29", "G33", "G34", "G35", "G76", "G425",
+    "M0", "M1", "M48", "M109", "M116", "M190", "M191", "M226", "M303", "M400", "M600", "M701", "M702",
+    "M1002",
+})
+
+HANDSHAKE_COMMAND = "M110 N0"
+POLL_COMMAND = "M105"
+
+Dialect = Literal["marlin", "klipper"]
+
+
+class ProtocolFault(StreamError):
+    """A condition that ends the job; the streamer then makes the printer safe.
+
+    ``kind`` is one of ``"reset"``, ``"resend_loop"``, ``"timeout"``, ``"printer_error"``,
+    ``"protocol"``, ``"handshake"``.
+    """
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+# --------------------------------------------------------------------------------------------------
+# Lines on the wire
+
+
+def checksum(data: bytes) -> int:
+    """XOR of all bytes, as Marlin computes it over everything before ``*``.
+
+    Examples
+    --------
+    >>> checksum(b"N0 M110 N0")
+    125
+    """
+    cs = 0
+    for byte in data:
+        cs ^= byte
+    return cs
+
+
+def strip_comment(line: str) -> str:
+    """The command part of a G-code line: no ``;`` comment, no surrounding whitespace or CR/LF.
+
+    Examples
+    --------
+    >>> strip_comment("G1 X10 ; move\\r\\n")
+    'G1 X10'
+    """
+    cut = line.find(";")
+    if cut >= 0:
+        line = line[:cut]
+    return line.strip()
+
+
+_WORD_RE = re.compile(r"^([A-Za-z])0*(\d+(?:\.\d+)?)")
+
+
+def command_word(command: str) -> str:
+    """The command's first word, upper case and without leading zeros (``g01 x1`` -> ``G1``).
+
+    Extended commands (Klipper's ``SET_PIN``) come back upper-cased as they are.
+    """
+    head = command.split(None, 1)[0] if command.strip() else ""
+    m = _WORD_RE.match(head)
+    if m:
+        number = m.group(2)
+        return m.group(1).upper() + (number if number else "0")
+    return head.upper()
+
+
+def format_numbered(n: int, command: str) -> bytes:
+    """``N<n> <command>*<checksum>\\n`` encoded as UTF-8.
+
+    Examples
+    --------
+    >>> format_numbered(0, "M110 N0")
+    b'N0 M110 N0*125\\n'
+    """
+    body = f"N{n} {command}".encode()
+    return body + b"*%d\n" % checksum(body)
+
+
+def format_plain(command: str) -> bytes:
+    """An unnumbered line, as sent to Klipper or as a best-effort raw command."""
+    return command.encode() + b"\n"
+
+
+def check_line_length(wire: bytes, max_line_bytes: int, command: str) -> None:
+    """Raise :class:`StreamError` when a formatted line does not fit the firmware's command buffer.
+
+    Marlin keeps ``MAX_CMD_SIZE - 1`` characters of a line (the last byte is the terminator) and drops
+    the rest, so a longer line loses its checksum and would be rejected forever.
+    """
+    size = len(wire) - 1  # without the newline
+    if size > max_line_bytes - 1:
+        raise StreamError(
+            f"line too long for the firmware: {size} bytes on the wire, the limit is "
+            f"{max_line_bytes - 1} (max_line_bytes {max_line_bytes}): {command!r}")
+
+
+# --------------------------------------------------------------------------------------------------
+# Responses
+
+
+@dataclass(frozen=True, slots=True)
+class HeaterReading:
+    """One heater in a temperature report (``T0:200.0 /210.0``); ``target_c`` may be absent."""
+
+    name: str
+    actual_c: float
+    target_c: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Ok:
+    """``ok``, ``ok N12 P15 B3`` (ADVANCED_OK), ``ok 12`` (Repetier) or ``ok T:...`` (M105 reply)."""
+
+    line: int | None = None
+    planner_free: int | None = None
+    buffer_free: int | None = None
+    temperatures: tuple[HeaterReading, ...] = ()
+    text: str = "ok"
+
+
+@dataclass(frozen=True, slots=True)
+class Resend:
+    """``Resend: 12`` or ``rs 12``: the firmware wants line 12 and everything after it again."""
+
+    line: int
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class CommError:
+    """A link error (checksum, line number, missing checksum); a :class:`Resend` follows."""
+
+    kind: Literal["checksum", "line_number", "no_checksum", "other"]
+    last_line: int | None
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class PrinterError:
+    """Any other Marlin ``Error:`` line (halted, thermal runaway, MINTEMP...): fatal for the job."""
+
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class KlipperError:
+    """Klipper's ``!! ...``: a rejected command or a shutdown; fatal for the job."""
+
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Busy:
+    """``echo:busy: processing`` / ``paused for user`` / ``paused for input``: the firmware is alive."""
+
+    reason: str
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class TemperatureReport:
+    """`` T:200.0 /200.0 B:60.0 /60.0 @:0 B@:0`` outside an ``ok`` (auto-report, M109 wait)."""
+
+    temperatures: tuple[HeaterReading, ...]
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Start:
+    """``start``: the firmware has just booted (after DTR on open, or a reset mid-print)."""
+
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Info:
+    """``echo:...`` or Klipper's ``// ...``: informational."""
+
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Idle:
+    """Marlin's ``wait`` (NO_TIMEOUTS): the command buffer is empty and nothing is arriving."""
+
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class Other:
+    """Anything not recognised (banner lines, firmware chatter)."""
+
+    text: str
+
+
+Response = Ok | Resend | CommError | PrinterError | KlipperError | Busy | TemperatureReport | Start | Info \
+    | Idle | Other
+
+_RESEND_RE = re.compile(r"^(?:resend|rs)\s*:?\s*N?:?\s*(\d+)", re.IGNORECASE)
+_LAST_LINE_RE = re.compile(r"last\s*line\s*:?\s*(-?\d+)", re.IGNORECASE)
+_BUSY_RE = re.compile(r"^(?:echo:)?\s*busy:\s*(.*)$", re.IGNORECASE)
+_TEMP_RE = re.compile(r"(?<![A-Za-z@])(T\d*|B|C|P|A|R):\s*(-?\d+(?:\.\d*)?)(?:\s*/\s*(-?\d+(?:\.\d*)?))?")
+_TEMP_START_RE = re.compile(r"^(?:T\d*|B|C):\s*-?\d")
+_OK_FIELD_RE = {
+    key: re.compile(rf"(?:^|\s){key}(\d+)(?=\s|$)") for key in ("N", "P", "B")
+}
+_OK_BARE_NUMBER_RE = re.compile(r"^\s*(\d+)\s*$")
+
+
+def parse_temperatures(text: str) -> tuple[HeaterReading, ...]:
+    """Every ``NAME:actual [/target]`` pair in a temperature report, in order.
+
+    Examples
+    --------
+    >>> parse_temperatures(" T:200.0 /210.0 B:60.0 /60.0 @:0 B@:0")
+    (HeaterReading(name='T', actual_c=200.0, target_c=210.0), HeaterReading(name='B', actual_c=60.0, target_c=60.0))
+    """
+    readings = []
+    for m in _TEMP_RE.finditer(text):
+        target = float(m.group(3)) if m.group(3) not in (None, "") else None
+        readings.append(HeaterReading(m.group(1), float(m.group(2)), target))
+    return tuple(readings)
+
+
+def _classify_comm_error(body: str) -> Literal["checksum", "line_number", "no_checksum", "other"] | None:
+    low = body.lower()
+    if "no checksum" in low or "missing checksum" in low or "no line number with checksum" in low:
+        return "no_checksum"
+    if "checksum" in low:
+        return "checksum"
+    if "line number" in low or "expected line" in low or "line no" in low:
+        return "line_number"
+    if "last line" in low:
+        return "other"
+    return None
+
+
+def parse_response(text: str) -> Response:
+    """Classify one line received from the firmware. Never raises.
+
+    Examples
+    --------
+    >>> parse_response("ok N12 P15 B3")
+    Ok(line=12, planner_free=15, buffer_free=3, temperatures=(), text='ok N12 P15 B3')
+    >>> parse_response("Resend: 7")
+    Resend(line=7, text='Resend: 7')
+    """
+    s = text.strip()
+    low = s.lower()
+    if low.startswith("ok") and (len(s) == 2 or s[2] in " \t:"):
+        rest = s[2:].lstrip(":")
+        fields = {k: rx.search(rest) for k, rx in _OK_FIELD_RE.items()}
+        line = int(fields["N"].group(1)) if fields["N"] else None
+        if line is None:
+            bare = _OK_BARE_NUMBER_RE.match(rest)
+            line = int(bare.group(1)) if bare else None
+        return Ok(
+            line=line,
+            planner_free=int(fields["P"].group(1)) if fields["P"] else None,
+            buffer_free=int(fields["B"].group(1)) if fields["B"] else None,
+            temperatures=parse_temperatures(rest),
+            text=s,
+        )
+    m = _RESEND_RE.match(s)
+    if m:
+        return Resend(int(m.group(1)), s)
+    if low.startswith("error"):
+        body = s[5:].lstrip(": ")
+        kind = _classify_comm_error(body)
+        if kind is None:
+            return PrinterError(s)
+        last = _LAST_LINE_RE.search(body)
+        return CommError(kind, int(last.group(1)) if last else None, s)
+    if s.startswith("!!"):
+        return KlipperError(s[2:].strip())
+    if s.startswith("//"):
+        return Info(s)
+    m = _BUSY_RE.match(s)
+    if m:
+        return Busy(m.group(1).strip(), s)
+    if low == "start":
+        return Start(s)
+    if low == "wait":
+        return Idle(s)
+    if _TEMP_START_RE.match(s):
+        return TemperatureReport(parse_temperatures(s), s)
+    if low.startswith("echo:"):
+        return Info(s)
+    return Other(s)
+
+
+# --------------------------------------------------------------------------------------------------
+# The state machine
+
+
+@dataclass(frozen=True, slots=True)
+class ProtocolConfig:
+    """Protocol settings (all plain values; the profile supplies most of them).
+
+    Parameters
+    ----------
+    dialect : {"marlin", "klipper"}
+        Marlin numbers and checksums every line and resends on request; Klipper's virtual serial acks
+        every line with ``ok`` and ignores numbers, so lines go out bare.
+    window : int
+        Lines allowed unacknowledged when the firmware gives no ``B`` field (1 = ping-pong).
+    use_advanced_ok : bool
+        Size the window from ADVANCED_OK's ``B`` field when the firmware reports it.
+    command_buffer : int
+        The firmware's command buffer (Marlin BUFSIZE); ``window`` may not exceed it.
+    max_line_bytes : int
+        Marlin MAX_CMD_SIZE: a formatted line must be shorter than this.
+    long_commands : frozenset of str
+        Command words exempt from the ack timeout while in flight.
+    ack_timeout_s : float
+        Silence (no ``ok``, resend or busy keepalive) after which the link is polled with ``M105``.
+    long_command_timeout_s : float or None
+        The same while a long command is in flight; None exempts them entirely.
+    max_timeouts : int
+        Consecutive polls without any ack or keepalive before the printer is declared unresponsive.
+    resend_limit : int
+        Requests for the same line within ``resend_window_s`` that make a resend loop.
+    resend_window_s : float
+        See ``resend_limit``.
+    resend_settle_s : float
+        After a resend request is ignored as an echo of lines already in flight, how long to wait for
+        the line's ``ok`` before polling.
+    ok_after_resend : bool or None
+        Whether the firmware sends ``ok`` after ``Resend:`` (Marlin 1.1 does, 2.x does not); None
+        infers it per request. Only matters without ADVANCED_OK.
+    handshake_timeout_s : float
+        Wait for the ``ok`` to ``M110 N0`` before sending it again.
+    handshake_attempts : int
+        ``M110 N0`` attempts before giving up.
+    history_margin : int
+        Acknowledged lines kept for resends beyond the window.
+    """
+
+    dialect: Dialect = "marlin"
+    window: int = 1
+    use_advanced_ok: bool = True
+    command_buffer: int = 4
+    max_line_bytes: int = 96
+    long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
+    ack_timeout_s: float = 5.0
+    long_command_timeout_s: float | None = None
+    max_timeouts: int = 6
+    resend_limit: int = 5
+    resend_window_s: float = 30.0
+    resend_settle_s: float = 0.5
+    ok_after_resend: bool | None = None
+    handshake_timeout_s: float = 2.0
+    handshake_attempts: int = 5
+    history_margin: int = 64
+
+    def __post_init__(self) -> None:
+        if self.dialect not in ("marlin", "klipper"):
+            raise StreamError(f"unknown dialect {self.dialect!r} (expected 'marlin' or 'klipper')")
+        if self.command_buffer < 1:
+            raise StreamError(f"command_buffer must be at least 1, not {self.command_buffer}")
+        if not 1 <= self.window <= self.command_buffer:
+            raise StreamError(
+                f"window must be between 1 and the command buffer ({self.command_buffer}), "
+                f"not {self.window}")
+        if self.max_line_bytes < 8:
+            raise StreamError(f"max_line_bytes must be at least 8, not {self.max_line_bytes}")
+        for name in ("ack_timeout_s", "resend_window_s", "handshake_timeout_s"):
+            if getattr(self, name) <= 0:
+                raise StreamError(f"{name} must be positive, not {getattr(self, name)}")
+        if self.resend_settle_s < 0:
+            raise StreamError(f"resend_settle_s must not be negative, not {self.resend_settle_s}")
+        if self.resend_limit < 1 or self.max_timeouts < 1 or self.handshake_attempts < 1:
+            raise StreamError("resend_limit, max_timeouts and handshake_attempts must be at least 1")
+
+
+Kind = Literal["line", "poll", "handshake", "safety", "resync", "raw"]
+
+
+@dataclass(frozen=True, slots=True)
+class Outgoing:
+    """Bytes to write now. ``n`` is None for unnumbered lines; ``retransmission`` for resends."""
+
+    data: bytes
+    n: int | None
+    command: str
+    kind: Kind
+    retransmission: bool = False
+
+    @property
+    def text(self) -> str:
+        return self.data.decode(errors="replace").rstrip("\n")
+
+
+@dataclass(frozen=True, slots=True)
+class Ack:
+    """A line the firmware has taken: its number (None if unnumbered), command, kind and tag."""
+
+    n: int | None
+    command: str
+    kind: Kind
+    tag: object
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """What one received line did: the parsed response and the lines it acknowledged."""
+
+    response: Response
+    acked: tuple[Ack, ...] = ()
+    note: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    command: str
+    kind: Kind
+    tag: object
+    is_long: bool
+    is_m105: bool
+
+
+@dataclass(frozen=True, slots=True)
+class _Tx:
+    n: int | None
+    entry: _Entry
+    epoch: int
+    sent_s: float
+
+
+class LinkProtocol:
+    """Host side of the link: what to send, when, and what each response means.
+
+    Usage: :meth:`begin` (handshake), then repeatedly :meth:`submit` new commands while
+    :meth:`ready_for_new`, write everything :meth:`due` returns, and feed every received line to
+    :meth:`receive`. Wait no longer than :meth:`deadline_s`. Fatal conditions raise
+    :class:`ProtocolFault`.
+
+    Parameters
+    ----------
+    config : ProtocolConfig
+    """
+
+    def __init__(self, config: ProtocolConfig) -> None:
+        self.config = config
+        self.numbered = config.dialect == "marlin"
+        self.state: Literal["new", "handshake", "ready", "raw"] = "new"
+        self.advanced_ok = False
+        self.capacity: int | None = None  # learned from B: BUFSIZE as the firmware reports it
+        self.aborting = False
+        # line numbers: history[n] for n in [history_floor, next_n); send_ptr is the next to transmit
+        self._history: dict[int, _Entry] = {}
+        self._next_n = 1
+        self._send_ptr = 1
+        self._high_water = 1  # first number never transmitted
+        self._force_until = 0  # entries up to here ignore the window (safety lines, polls)
+        self._hold_from: int | None = None  # resync: entries from here wait for the barrier
+        self._resync_n: int | None = None  # the M110 line of a resync
+        self._floor = 1  # lowest number a resend may go back to
+        self._inflight: deque[_Tx] = deque()
+        self._epoch = 0
+        self._rewind_n: int | None = None
+        self._stale = 0
+        self._settle_at_s: float | None = None
+        self._resend_log: deque[tuple[int, float]] = deque()
+        self._pending_error: CommError | None = None
+        self._resend_ok: Literal["clear", "ambiguous"] | None = None
+        self._resend_ok_seen = 0
+        self._resend_ok_missing = 0
+        self._m105_has_temps = False
+        self._acked_n = 0
+        self._last_activity_s = 0.0
+        self._timeouts_in_row = 0
+        self._handshake_sent_s = 0.0
+        self._handshake_tries = 0
+        self._raw_queue: deque[_Entry] = deque()
+        # counters
+        self.resend_requests = 0
+        self.retransmissions = 0
+        self.suppressed_resends = 0
+        self.timeouts = 0
+        self.polls = 0
+        self.last_temperatures: tuple[HeaterReading, ...] = ()
+        self.last_busy: str | None = None
+
+    # -- state -------------------------------------------------------------------------------------
+
+    @property
+    def window(self) -> int:
+        """Lines allowed in flight now."""
+        if self.state == "handshake":
+            return 1
+        if self.advanced_ok and self.config.use_advanced_ok and self.capacity:
+            return self.capacity
+        return self.config.window
+
+    @property
+    def in_flight(self) -> int:
+        """Transmissions awaiting their ``ok``."""
+        return len(self._inflight)
+
+    @property
+    def acked_n(self) -> int:
+        """Highest line number known taken by the firmware."""
+        return self._acked_n
+
+    @property
+    def idle(self) -> bool:
+        """Nothing in flight and nothing waiting to be (re)transmitted."""
+        return not self._inflight and self._send_ptr >= self._next_n and not self._raw_queue
+
+    @property
+    def recovering(self) -> bool:
+        """A resend is being worked off (or a resync barrier is pending)."""
+        return self._send_ptr < self._high_water or self._hold_from is not None
+
+    def ready_for_new(self) -> bool:
+        """True when a new file line may be submitted (handshake done, window open, no resend)."""
+        if self.state not in ("ready", "raw") or self.aborting:
+            return False
+        if self.state == "ready" and (self._send_ptr < self._next_n or self._hold_from is not None):
+            return False
+        if self._raw_queue:
+            return False
+        return len(self._inflight) < self.window
+
+    # -- handshake ---------------------------------------------------------------------------------
+
+    def begin(self, now_s: float) -> list[Outgoing]:
+        """Start the handshake: ``N0 M110 N0`` (Marlin) or ``M110 N0`` (Klipper)."""
+        self.state = "handshake"
+        self._handshake_tries = 0
+        return [self._handshake_tx(now_s)]
+
+    def _handshake_tx(self, now_s: float) -> Outgoing:
+        self._handshake_tries += 1
+        self._handshake_sent_s = now_s
+        entry = _Entry(HANDSHAKE_COMMAND, "handshake", None, False, False)
+        self._inflight.clear()
+        self._inflight.append(_Tx(0 if self.numbered else None, entry, self._epoch, now_s))
+        data = format_numbered(0, HANDSHAKE_COMMAND) if self.numbered else format_plain(HANDSHAKE_COMMAND)
+        return Outgoing(data, 0 if self.numbered else None, HANDSHAKE_COMMAND, "handshake",
+                        retransmission=self._handshake_tries > 1)
+
+    def _finish_handshake(self, ok: Ok, now_s: float) -> None:
+        self.state = "ready"
+        self._inflight.clear()
+        if self.numbered and ok.line is not None and ok.buffer_free is not None:
+            self.advanced_ok = True
+            self.capacity = ok.buffer_free + 1
+        self._last_activity_s = now_s
+
+    # -- sending -----------------------------------------------------------------------------------
+
+    def submit(self, command: str, tag: object = None, *, kind: Kind = "line", oob: bool = False) -> int:
+        """Queue a command for transmission and return its line number (an id when unnumbered).
+
+        ``oob`` (out of band) lets it, and everything queued before it, ignore the window: safety
+        lines must go out even when the firmware's buffer is full.
+
+        Raises
+        ------
+        StreamError
+            If the formatted line exceeds ``max_line_bytes``.
+        """
+        command = command.strip()
+        entry = _Entry(command, kind, tag, command_word(command) in self.config.long_commands,
+                       command_word(command) == POLL_COMMAND)
+        if self.state == "raw":
+            check_line_length(format_plain(command), self.config.max_line_bytes, command)
+            self._raw_queue.append(entry)
+            return -1
+        n = self._next_n
+        wire = format_numbered(n, command) if self.numbered else format_plain(command)
+        check_line_length(wire, self.config.max_line_bytes, command)
+        self._history[n] = entry
+        self._next_n = n + 1
+        if oob:
+            self._force_until = n
+        return n
+
+    def due(self, now_s: float) -> list[Outgoing]:
+        """Everything to write now: handshake retries, polls on timeout, (re)transmissions.
+
+        Raises
+        ------
+        ProtocolFault
+            On a handshake that never completes or a printer that stopped answering.
+        """
+        out: list[Outgoing] = []
+        if self.state == "handshake":
+            if now_s - self._handshake_sent_s >= self.config.handshake_timeout_s:
+                if self._handshake_tries >= self.config.handshake_attempts:
+                    raise ProtocolFault("handshake", f"no answer to {HANDSHAKE_COMMAND} after "
+                                        f"{self._handshake_tries} attempts")
+                out.append(self._handshake_tx(now_s))
+            return out
+        if self.state == "raw":
+            while self._raw_queue:
+                entry = self._raw_queue.popleft()
+                self._note_transmit(now_s)
+                self._inflight.append(_Tx(None, entry, self._epoch, now_s))
+                out.append(Outgoing(format_plain(entry.command), None, entry.command, "raw"))
+            return out
+        deadline = self.deadline_s()
+        if deadline is not None and now_s >= deadline:
+            self._on_timeout(now_s)
+        while self._send_ptr < self._next_n:
+            n = self._send_ptr
+            if self._hold_from is not None and n >= self._hold_from:
+                break
+            if n > self._force_until and len(self._inflight) >= self.window:
+                break
+            out.extend(self._transmit(n, now_s))
+        if out and self._resend_ok == "clear":
+            self._resend_ok = "ambiguous"
+        return out
+
+    def _transmit(self, n: int, now_s: float) -> list[Outgoing]:
+        entry = self._history[n]
+        again = n < self._high_water
+        if again:
+            self.retransmissions += 1
+        self._high_water = max(self._high_water, n + 1)
+        self._send_ptr = n + 1
+        self._note_transmit(now_s)
+        # unnumbered (Klipper) lines still carry n internally, as an id in send order
+        self._inflight.append(_Tx(n, entry, self._epoch, now_s))
+        out = [Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
+                        n if self.numbered else None, entry.command, entry.kind, again)]
+        if n == self._resync_n:
+            # the barrier goes out unnumbered so that it cannot move the firmware's line number
+            barrier = _Entry(POLL_COMMAND, "resync", None, False, True)
+            self._inflight.append(_Tx(None, barrier, self._epoch, now_s))
+            out.append(Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "resync", again))
+        return out
+
+    def _note_transmit(self, now_s: float) -> None:
+        if not self._inflight:
+            self._last_activity_s = now_s  # the ack clock starts with the first line in flight
+
+    def raw(self, command: str) -> Outgoing:
+        """An unnumbered line written immediately and not tracked (M112, last-resort coil off)."""
+        return Outgoing(format_plain(command.strip()), None, command.strip(), "raw")
+
+    # -- timeouts ----------------------------------------------------------------------------------
+
+    def deadline_s(self) -> float | None:
+        """When :meth:`due` must be called next even if nothing arrives (None: no deadline)."""
+        if self.state == "handshake":
+            return self._handshake_sent_s + self.config.handshake_timeout_s
+        if self.state != "ready" or not self._inflight:
+            return self._settle_at_s
+        if any(tx.entry.is_long for tx in self._inflight):
+            limit = self.config.long_command_timeout_s
+        else:
+            limit = self.config.ack_timeout_s
+        deadline = None if limit is None else self._last_activity_s + limit
+        if self._settle_at_s is not None:
+            deadline = self._settle_at_s if deadline is None else min(deadline, self._settle_at_s)
+        return deadline
+
+    def _on_timeout(self, now_s: float) -> None:
+        settle = self._settle_at_s is not None and now_s >= self._settle_at_s
+        ack_limit = self._ack_deadline()
+        self._settle_at_s = None
+        if ack_limit is not None and now_s >= ack_limit:
+            self.timeouts += 1
+            self._timeouts_in_row += 1
+            if self._timeouts_in_row > self.config.max_timeouts:
+                raise ProtocolFault("timeout", f"the printer stopped answering: {self._timeouts_in_row - 1} "
+                                    f"polls with {POLL_COMMAND} went unanswered")
+        elif not settle:
+            return
+        if self._hold_from is not None:
+            self._rewind(self._floor, stale=0)
+            self._last_activity_s = now_s
+            return
+        self._append_poll(now_s)
+
+    def _ack_deadline(self) -> float | None:
+        if not self._inflight:
+            return None
+        if any(tx.entry.is_long for tx in self._inflight):
+            limit = self.config.long_command_timeout_s
+        else:
+            limit = self.config.ack_timeout_s
+        return None if limit is None else self._last_activity_s + limit
+
+    def _append_poll(self, now_s: float) -> None:
+        # A numbered M105 is a probe: accepted, its "ok T:" proves every earlier line was taken;
+        # rejected, the error says exactly which line the firmware wants. It is never a duplicate.
+        self.polls += 1
+        self._stale = 0  # anything still on the wire arrives before the poll does
+        self.submit(POLL_COMMAND, None, kind="poll", oob=True)
+        self._last_activity_s = now_s
+
+    # -- receiving ---------------------------------------------------------------------------------
+
+    def receive(self, text: str, now_s: float) -> Received:
+        """Feed one line received from the firmware.
+
+        Raises
+        ------
+        ProtocolFault
+            On a printer reset, a printer error, a resend loop or a request for a line never sent.
+        """
+        response = parse_response(text)
+        resend_ok, self._resend_ok = self._resend_ok, None
+        if isinstance(response, Ok):
+            return self._on_ok(response, now_s, resend_ok)
+        if resend_ok == "clear":
+            self._resend_ok_missing += 1
+        if isinstance(response, Resend):
+            return self._on_resend(response, now_s)
+        if isinstance(response, CommError):
+            self._pending_error = response
+            return Received(response)
+        if isinstance(response, Busy):
+            self.last_busy = response.reason
+            self._last_activity_s = now_s
+            self._timeouts_in_row = 0
+            return Received(response)
+        if isinstance(response, TemperatureReport):
+            self.last_temperatures = response.temperatures
+            return Received(response)
+        if isinstance(response, Start):
+            if self.state == "handshake":
+                # the board rebooted under the handshake: whatever was sent is gone, try again
+                self._handshake_sent_s = now_s - self.config.handshake_timeout_s
+                return Received(response, note="printer booted during the handshake")
+            if self.state == "ready":
+                raise ProtocolFault("reset", "the printer reset (it printed 'start') in the middle of the job")
+            return Received(response)
+        if isinstance(response, PrinterError):
+            if self.state in ("ready", "handshake"):
+                raise ProtocolFault("printer_error", f"the printer reported an error: {response.text}")
+            return Received(response)
+        if isinstance(response, KlipperError):
+            if self.state in ("ready", "handshake"):
+                raise ProtocolFault("printer_error", f"Klipper reported an error: !! {response.text}")
+            return Received(response)
+        if isinstance(response, Idle) and self._inflight and self.state == "ready":
+            # the firmware says its buffer is empty while we wait for an ok: poll now
+            self._settle_at_s = now_s
+            return Received(response, note="printer idle while lines are in flight")
+        return Received(response)
+
+    def _on_ok(self, ok: Ok, now_s: float, resend_ok: str | None) -> Received:
+        if ok.temperatures:
+            self.last_temperatures = ok.temperatures
+        if self.state == "handshake":
+            self._finish_handshake(ok, now_s)
+            return Received(ok, note="handshake complete")
+        if self.state == "new":
+            return Received(ok)
+        if self.state == "raw":
+            return Received(ok, self._pop_head(now_s))
+        if self.advanced_ok and ok.buffer_free is not None:
+            self.capacity = max(self.capacity or 1, ok.buffer_free + 1)
+        if ok.temperatures and any(tx.entry.is_m105 for tx in self._inflight):
+            self._m105_has_temps = True
+            return Received(ok, self._pop_through_m105(now_s))
+        if self.numbered and ok.line is not None and (self.advanced_ok or ok.line >= self._acked_n):
+            return Received(ok, self._ack_through(ok.line, now_s))
+        if self.numbered and self.advanced_ok:
+            # with ADVANCED_OK every ok for a numbered line names it; a bare one answers a resend
+            if self._inflight and self._inflight[0].n is None:
+                return Received(ok, self._pop_head(now_s))
+            return Received(ok, note="ok without a line number ignored")
+        if self._resync_n is not None:
+            return Received(ok, note="ok before the resync barrier ignored")
+        if resend_ok is not None and self._swallow_resend_ok(resend_ok):
+            return Received(ok, note="ok after the resend request")
+        if self._inflight and self._inflight[0].entry.is_m105 and self._m105_has_temps:
+            return Received(ok, note="extra ok ignored (M105 answers with temperatures)")
+        return Received(ok, self._pop_head(now_s))
+
+    def _swallow_resend_ok(self, resend_ok: str) -> bool:
+        cfg = self.config.ok_after_resend
+        if cfg is False:
+            return False
+        if cfg is True:
+            return True
+        if resend_ok == "clear":
+            self._resend_ok_seen += 1
+            return True
+        return self._resend_ok_seen > self._resend_ok_missing
+
+    def _pop_head(self, now_s: float) -> tuple[Ack, ...]:
+        if not self._inflight:
+            return ()
+        tx = self._inflight.popleft()
+        return self._acked([tx], now_s)
+
+    def _pop_through_m105(self, now_s: float) -> tuple[Ack, ...]:
+        popped = []
+        while self._inflight:
+            tx = self._inflight.popleft()
+            popped.append(tx)
+            if tx.entry.is_m105:
+                break
+        return self._acked(popped, now_s)
+
+    def _ack_through(self, n: int, now_s: float) -> tuple[Ack, ...]:
+        popped = [tx for tx in self._inflight if tx.n is not None and tx.n <= n]
+        self._inflight = deque(tx for tx in self._inflight if tx.n is None or tx.n > n)
+        return self._acked(popped, now_s, through=n)
+
+    def _acked(self, txs: list[_Tx], now_s: float, through: int | None = None) -> tuple[Ack, ...]:
+        acks: list[Ack] = []
+        top = through
+        for tx in txs:
+            if tx.n is None:
+                acks.append(Ack(None, tx.entry.command, tx.entry.kind, tx.entry.tag))
+            elif top is None or tx.n > top:
+                top = tx.n
+        if top is not None and top > self._acked_n:
+            # taking line n implies taking every line before it (the firmware keeps order)
+            for n in range(self._acked_n + 1, top + 1):
+                entry = self._history.get(n)
+                if entry is not None:
+                    acks.append(Ack(n, entry.command, entry.kind, entry.tag))
+            self._acked_n = top
+            self._prune()
+        if txs or acks:
+            self._last_activity_s = now_s
+            self._timeouts_in_row = 0
+        if self._hold_from is not None and self._acked_n >= self._hold_from - 1:
+            self._hold_from = None
+            self._resync_n = None
+        if self._rewind_n is not None and self._acked_n >= self._rewind_n:
+            self._settle_at_s = None
+        if not self._inflight:
+            self._settle_at_s = None
+        return tuple(acks)
+
+    def _prune(self) -> None:
+        keep_from = self._acked_n - max(self.config.history_margin, 4 * self.window)
+        for n in [k for k in self._history if k < keep_from]:
+            del self._history[n]
+
+    def _on_resend(self, resend: Resend, now_s: float) -> Received:
+        error, self._pending_error = self._pending_error, None
+        self.resend_requests += 1
+        self._last_activity_s = now_s
+        if self.state == "handshake":
+            self._handshake_sent_s = now_s - self.config.handshake_timeout_s  # retry at once
+            return Received(resend, note="resend during the handshake")
+        if self.state != "ready" or not self.numbered:
+            return Received(resend, note="resend request ignored (unnumbered link)")
+        # below the floor (after a resync) the firmware still counts in the old numbering, and the
+        # M110 at the floor is taken whatever number it expects
+        r = max(resend.line, self._floor)
+        if r > self._high_water:
+            raise ProtocolFault("protocol", f"the printer asked for line {resend.line}, but only lines up to "
+                                f"{self._high_water - 1} were sent")
+        if r not in self._history and r < self._next_n:
+            raise ProtocolFault("protocol", f"the printer asked for line {resend.line}, which is no longer in "
+                                "the resend history")
+        if self.advanced_ok and r <= self._acked_n:
+            raise ProtocolFault("protocol", f"the printer asked for line {resend.line} after acknowledging line "
+                                f"{self._acked_n}; was it reset?")
+        ahead = [tx for tx in self._inflight if tx.n is not None and tx.n >= r]
+        nothing_due = len(ahead) == len(self._inflight)
+        if r >= self._send_ptr and not ahead:
+            # it wants exactly the next line we would send: a duplicate or an echo was rejected
+            self._send_ptr = max(self._send_ptr, r)
+            self._resend_ok = "clear" if not self._inflight else "ambiguous"
+            return Received(resend, note=f"resend of line {r} needs no action")
+        kind = error.kind if error is not None else "other"
+        copy_in_flight = any(tx.n == r and tx.epoch == self._epoch for tx in self._inflight)
+        if kind == "line_number" and r == self._rewind_n and self._stale > 0 and copy_in_flight:
+            # a line that was already on the wire when we rewound: our fresh copy is behind it
+            self._stale -= 1
+            self.suppressed_resends += 1
+            if self._settle_at_s is None:
+                self._settle_at_s = now_s + self.config.resend_settle_s
+            self._resend_ok = "ambiguous"
+            return Received(resend, note=f"resend of line {r} caused by a line already in flight; not repeated")
+        self._check_loop(r, now_s)
+        self._rewind(r, stale=max(0, len(ahead) - 1))
+        self._resend_ok = "clear" if nothing_due else "ambiguous"
+        return Received(resend, note=f"resending from line {r}")
+
+    def _rewind(self, r: int, stale: int) -> None:
+        if self._resync_n is not None and r <= self._resync_n:
+            self._inflight.clear()  # the barrier goes again with the M110
+        else:
+            self._inflight = deque(tx for tx in self._inflight if tx.n is None or tx.n < r)
+        self._stale = stale
+        self._epoch += 1
+        self._rewind_n = r
+        self._send_ptr = r
+        self._settle_at_s = None
+
+    def _check_loop(self, r: int, now_s: float) -> None:
+        log = self._resend_log
+        log.append((r, now_s))
+        while log and log[0][1] < now_s - self.config.resend_window_s:
+            log.popleft()
+        count = sum(1 for n, _ in log if n == r)
+        if count >= self.config.resend_limit:
+            raise ProtocolFault("resend_loop", f"resend loop: line {r} was requested {count} times within "
+                                f"{self.config.resend_window_s:g} s")
+
+    # -- stopping ----------------------------------------------------------------------------------
+
+    def begin_abort(self) -> None:
+        """Stop taking file lines; safety lines follow with ``oob=True``."""
+        self.aborting = True
+        self._timeouts_in_row = 0  # the safety lines get their own round of polls
+
+    def resync(self, now_s: float) -> None:
+        """Leave a broken numbering behind (after a resend loop): ``N<j> M110 N<j>`` with a fresh j,
+        then an unnumbered ``M105`` barrier; lines submitted afterwards wait for the barrier.
+
+        ``M110`` is exempt from Marlin's sequence check, so it is taken whatever line the firmware
+        expects. Marlin sets the number again when it *executes* the M110, so a numbered line read
+        before that would be counted twice; hence the unnumbered barrier and the hold.
+        """
+        self.aborting = True
+        j = self._next_n
+        stale = sum(1 for tx in self._inflight if tx.n is not None)
+        self._inflight.clear()
+        self._send_ptr = j
+        self._floor = j
+        self._resync_n = j
+        self.submit(f"M110 N{j}", None, kind="resync", oob=True)
+        self._hold_from = j + 1
+        self._epoch += 1
+        self._rewind_n = j
+        self._stale = stale
+        self._resend_log.clear()
+        self._settle_at_s = None
+        self._last_activity_s = now_s
+        self._timeouts_in_row = 0
+
+    def to_raw(self, now_s: float) -> None:
+        """Send everything unnumbered from now on (after a reset the numbering is unknown)."""
+        self.state = "raw"
+        self.aborting = True
+        self._inflight.clear()
+        self._raw_queue.clear()
+        self._send_ptr = self._next_n
+        self._hold_from = None
+        self._resync_n = None
+        self._settle_at_s = None
+        self._last_activity_s = now_s

@@ -1,0 +1,164 @@
+"""Input lines -> commands to send, with the layer each one belongs to.
+
+Layers are read from slicer comments before they are stripped: ``;LAYER_CHANGE`` (PrusaSlicer),
+``;LAYER:n`` (Cura), ``; CHANGE_LAYER`` (Orca, Bambu) and the height comments ``;Z:`` and
+``; Z_HEIGHT:``. Layer indices are 0-based: the first layer is 0.
+
+The input is consumed lazily, so a generator (on-the-fly processing) works as well as a file.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+from gcodemag.errors import StreamError
+from gcodemag.stream.protocol import check_line_length, format_numbered, format_plain, strip_comment
+
+__all__ = ["SourceLine", "LayerTracker", "ScanResult", "iter_commands", "scan"]
+
+_LAYER_N_RE = re.compile(r"^;\s*LAYER\s*:\s*(-?\d+)", re.IGNORECASE)
+_LAYER_MARK_RE = re.compile(r"^;\s*(?:LAYER_CHANGE|CHANGE_LAYER)\s*$", re.IGNORECASE)
+_Z_RE = re.compile(r"^;\s*(?:Z|Z_HEIGHT)\s*:\s*(-?\d+(?:\.\d*)?)", re.IGNORECASE)
+
+
+@dataclass(frozen=True, slots=True)
+class SourceLine:
+    """One command to send.
+
+    Attributes
+    ----------
+    index : int
+        0-based index of the line in the input (comment and blank lines count).
+    command : str
+        The command without comment or surrounding whitespace (never empty).
+    layer : int or None
+        0-based layer index, None before the first layer comment.
+    z_mm : float or None
+        Layer height from ``;Z:``-style comments, None if the slicer wrote none.
+    bytes_end : int
+        Input bytes up to and including this line (for byte-proportional progress).
+    raw : str
+        The input line as read, for error messages.
+    """
+
+    index: int
+    command: str
+    layer: int | None
+    z_mm: float | None
+    bytes_end: int
+    raw: str
+
+
+class LayerTracker:
+    """Follows layer comments line by line.
+
+    A ``;LAYER_CHANGE`` right after a ``;LAYER:n`` (or the reverse) with no command in between counts
+    once, so files carrying both styles are not double counted.
+    """
+
+    def __init__(self) -> None:
+        self.layer: int | None = None
+        self.z_mm: float | None = None
+        self._marked_since_command = False
+
+    def see_comment(self, stripped: str) -> None:
+        """Update from a line that starts with ``;``."""
+        m = _LAYER_N_RE.match(stripped)
+        if m:
+            self.layer = int(m.group(1))
+            self._marked_since_command = True
+            return
+        if _LAYER_MARK_RE.match(stripped):
+            if not self._marked_since_command:
+                self.layer = 0 if self.layer is None else self.layer + 1
+            self._marked_since_command = True
+            return
+        m = _Z_RE.match(stripped)
+        if m:
+            self.z_mm = float(m.group(1))
+
+    def see_command(self) -> None:
+        self._marked_since_command = False
+
+
+def iter_commands(lines: Iterable[str]) -> Iterator[SourceLine]:
+    """Yield every line that carries a command, with its layer; comments and blank lines are dropped.
+
+    Examples
+    --------
+    >>> [(s.command, s.layer) for s in iter_commands([";LAYER:0", "G1 X1 ; a", "", ";LAYER:1", "G1 X2"])]
+    [('G1 X1', 0), ('G1 X2', 1)]
+    """
+    layers = LayerTracker()
+    done_bytes = 0
+    for index, raw in enumerate(lines):
+        done_bytes += len(raw.encode()) + (0 if raw.endswith("\n") else 1)
+        stripped = raw.strip()
+        if stripped.startswith(";"):
+            layers.see_comment(stripped)
+            continue
+        command = strip_comment(raw)
+        if not command:
+            continue
+        layers.see_command()
+        yield SourceLine(index, command, layers.layer, layers.z_mm, done_bytes, raw)
+
+
+@dataclass(frozen=True, slots=True)
+class ScanResult:
+    """What a pass over the whole input found: counts for progress, no errors."""
+
+    commands: int
+    lines: int
+    total_bytes: int
+    layers: int | None
+
+
+def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int = 96,
+         file: str | None = None, extra_lines: int = 1000) -> ScanResult:
+    """Check that every command fits the firmware's command size before anything is sent.
+
+    Parameters
+    ----------
+    lines : iterable of str
+        The input (read once, not kept).
+    dialect, max_line_bytes
+        As for the streamer.
+    file : str, optional
+        Name used in error messages.
+    extra_lines : int
+        Head room for line numbers taken by polls and safety lines (a number's digits count).
+
+    Raises
+    ------
+    StreamError
+        For the first command that would not fit, with its file, line and text.
+    """
+    count = 0
+    total = 0
+    n_lines = 0
+    last_layer = None
+    layers = LayerTracker()
+    for index, raw in enumerate(lines):
+        n_lines = index + 1
+        total += len(raw.encode()) + (0 if raw.endswith("\n") else 1)
+        stripped = raw.strip()
+        if stripped.startswith(";"):
+            layers.see_comment(stripped)
+            continue
+        command = strip_comment(raw)
+        if not command:
+            continue
+        layers.see_command()
+        count += 1
+        n = count + extra_lines  # its line number can only be smaller than this
+        wire = format_numbered(n, command) if dialect == "marlin" else format_plain(command)
+        try:
+            check_line_length(wire, max_line_bytes, command)
+        except StreamError as err:
+            raise StreamError(err.message, file=file, line=index + 1, source_line=raw) from None
+        if layers.layer is not None:
+            last_layer = layers.layer
+    return ScanResult(count, n_lines, total, None if last_layer is None else last_layer + 1)
