@@ -63,6 +63,8 @@ class SimResult:
     filament_diameter_mm: float = 1.75
     splits: dict[int, list] = field(default_factory=dict)
     pole_map: PoleMap | None = None
+    #: constant (duty, fan) stretches of the coil, for the thermal model and the guard
+    thermal_segments: list[Segment] = field(default_factory=list)
 
     def time_at_line(self, line: int) -> float:
         """Estimated time (s) at which a G-code line starts executing."""
@@ -332,7 +334,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     coil_arrays = {"t_s": therm["t_s"], "temp_c": therm["temp_c"], "on": therm["on"],
                    "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
     return SimResult(moves, total, layers, coil_arrays, summary, sw, list(reader.features), n_lines,
-                     filament_d, splits, pmap)
+                     filament_d, splits, pmap, therm["segments"])
 
 
 def _limits_dict(lim: pl.Limits) -> dict:

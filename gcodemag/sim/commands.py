@@ -1,0 +1,72 @@
+"""Click commands ``check`` and ``coil fit``: thin wrappers over :func:`.check` and :func:`.fit.fit_coil`.
+
+Exit codes: 0 every limit passes, 1 a limit fails (``check``), 2 bad input (raised as
+:class:`~gcodemag.errors.GcodemagError` and turned into a message by the main group).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+__all__ = ["add_commands"]
+
+
+def add_commands(group: click.Group) -> None:
+    """Add ``check`` and ``coil`` (with ``fit``) to the main click group."""
+    group.add_command(check_cmd)
+    group.add_command(coil)
+
+
+@click.command("check")
+@click.argument("file", metavar="FILE")
+@click.option("--pole-map", "pole_map", default=None, metavar="MAP",
+              help="Pole map (TOML) the placement is judged against.")
+@click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
+@click.option("--json", "json_path", default=None, metavar="REPORT.json",
+              help="Write everything (incl. per-layer and per-line-range times) as JSON.")
+@click.option("--min-fidelity", type=click.FloatRange(0.0, 1.0), default=None, metavar="R",
+              help="Least fraction of material (by E) with the right polarity [profile's].")
+@click.option("--line-range", "every_lines", type=click.IntRange(min=1), default=1000, show_default=True,
+              metavar="N", help="Lines per range in the JSON's line_ranges.")
+def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
+    """Simulate FILE on the printer: time, where the domains land, coil duty and temperature.
+
+    Exit 0 when every limit of the profile passes, 1 when one fails, 2 on bad input.
+    """
+    from ..api import write_json
+    from .report import check
+    report = check(file, pole_map, profile, min_fidelity=min_fidelity)
+    click.echo(report.text())
+    if json_path:
+        write_json(json_path, report.to_dict(every_lines=every_lines))
+        click.echo(f"wrote {json_path}")
+    if not report.ok:
+        sys.exit(1)
+
+
+@click.group("coil")
+def coil():
+    """Coil tools."""
+
+
+@coil.command("fit")
+@click.argument("csv_path", metavar="HEATING.csv")
+@click.option("--profile", default=None, metavar="NAME|PATH",
+              help="Profile for the figures the file lacks (current, R20, alpha) [sandraw-s180].")
+@click.option("--fan", type=click.Choice(["on", "off"]), default="on", show_default=True,
+              help="Was the coil fan on during the measurement (which R_th the fit gives)?")
+def coil_fit(csv_path, profile, fan):
+    """Fit the coil's thermal resistance and heat capacity (and R20) to a measured curve.
+
+    HEATING.csv has a header and columns time_s, temp_c and optionally current_a and voltage_v
+    (or resistance_ohm). Prints the profile lines to paste.
+    """
+    from ..api import resolve_profile
+    from .fit import fit_coil, read_heating_csv
+    data = read_heating_csv(csv_path)
+    fit = fit_coil(data, resolve_profile(profile))
+    click.echo(fit.text())
+    click.echo()
+    click.echo(fit.profile_lines(fan_on=fan == "on"))
