@@ -175,7 +175,7 @@ class ToolChangeCleaner:
     >>> "".join(c.run(["T0\\n", "M104 T1 S175\\n", "G1 X1 E1\\n"]))
     'T0\\nG1 X1 E1\\n'
     >>> c.report.blocks[0].reason
-    'temperature for T1, which does not print here (one nozzle: T0 is the printing tool)'
+    'temperature for T1, a tool this one-nozzle printer does not have (T0 prints here)'
     """
 
     def __init__(self, *, file: str = "<input>", tools: Iterable[int] = (), firmware: str = "marlin"
@@ -191,7 +191,6 @@ class ToolChangeCleaner:
         self._towers = 0
         self._tower_slicer = "prusaslicer"
         self._tower_ranges: dict[str, list[int]] = {}  # slicer -> [first, last] line of its towers
-        self._reader_line_hint = 0
         self._e_mode: bool | None = None
         self._rel_xyz = False
         self._orig_pos: tuple[float, float, float] | None = None
@@ -235,7 +234,6 @@ class ToolChangeCleaner:
         events = {i: (code, words) for i, code, words in chunk.events}
         for i, raw in enumerate(raws):
             ln = _Line(raw, base + i, row=rows.get(i))
-            self._reader_line_hint = ln.no
             ev = events.get(i)
             if ev is not None:
                 ln.code, ln.words = ev
@@ -256,9 +254,9 @@ class ToolChangeCleaner:
                 if slicer is None:
                     self._tower = 0
                 elif not self._tower:
-                    self._start_tower(slicer)
+                    self._start_tower(slicer, ln.no)
             elif text.startswith(_TOWER_START) and not self._tower:
-                self._start_tower("prusaslicer" if text.startswith("; CP") else "orca")
+                self._start_tower("prusaslicer" if text.startswith("; CP") else "orca", ln.no)
             ln.tower = self._tower
             if self._tower and text.startswith(_TOWER_END):
                 self._tower = 0
@@ -288,13 +286,13 @@ class ToolChangeCleaner:
             r = ln.row
             self._orig_pos = (float(r["x1"]), float(r["y1"]), float(r["z1"]))
 
-    def _start_tower(self, slicer: str) -> None:
+    def _start_tower(self, slicer: str, line_no: int) -> None:
         self._towers += 1
         self._tower = self._towers
         self._tower_slicer = slicer
         self._tower_ranges.setdefault(slicer, [0, 0])
         if not self._tower_ranges[slicer][0]:
-            self._tower_ranges[slicer][0] = self._reader_line_hint
+            self._tower_ranges[slicer][0] = line_no
 
     # -- deciding ----------------------------------------------------------------------------------
     def _close_gap(self, closing: _Line | None) -> Iterator[str]:
@@ -314,6 +312,8 @@ class ToolChangeCleaner:
                 self._temperature(ln, first_tool)
             elif changes and ln.raw[:1] == ";" and ln.raw.strip() in _CHANGE_COMMENTS:
                 ln.action, ln.reason = DROP, "tool-change comment"
+        if towers:
+            self._travel_to_tower(gap, towers[0])
         if changes:
             self.report.tool_changes += len(changes)
         if changes or towers:
@@ -330,6 +330,19 @@ class ToolChangeCleaner:
         if closing is not None:
             self._write(closing, out)
         yield from out
+
+    def _travel_to_tower(self, gap: list[_Line], start: int) -> None:
+        """The slicer travels to the tower before its feature comment: those travels go too."""
+        for ln in reversed(gap[:start]):
+            r = ln.row
+            if r is None:
+                if ln.raw[:1] != ";" and _MOTION_HEAD.match(ln.raw):
+                    break  # a motion line that moves nothing: leave the search to be safe
+                continue
+            if r["kind"] == Kind.TRAVEL:
+                ln.action, ln.reason = DROP, "wipe/prime tower"
+            elif r["kind"] not in (Kind.RETRACT, Kind.UNRETRACT):
+                break
 
     def _tower_line(self, ln: _Line) -> None:
         if ln.row is not None or (ln.raw[:1] != ";" and _MOTION_HEAD.match(ln.raw)):
@@ -356,14 +369,14 @@ class ToolChangeCleaner:
             return
         active = ln.tool if ln.tool >= 0 else (first_tool if first_tool is not None else 0)
         if tool != active:
-            what = "standby temperature" if code in ("M104", "M568", "G10") else "wait for temperature"
-            off = " switched off" if w.get("S") in ("0", "0.0", "0.") else ""
             ln.action = DROP
-            ln.reason = (f"temperature for T{tool}, which does not print here (one nozzle: T{active} "
-                         "is the printing tool)")
-            if off:
-                ln.reason = (f"{what} of T{tool}{off} while T{active} prints (one nozzle: it would "
-                             "switch off the printing nozzle)")
+            if tool == 0:
+                off = w.get("S", "").strip("0.") == "" and "S" in w
+                ln.reason = (f"temperature of T0 while T{active} prints (one nozzle: T0 is the printing "
+                             f"nozzle{'; this would switch it off' if off else ''})")
+            else:
+                ln.reason = (f"temperature for T{tool}, a tool this one-nozzle printer does not have "
+                             f"(T{active} prints here)")
             return
         if tool == 0:
             return

@@ -101,11 +101,10 @@ EXPECTED = {
     "prusaslicer_bar_2tool": {"tool-change retraction": 10, "tool-change prime": 9,
                               "tool-change comment": 20},
     "prusaslicer_capsule_2tool": {"tool-change retraction": 1, "tool-change comment": 2},
-    "cura_bar_2tool": {"temperature for T1, which does not print here": 3,
-                       "standby temperature of T1 switched off while T0 prints": 1,
+    "cura_bar_2tool": {"temperature for T1, a tool this one-nozzle printer does not have": 4,
                        "tool-change retraction": 10, "tool-change prime": 9},
-    "cura_capsule_2tool": {"temperature for T1, which does not print here": 3,
-                           "standby temperature of T0 switched off while T1 prints": 1,
+    "cura_capsule_2tool": {"temperature for T1, a tool this one-nozzle printer does not have": 3,
+                           "temperature of T0 while T1 prints": 1,
                            "tool-change retraction": 2},
 }
 
@@ -136,7 +135,7 @@ def test_cura_standby_of_the_real_nozzle_removed():
     _, report = clean(lines)
     standby = [b for b in report.blocks if b.excerpt == "M104 T0 S0"]
     assert [b.first_line for b in standby] == [14123]
-    assert "switch off the printing nozzle" in standby[0].reason
+    assert "T0 is the printing nozzle; this would switch it off" in standby[0].reason
 
 
 def test_temperature_for_the_printing_tool_is_rewritten():

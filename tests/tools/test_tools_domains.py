@@ -82,10 +82,11 @@ G1 X99 Y100 E1.0 F1200
 G1 X99 Y101 E1.2
 G1 E.4 F2100
 G92 E0
+G1 Z.4 F9000
+G1 X170 Y170
 ;TYPE:Wipe tower
 ;WIDTH:0.5
 ; CP TOOLCHANGE START
-G1 X170 Y170 F9000
 G1 E.8 F2100
 G1 X180 Y170 E1.5 F1500
 G1 E-10 F3000
@@ -119,7 +120,7 @@ def test_wipe_tower_removed_and_warned(tmp_path):
     text = out.read_text()
     lines = text.splitlines(keepends=True)
     warning = next(w for w in summary.warnings if "wipe/prime tower" in w)
-    assert "wipe_tower = 0" in warning and ":15-" in warning
+    assert "wipe_tower = 0" in warning and ":17-" in warning
     # No move of the output goes near the tower, so the coil cannot be on there; the part's
     # extrusions are those of the original outside the tower, with the coil as painted.
     moves, _ = read_moves(lines)
