@@ -80,10 +80,15 @@ class Toolpath:
     coil_temp_c: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    _cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def extrusions(self) -> np.ndarray:
-        return self.seg[self.seg["kind"] == 1]
+        """The extrusion rows of ``seg`` (cached; ``seg`` is not changed after loading)."""
+        cached = self._cache.get("ext")
+        if cached is None or cached[0] is not self.seg:
+            cached = self._cache["ext"] = (self.seg, self.seg[self.seg["kind"] == 1])
+        return cached[1]
 
     def lengths_mm(self, seg: np.ndarray | None = None) -> np.ndarray:
         s = self.seg if seg is None else seg
@@ -105,6 +110,14 @@ class Toolpath:
 
     def bounds_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """(min (3,), max (3,)) of the part's extrusions (all extrusions if none is marked part)."""
+        cached = self._cache.get("bounds")
+        if cached is not None and cached[0] is self.seg:
+            return cached[1]
+        b = self._bounds()
+        self._cache["bounds"] = (self.seg, b)
+        return b
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         e = self.extrusions
         if e["part"].any():
             e = e[e["part"]]

@@ -127,7 +127,8 @@ def _temp_svg(tp: Toolpath, pal: dict) -> str:
                      '</text>')
         tv = t0 + frac * (t1 - t0)
         xx, _ = px(tv, y0)
-        parts.append(f'<text x="{xx:.1f}" y="{h - 12}" font-size="11" text-anchor="middle">'
+        anchor = ("start", "middle", "end")[int(frac * 2)]
+        parts.append(f'<text x="{xx:.1f}" y="{h - 12}" font-size="11" text-anchor="{anchor}">'
                      f'{tv / 60:.1f} min</text>')
     parts.append(f'<polyline fill="none" stroke="{pal["N"]}" stroke-width="1.5" points="{pts}"/>')
     parts.append(f'<text x="{ml + 6}" y="{mt + 14}" font-size="11">coil temperature (C); max '
@@ -184,7 +185,7 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         "fidelity": "n/a (no pole map)" if tp.fidelity_r is None else f"{tp.fidelity_r * 100:.2f} % of "
                     "the extruded length has the map's polarity",
         "coil toggles": str(tp.toggles),
-        "print time": _fmt_time(tp.time_s) + ("" if tp.source == "simulator" else
+        "print time": _fmt_time(tp.time_s) + ("" if tp.source.startswith("simulator") else
                                               " (length / feed, no acceleration)"),
         "layers": f"{n}, Z {tp.layers_z_mm[0]:.2f} .. {tp.layers_z_mm[-1]:.2f} mm" if n else "0",
         "extruded length": ", ".join(f"{k} {v:.0f} mm" for k, v in by_pol.items()),
@@ -378,7 +379,7 @@ _JS = r"""
   // ---- 3D view (canvas 2D projection) -----------------------------------------------------------
   const c3 = document.getElementById("c3d"), g = c3.getContext("2d");
   const cx = (vx0 + vx1) / 2, cy = (vy0 + vy1) / 2, cz = D.zmax / 2;
-  const radius = Math.max(vx1 - vx0, vy1 - vy0, D.zmax) / 2;
+  const radius = Math.hypot(vx1 - vx0, vy1 - vy0, D.zmax) / 2;
   let yaw = -0.6, pitch = 0.9, zoom = 1.0, dragging = false, lastX = 0, lastY = 0;
   let totalSeg = 0;
   for (let k = 0; k < nL; k++) totalSeg += D.ext[k].length / 2;

@@ -17,7 +17,7 @@ import numpy as np
 from ..gcode.reader import Kind
 from ..polemap.model import PoleMap
 from ..profiles import Profile
-from .data import POL_OFF, SEG_DTYPE, Toolpath, _finish, _split_at_map
+from .data import POL_OFF, SEG_DTYPE, Toolpath, _finish
 
 __all__ = ["simulator_available", "toolpath_from_sim"]
 
@@ -56,9 +56,7 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
             tp = collect(lines, profile, pmap, file=path)
         seg = tp.seg
     else:
-        seg = _segments_from_sim(res)
-        if pmap is not None:
-            seg = _split_at_map(seg, pmap)
+        seg = _segments_from_sim(res, pmap)
         tp = None
     _realise(seg, res)
     if tp is None:
@@ -88,9 +86,11 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     return tp
 
 
-def _segments_from_sim(res) -> np.ndarray:
+def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
+    """Segments from the simulator's moves; its exact domain pieces split the crossing moves."""
     m = res.moves
     keep = (m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)
+    keep_idx = np.nonzero(keep)[0]
     mv = m[keep]
     seg = np.zeros(len(mv), dtype=SEG_DTYPE)
     seg["line"] = mv["line"]
@@ -105,7 +105,40 @@ def _segments_from_sim(res) -> np.ndarray:
         seg["part"] = part_of[mv["feature"]]
     else:
         seg["part"] = True
-    return seg
+    seg["target"] = -1
+    if pmap is None:
+        return seg
+    from .data import polarity_codes
+    tcode = polarity_codes(pmap.polarity_of)
+    ext = seg["kind"] == 1
+    dom = mv["domain"]
+    seg["target"] = np.where(ext & (dom >= 0), tcode[np.maximum(dom, 0)], -1)
+    if not res.splits:
+        return seg
+    row_of = np.full(len(m), -1, dtype=np.int64)
+    row_of[keep_idx] = np.arange(len(keep_idx))
+    drop = np.zeros(len(seg), dtype=bool)
+    pieces = []
+    for k, plist in res.splits.items():
+        r = int(row_of[k])
+        if r < 0:
+            continue
+        drop[r] = True
+        row = seg[r]
+        a = np.array([row["x0"], row["y0"], row["z0"]])
+        b = np.array([row["x1"], row["y1"], row["z1"]])
+        for t0, t1, d in plist:
+            p = row.copy()
+            p["x0"], p["y0"], p["z0"] = a + t0 * (b - a)
+            p["x1"], p["y1"], p["z1"] = a + t1 * (b - a)
+            p["e_mm"] = row["e_mm"] * (t1 - t0)
+            p["f0"], p["f1"] = t0, t1
+            p["target"] = tcode[d]
+            pieces.append(p)
+    if not pieces:
+        return seg
+    out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])
+    return out[np.argsort(out["line"], kind="stable")]
 
 
 def _realise(seg: np.ndarray, res) -> None:

@@ -86,14 +86,22 @@ class Browser:
 
     def __exit__(self, *exc) -> None:
         if self.ws is not None:
+            try:
+                # A clean shutdown, so that no child process still writes to the profile afterwards.
+                self.ws.send(json.dumps({"id": self._id + 1, "method": "Browser.close"}))
+            except OSError:
+                pass
             self.ws.close()
         if self.proc is not None:
-            self.proc.terminate()
             try:
                 self.proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+                self.proc.terminate()
+                try:
+                    self.proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+                    self.proc.wait(timeout=5)
 
     def call(self, method: str, **params) -> dict:
         self._id += 1

@@ -67,10 +67,10 @@ def test_html_is_self_contained(processed, tmp_path):
 
 def _open(path, expressions):
     from .cdp import Browser
-    import tempfile
-    with tempfile.TemporaryDirectory() as profile:
-        with Browser(profile) as b:
-            return b.open(str(path), expressions)
+    profile = path.parent / "chromium-profile"  # fresh per test (tmp_path); pytest cleans it up
+    profile.mkdir()
+    with Browser(str(profile)) as b:
+        return b.open(str(path), expressions)
 
 
 @pytest.mark.skipif(chromium_path() is None,
