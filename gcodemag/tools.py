@@ -78,7 +78,7 @@ def parse_tool_poles(text: str) -> tuple[tuple[int, str], ...]:
 TOWER_SETTINGS = {
     "prusaslicer": "PrusaSlicer/SuperSlicer: Print Settings > Multiple Extruders > Wipe tower "
                    "(wipe_tower = 0)",
-    "orca": "OrcaSlicer/BambuStudio: Others > Prime tower > Enable (enable_prime_tower = 0)",
+    "orca": "OrcaSlicer/BambuStudio: Prime tower > Enable (enable_prime_tower = 0)",
     "cura": "Cura: Dual extrusion > Enable Prime Tower (prime_tower_enable = false)",
 }
 
