@@ -309,14 +309,16 @@ class ToolChangeCleaner:
             if ln.tower:
                 self._tower_line(ln)
             elif ln.code in _TEMP_CODES:
-                self._temperature(ln, first_tool)
+                self._temperature(ln, first_tool, end=closing is None)
             elif changes and ln.raw[:1] == ";" and ln.raw.strip() in _CHANGE_COMMENTS:
                 ln.action, ln.reason = DROP, "tool-change comment"
         if towers:
             self._travel_to_tower(gap, towers[0])
         if changes:
             self.report.tool_changes += len(changes)
-        if changes or towers:
+        if (changes or towers) and closing is not None:
+            # After the last extrusion nothing depends on where the filament is: no balancing there,
+            # so the end G-code's own retraction stays as written.
             self._balance(gap, (changes or towers)[0])
         else:
             for ln in gap:
@@ -350,8 +352,12 @@ class ToolChangeCleaner:
         elif ln.code in _TEMP_CODES:
             self._temperature(ln, ln.tool if ln.tool >= 0 else 0)
 
-    def _temperature(self, ln: _Line, first_tool: int | None) -> None:
-        """T-addressed temperatures: only the printing tool's reach the one nozzle (T0)."""
+    def _temperature(self, ln: _Line, first_tool: int | None, end: bool = False) -> None:
+        """T-addressed temperatures: only the printing tool's reach the one nozzle (T0).
+
+        After the last extrusion (``end``) a heater switched off (S0) is the nozzle switched off,
+        whichever tool it names: that is kept, so the print never ends with the nozzle hot.
+        """
         w = ln.words or {}
         code = ln.code
         if code in ("M104", "M109"):
@@ -368,10 +374,12 @@ class ToolChangeCleaner:
         except ValueError:
             return
         active = ln.tool if ln.tool >= 0 else (first_tool if first_tool is not None else 0)
+        if end and "S" in w and _is_zero(w["S"]) and not (set(w) - {key, "S"}):
+            active = tool
         if tool != active:
             ln.action = DROP
             if tool == 0:
-                off = w.get("S", "").strip("0.") == "" and "S" in w
+                off = "S" in w and _is_zero(w["S"])
                 ln.reason = (f"temperature of T0 while T{active} prints (one nozzle: T0 is the printing "
                              f"nozzle{'; this would switch it off' if off else ''})")
             else:
@@ -648,6 +656,13 @@ class ToolChangeCleaner:
             self.report.warnings.append(
                 f"{self.file}: the file selects {', '.join(f'T{t}' for t in unknown)}, which "
                 "--poles-from-tools does not name")
+
+
+def _is_zero(text: str) -> bool:
+    try:
+        return float(text) == 0.0
+    except ValueError:
+        return False
 
 
 def _code_part(raw: str) -> str:

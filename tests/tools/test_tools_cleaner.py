@@ -191,3 +191,13 @@ def test_processed_file_is_refused():
     with pytest.raises(InputError) as exc:
         clean(["; gcodemag-processed by gcodemag 0.1.0\n", "G1 X1 E1\n"])
     assert "slicer's original" in str(exc.value)
+
+
+def test_change_after_the_last_extrusion_leaves_the_end_code_alone():
+    # ... and every heater switched off at the end stays switched off (T0 is the nozzle; T1's S0 is
+    # sent to it too), while a standby temperature there still goes.
+    lines = ["M83\n", "T0\n", "G1 X10 E1 F1200\n", "G1 E-10 F2100\n", "T1\n", "M104 T0 S150\n",
+             "G1 E-2 ; end code\n", "M104 T0 S0\n", "M104 T1 S0\n"]
+    out, report = clean(lines)
+    assert out == lines[:5] + [lines[6], lines[7], "M104 S0 ; gcodemag: was 'M104 T1 S0'\n"]
+    assert report.tool_changes == 1
