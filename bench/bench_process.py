@@ -1,7 +1,7 @@
 """Benchmark `gcodemag process` against a bare read-and-split loop over the same file, in one run.
 
     python bench/make_bench_file.py          # once: ~1.15 M lines from PrusaSlicer
-    python bench/bench_process.py [FILE]
+    python bench/bench_process.py [FILE] [--quick]
 
 Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
 and the peak RSS on the file repeated 4 times end to end (memory must not grow with file size).
@@ -59,7 +59,9 @@ def run(mode, path, map_path, out):
 
 
 def main() -> None:
-    path = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT
+    quick = "--quick" in sys.argv  # skip the 4x file (memory growth check)
+    args = [a for a in sys.argv[1:] if a != "--quick"]
+    path = Path(args[0]) if args else DEFAULT
     if not path.exists():
         sys.exit(f"{path} not found: run python bench/make_bench_file.py first")
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,12 +71,15 @@ def main() -> None:
         out = tmp / "out.gcode"
         base = run("split", path, map_path, out)
         proc = run("process", path, map_path, out)
-        big = tmp / "x4.gcode"
-        with open(big, "wb") as f:
-            data = path.read_bytes()
-            for _ in range(4):
-                f.write(data)
-        proc4 = run("process", big, map_path, out)
+        if quick:
+            proc4 = proc
+        else:
+            big = tmp / "x4.gcode"
+            with open(big, "wb") as f:
+                data = path.read_bytes()
+                for _ in range(4):
+                    f.write(data)
+            proc4 = run("process", big, map_path, out)
         ratio = proc["s"] / base["s"]
         print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")
         print(f"bare split loop : {base['s']:.2f} s  {base['lines'] / base['s']:,.0f} lines/s")

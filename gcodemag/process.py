@@ -330,9 +330,14 @@ class Processor:
             counts = np.bincount(dw, minlength=len(s.domains))
             lsum = np.bincount(dw, weights=length[whole], minlength=len(s.domains))
             esum = np.bincount(dw, weights=e[whole], minlength=len(s.domains))
+            lw = lines_no[whole]
+            first = np.full(len(s.domains), np.iinfo(np.int64).max)
+            last = np.full(len(s.domains), -1)
+            np.minimum.at(first, dw, lw)
+            np.maximum.at(last, dw, lw)
             for k in np.nonzero(counts)[0].tolist():
-                sel = lines_no[whole][dw == k]
-                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(sel[0]), int(sel[-1]))
+                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]),
+                          int(last[k]))
         for r, pieces in splits.items():
             for t0, t1, k in pieces:
                 f = t1 - t0
@@ -390,10 +395,10 @@ class Processor:
 
     def _emit(self, lines, act, ext, doms, splits, travel_len, out) -> None:
         pol_of = self._pol_of
-        row_of_idx = {}
-        if len(ext):
-            row_of_idx = dict(zip(ext["idx"].tolist(), range(len(ext))))
+        dom_list = doms.tolist()
+        pol_list = pol_of[doms].tolist() if len(doms) else []
         annotate = self.opt.annotate_moves
+        r = -1  # extrusion rows come in line order
         for i, raw in enumerate(lines):
             a = act[i]
             if a == 0:
@@ -420,22 +425,72 @@ class Processor:
                     self._pending_travel_mm += travel_len.get(i, 0.0)
                     self._pending.append(raw)
                 continue
-            r = row_of_idx[i]
+            r += 1
             if self._pending:
                 self._resolve_pending(out, end=False)
             elif self._pending is None:
                 self._pending = []
-            pieces = splits.get(r)
+            pieces = splits.get(r) if splits else None
             if pieces is None:
-                dom = int(doms[r])
-                pol = pol_of[dom]
-                self._switch(pol, dom, out)
+                pol = pol_list[r]
+                if pol != self._actual:
+                    self._switch(pol, dom_list[r], out)
                 out.append(_annotated(raw, pol) if annotate else raw)
                 continue
             for text, (t0, t1, dom) in zip(self._piece_texts(raw, ext[r], pieces), pieces):
                 pol = pol_of[dom]
                 self._switch(pol, dom, out)
                 out.append(_annotated(text, pol) if annotate else text)
+
+    def _line_piece_texts(self, raw: str, rec: tuple, pieces) -> list[str] | None:
+        """Pieces of a straight move in absolute XYZ, millimetres (the common case), in plain
+        Python; None when the line has words this path does not handle."""
+        nl = line_ending(raw)
+        body = raw[: len(raw) - len(nl)] if nl else raw
+        semi = body.find(";")
+        parts = (body[:semi] if semi >= 0 else body).split()
+        words = {}
+        for w in parts[1:]:
+            a = w[:1]
+            if a not in ("X", "Y", "Z", "E", "F") or len(w) < 2:
+                return None
+            words[a] = w[1:]
+        etext = words.get("E")
+        if etext is None or parts[0] not in ("G0", "G1", "G00", "G01"):
+            return None
+        off = self._offset_at(rec[0]) if len(self.reader.offset_log) > 1 else (0.0, 0.0, 0.0)
+        ends = [p[1] for p in pieces[:-1]]
+        cols = []
+        for ax, letter in ((0, "X"), (1, "Y"), (2, "Z")):
+            text = words.get(letter)
+            if text is None:
+                continue
+            dec = _decimals(text, 3)
+            a, b = rec[6 + ax], rec[9 + ax]
+            cols.append([letter + fmt_number(a + (b - a) * t - off[ax], dec) for t in ends]
+                        + [letter + text])
+        if rec[4] & FLAG_REL_E:
+            es = split_e_relative(etext, [p[1] - p[0] for p in pieces], min_decimals=4)
+        else:
+            dec = _decimals(etext, 4)
+            e0 = rec[13]
+            e1 = float(etext)
+            es = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends] + [etext]
+        head = parts[0]
+        n = len(pieces)
+        out = []
+        for j in range(n):
+            text = " ".join([head] + [c[j] for c in cols] + ["E" + es[j]])
+            if j == 0:
+                if "F" in words:
+                    text += " F" + words["F"]
+                text += f" {SPLIT_MARK}1/{n} of: {body}"
+            else:
+                text += f" {SPLIT_MARK}{j + 1}/{n}"
+            out.append(text + (nl or self._nl))
+        if not nl:
+            out[-1] = out[-1][: -len(self._nl)]
+        return out
 
     def _finish(self) -> list[str]:
         out: list[str] = []
@@ -458,7 +513,12 @@ class Processor:
     # -- writing pieces ----------------------------------------------------------------------------
     def _piece_texts(self, raw: str, row, pieces) -> list[str]:
         """The G-code lines for the pieces of one split move, in the input's style."""
-        row = dict(zip(_NAMES, row.item()))  # plain floats: numpy scalar access is slow here
+        rec = row.item()  # plain floats: numpy scalar access is slow here
+        if rec[3] == 0 and not rec[4] & (FLAG_INCH | FLAG_REL_XYZ):
+            fast = self._line_piece_texts(raw, rec, pieces)
+            if fast is not None:
+                return fast
+        row = dict(zip(_NAMES, rec))
         nl = line_ending(raw)
         body = raw[: len(raw) - len(nl)] if nl else raw
         semi = body.find(";")
@@ -539,6 +599,11 @@ class Processor:
 
 
 _NAMES = MOVE_DTYPE.names
+
+
+def _decimals(text: str, least: int) -> int:
+    dot = text.find(".")
+    return least if dot < 0 else max(len(text) - dot - 1, least)
 
 
 def _move_lengths(rows) -> np.ndarray:

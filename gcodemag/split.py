@@ -37,22 +37,44 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         return mid, {}
     tol_t = TOL_MM / np.maximum(length, 1e-12)
     cand: dict[int, list[float]] = {}
+    out: dict[int, Pieces] = {}
     normals, offsets = pmap.planes
+    extra = pmap.segment_crossings(p0, p1)
     if len(offsets):
         den = d @ normals.T
         num = offsets[None, :] - p0 @ normals.T
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num / den
         ok = (den != 0.0) & (t > tol_t[:, None]) & (t < 1.0 - tol_t[:, None])
-        rows, cols = np.nonzero(ok)
-        for r, tt in zip(rows.tolist(), t[rows, cols].tolist()):
-            cand.setdefault(r, []).append(tt)
-    for rows, ts in pmap.segment_crossings(p0, p1):
+        count = ok.sum(axis=1)
+        if extra:
+            for rows, _ in extra:
+                count[rows] += 2  # curved boundaries: take the general path below
+        # The common case, one plane crossed: compare the two halves' domains, all rows at once.
+        one = np.nonzero(count == 1)[0]
+        if len(one):
+            t1 = t[one, np.argmax(ok[one], axis=1)]
+            ha = p0[one] + (t1 * 0.5)[:, None] * d[one]
+            hb = p0[one] + ((1.0 + t1) * 0.5)[:, None] * d[one]
+            ids = pmap.domain_ids(np.concatenate([ha, hb]))
+            da, db = ids[:len(one)], ids[len(one):]
+            for r, tt, a, b in zip(one[da != db].tolist(), t1[da != db].tolist(),
+                                   da[da != db].tolist(), db[da != db].tolist()):
+                out[r] = [(0.0, tt, a), (tt, 1.0, b)]
+        many = np.nonzero(count >= 2)[0]
+        if len(many):
+            sub = ok[many]
+            rr, cc = np.nonzero(sub)
+            for r, tt in zip(many[rr].tolist(), t[many[rr], cc].tolist()):
+                cand.setdefault(r, []).append(tt)
+    for rows, ts in extra:
         keep = (ts > tol_t[rows]) & (ts < 1.0 - tol_t[rows])
         for r, tt in zip(rows[keep].tolist(), ts[keep].tolist()):
             cand.setdefault(r, []).append(tt)
+    for r in cand:
+        out.pop(r, None)
     if not cand:
-        return mid, {}
+        return mid, out
     # Evaluate the domain in the middle of every interval of every candidate row at once.
     order = sorted(cand)
     bounds_per_row = []
@@ -65,7 +87,6 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         tm = (a + b) * 0.5
         mids.append(p0[r] + tm[:, None] * d[r])
     ids = pmap.domain_ids(np.concatenate(mids))
-    out: dict[int, Pieces] = {}
     k = 0
     for r, ts in zip(order, bounds_per_row):
         n = len(ts) - 1

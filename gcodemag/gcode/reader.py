@@ -16,7 +16,6 @@ firmware retraction, G28 homing (to 0 on the homed axes), N words and ``*`` chec
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,8 +62,6 @@ MOVE_DTYPE = np.dtype([
 ])
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
-# The common slicer line, read without the general lexer. Anything else takes the careful path.
-_FAST_G1 = re.compile(r"G[01](?: [XYZEF]-?(?:\d+\.?\d*|\.\d+))+ *\r?\n?\Z")
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
 
@@ -121,7 +118,6 @@ class GcodeReader:
         first = self.line_no + 1
         rows: list[tuple] = []
         events: list[tuple[int, str, dict[str, str]]] = []
-        fast = _FAST_G1.match
         append = rows.append
         # The common line ("G1 X.. Y.. E.." in mm) is read inline with the state in locals: this loop
         # is the hot path of every command. Any other line syncs the state back and takes _line().
@@ -139,37 +135,48 @@ class GcodeReader:
                     self._comment(i, raw, events)
                     feature = self.feature
                 continue
-            if c == "G" and not inch:
+            if c == "G" and not inch and raw[2:3] == " " and (raw[1] == "1" or raw[1] == "0"):
                 semi = raw.find(";")
-                if fast(raw, 0, semi if semi >= 0 else len(raw)):
-                    parts = (raw if semi < 0 else raw[:semi]).split()
-                    self.motion = 1 if parts[1:] and parts[0] == "G1" else 0
+                code = raw if semi < 0 else raw[:semi]
+                # float() also takes "nan", "inf", "1e3" and "1_0", which G-code does not: any line
+                # with such letters takes the careful path (and gets its error there).
+                if not ("n" in code or "e" in code or "_" in code or "*" in code or "(" in code):
+                    parts = code.split()
                     nx, ny, nz, ne = x, y, z, e
-                    for w in parts[1:]:
-                        a = w[0]
-                        if a == "X":
-                            nx = x + float(w[1:]) if rel else float(w[1:])
-                        elif a == "Y":
-                            ny = y + float(w[1:]) if rel else float(w[1:])
-                        elif a == "E":
-                            ne = e + float(w[1:]) if rel_e else float(w[1:])
-                        elif a == "Z":
-                            nz = z + float(w[1:]) if rel else float(w[1:])
-                        else:
-                            feed = float(w[1:]) / 60.0
-                    de = ne - e
-                    if nx != x or ny != y or nz != z:
-                        kind = EXTRUDE if de > 0 else (WIPE if de < 0 else TRAVEL)
-                    elif de > 0:
-                        kind = UNRETRACT
-                    elif de < 0:
-                        kind = RETRACT
+                    nfeed = feed
+                    try:
+                        for w in parts[1:]:
+                            a = w[0]
+                            if a == "X":
+                                nx = x + float(w[1:]) if rel else float(w[1:])
+                            elif a == "Y":
+                                ny = y + float(w[1:]) if rel else float(w[1:])
+                            elif a == "E":
+                                ne = e + float(w[1:]) if rel_e else float(w[1:])
+                            elif a == "Z":
+                                nz = z + float(w[1:]) if rel else float(w[1:])
+                            elif a == "F":
+                                nfeed = float(w[1:]) / 60.0
+                            else:
+                                raise ValueError(a)
+                    except ValueError:
+                        pass  # not the plain form: the careful path below reads (or rejects) it
                     else:
+                        feed = nfeed
+                        self.motion = 1 if raw[1] == "1" else 0
+                        de = ne - e
+                        if nx != x or ny != y or nz != z:
+                            kind = EXTRUDE if de > 0 else (WIPE if de < 0 else TRAVEL)
+                        elif de > 0:
+                            kind = UNRETRACT
+                        elif de < 0:
+                            kind = RETRACT
+                        else:
+                            continue
+                        append((first + i, i, kind, 0, flags, feature, x + ox, y + oy, z + oz,
+                                nx + ox, ny + oy, nz + oz, de, e, feed, 0.0, 0.0, 0, tool))
+                        x, y, z, e = nx, ny, nz, ne
                         continue
-                    append((first + i, i, kind, 0, flags, feature, x + ox, y + oy, z + oz,
-                            nx + ox, ny + oy, nz + oz, de, e, feed, 0.0, 0.0, 0, tool))
-                    x, y, z, e = nx, ny, nz, ne
-                    continue
             if not raw.strip():
                 continue
             self.pos = [x, y, z, e]

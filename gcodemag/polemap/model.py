@@ -98,29 +98,45 @@ class PoleMap:
                 k = len(r.stripes.pattern)
                 self.domains.extend(Domain(p, r.name, i, k) for i, p in enumerate(r.stripes.pattern))
         self.polarity_of = np.array([d.polarity for d in self.domains], dtype=object)
+        self._bounds = [r.shape.bounds() for r in self.regions]
         self._planes = self._collect_planes()
 
     # -- evaluation ---------------------------------------------------------------------------------
     def domain_ids(self, pts: np.ndarray) -> np.ndarray:
         """pts : (n, 3) float, bed mm -> (n,) int domain id (0 = default)."""
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-        out = np.zeros(len(pts), dtype=np.int32)
-        # Later regions win, so walk them from the last and test only points still unclaimed.
-        todo = np.arange(len(pts))
-        for r, first in zip(reversed(self.regions), reversed(self._first_id)):
-            if not len(todo):
-                break
-            sub = pts[todo]
+        n = len(pts)
+        out = np.zeros(n, dtype=np.int32)
+        if n == 0 or not self.regions:
+            return out
+        # Later regions win, so walk them from the last and test only points still unclaimed; with
+        # many regions, points sorted by x let each bounded region look only at its own x slab.
+        claimed = np.zeros(n, dtype=bool)
+        sort = len(self.regions) >= 8 and n >= 64
+        if sort:
+            order = np.argsort(pts[:, 0], kind="stable")
+            xs = pts[order, 0]
+        for r, first, bounds in zip(reversed(self.regions), reversed(self._first_id),
+                                    reversed(self._bounds)):
+            if sort and bounds is not None:
+                lo = np.searchsorted(xs, bounds[0][0], side="left")
+                hi = np.searchsorted(xs, bounds[1][0], side="right")
+                cand = order[lo:hi]
+            else:
+                cand = np.arange(n)
+            cand = cand[~claimed[cand]]
+            if not len(cand):
+                continue
+            sub = pts[cand]
             inside = r.shape.contains(sub)
             if r.stripes is None:
                 hit = inside
-                out[todo[hit]] = first
+                out[cand[hit]] = first
             else:
                 idx = r.stripes.index(r.stripes.coordinate(sub))
                 hit = inside & (idx >= 0)
-                out[todo[hit]] = first + idx[hit]
-            if hit.any():
-                todo = todo[~hit]
+                out[cand[hit]] = first + idx[hit]
+            claimed[cand[hit]] = True
         return out
 
     def polarity_at(self, pts: np.ndarray) -> np.ndarray:
