@@ -206,6 +206,9 @@ def _write_via_tmp(output: str, write) -> None:
     os.close(fd)
     try:
         write(tmp)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; a picture is an ordinary file
         os.replace(tmp, target)
     except BaseException:
         if os.path.exists(tmp):

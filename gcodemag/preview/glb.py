@@ -15,7 +15,7 @@ from .style import hex_to_rgb, palette as get_palette
 
 __all__ = ["toolpath_scene", "bead_boxes", "MAX_GLB_SEGMENTS"]
 
-MAX_GLB_SEGMENTS = 150_000
+MAX_GLB_SEGMENTS = 80_000
 
 # Box corners per segment: 0-3 at the start (left top, right top, right bottom, left bottom), 4-7 at
 # the end; faces wound outwards.

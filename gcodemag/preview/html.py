@@ -407,7 +407,7 @@ _JS = r"""
       }
     }
     g.fillStyle = "#555"; g.font = "12px sans-serif";
-    g.fillText(stride > 1 ? "every " + stride + "th layer while shown" : "all layers", 8, 16);
+    g.fillText(stride > 1 ? "one layer in " + stride + " shown (decimated for speed)" : "all layers", 8, 16);
   }
   c3.addEventListener("pointerdown", (ev) => {
     dragging = true; lastX = ev.clientX; lastY = ev.clientY; c3.setPointerCapture(ev.pointerId);

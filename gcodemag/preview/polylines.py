@@ -133,10 +133,10 @@ def merged_polylines(tp: Toolpath, max_segments: int, *, kind: int = 1,
         pl = _subset(pl, keep)
     pl.layer_stride = stride
     what = "extrusion" if kind == 1 else "travel"
-    if pl.tolerance_mm > 0 or base.n_segments < len(seg):
+    if pl.tolerance_mm > 0:
         notes.append(f"{len(seg)} {what} segments merged into {len(pl)} polylines of {pl.n_segments} "
                      f"segments (joined where they meet; simplified within {pl.tolerance_mm:g} mm)")
     if stride > 1:
-        notes.append(f"{what}: only every {stride}th layer is shown to stay within {max_segments} "
+        notes.append(f"{what}: only one layer in {stride} is shown, to stay within {max_segments} "
                      "segments")
     return pl, notes
