@@ -129,6 +129,12 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
     rb = np.nonzero(rl_p[1:] != rl_p[:-1])[0] + 1
     b_s, b_p, b_k = tgt_s[tb], tgt_p[tb], tgt_k[tb]
     r_s, r_p, r_k = rl_s[rb], rl_p[rb], rl_k[rb]
+    edges = np.concatenate([[0.0], b_s, [float(s_start_all[ext[-1]] + L[ext[-1]])]])
+    run = np.diff(edges)  # target runs: before the first boundary, between, after the last
+    # A boundary lands at the nearest realised change to the same polarity between its neighbouring
+    # intended boundaries; with none there it is missing (its domain vanished, or merged with one
+    # next to it).
+    win_lo, win_hi = edges[:-2], edges[2:]
     dist = np.full(len(b_s), np.inf)
     land_k = np.full(len(b_s), -1, dtype=np.int64)
     for p in (0, 1, 2):
@@ -137,18 +143,21 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
         if not len(sel_b) or not len(sel_r):
             continue
         rs = r_s[sel_r]
-        pos = np.searchsorted(rs, b_s[sel_b])
-        lo = np.clip(pos - 1, 0, len(rs) - 1)
-        hi = np.clip(pos, 0, len(rs) - 1)
-        dl = np.abs(b_s[sel_b] - rs[lo])
-        dh = np.abs(rs[hi] - b_s[sel_b])
-        use_hi = dh < dl
-        dist[sel_b] = np.where(use_hi, dh, dl)
-        land_k[sel_b] = r_k[sel_r][np.where(use_hi, hi, lo)]
-    edges = np.concatenate([[0.0], b_s, [float(s_start_all[ext[-1]] + L[ext[-1]])]])
-    run = np.diff(edges)  # target runs: before the first boundary, between, after the last
-    neighbour = np.maximum(run[:-1], run[1:])
-    missing = ~(dist <= neighbour + 1e-9)
+        sb = b_s[sel_b]
+        pos = np.searchsorted(rs, sb)
+        best = np.full(len(sb), np.inf)
+        best_j = np.full(len(sb), -1, dtype=np.int64)
+        for cand in (pos - 1, pos):
+            ok = (cand >= 0) & (cand < len(rs))
+            c = np.clip(cand, 0, len(rs) - 1)
+            d = np.abs(rs[c] - sb)
+            inside = ok & (rs[c] >= win_lo[sel_b] - 1e-9) & (rs[c] <= win_hi[sel_b] + 1e-9)
+            better = inside & (d < best)
+            best = np.where(better, d, best)
+            best_j = np.where(better, c, best_j)
+        dist[sel_b] = best
+        land_k[sel_b] = np.where(best_j >= 0, r_k[sel_r][np.maximum(best_j, 0)], -1)
+    missing = ~np.isfinite(dist)
     landed = ~missing
     order = np.argsort(-np.where(landed, dist, np.inf))
     out["boundaries"] = {

@@ -473,6 +473,8 @@ def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: floa
     v_in, v_out, v_nom : (n,) float, entry, exit and (possibly slowed) nominal speeds, mm/s
     """
     n = len(st)
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
     L = st["length_mm"]
     a = st["accel_mm_s2"]
     v_nom = st["v_nom_mm_s"].copy()

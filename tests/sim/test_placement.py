@@ -1,0 +1,94 @@
+"""Placement on processed files: exact when correct; a removed or late toggle is caught precisely."""
+
+import pytest
+
+import gcodemag
+from gcodemag.gcode.reader import Kind
+from gcodemag.io import read_text_lines
+from gcodemag.polemap import load_pole_map
+from gcodemag.profiles import load_profile
+from gcodemag.sim import simulate
+
+from .conftest import SAMPLES
+
+BAR_MAP = SAMPLES / "bar-snns.toml"
+
+
+@pytest.fixture(scope="module")
+def bar_processed(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bar") / "bar.mag.gcode"
+    gcodemag.process(str(SAMPLES / "prusaslicer_bar.gcode"), str(BAR_MAP), output=str(out))
+    return read_text_lines(str(out))
+
+
+def _coil_lines(lines):
+    return [i for i, raw in enumerate(lines) if raw.startswith(("M3 ", "M4 ", "M5"))]
+
+
+def test_processed_file_is_exact(bar_processed):
+    r = simulate(bar_processed, load_profile("sandraw-s180"), load_pole_map(BAR_MAP))
+    s = r.summary
+    assert s["fidelity_r"] == pytest.approx(1.0, abs=1e-12)
+    assert s["misplaced_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert s["boundaries"]["count"] > 100 and s["boundaries"]["missing"] == 0
+    assert s["boundaries"]["max_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert s["stops"] == len(_coil_lines(bar_processed)) and s["stops_time_added_s"] > 0
+    ext = r.moves[r.moves["kind"] == Kind.EXTRUDE]
+    assert (ext["realised"] == ext["target"]).all()
+    assert s["undefined_mm"] > 0  # transition_mm after each switch
+
+
+def test_unprocessed_file_is_all_off(make_profile):
+    lines = read_text_lines(str(SAMPLES / "prusaslicer_bar.gcode"))
+    r = simulate(lines, load_profile("sandraw-s180"), load_pole_map(BAR_MAP))
+    s = r.summary
+    assert s["toggles"] == 0 and s["realised_e_mm"]["N"] == 0 and s["realised_e_mm"]["S"] == 0
+    off_share = s["target_e_mm"]["off"] / s["extruded_e_mm"]
+    assert s["fidelity_r"] == pytest.approx(off_share, rel=1e-9)
+    assert s["boundaries"]["landed"] == 0 and s["boundaries"]["missing"] == s["boundaries"]["count"]
+
+
+def test_removed_toggle_is_caught_with_its_lines(bar_processed):
+    prof, pmap = load_profile("sandraw-s180"), load_pole_map(BAR_MAP)
+    good = simulate(bar_processed, prof, pmap)
+    coil = _coil_lines(bar_processed)
+    # A toggle in the middle of the print with a few extrusions before the next one.
+    c = next(c for c, nxt in zip(coil[len(coil) // 2:], coil[len(coil) // 2 + 1:])
+             if nxt - c > 4 and bar_processed[c].startswith("M4"))
+    nxt = coil[coil.index(c) + 1]
+    broken = bar_processed[:c] + bar_processed[c + 1:]
+    r = simulate(broken, prof, pmap)
+    m = good.moves
+    hit = (m["kind"] == Kind.EXTRUDE) & (m["line"] > c + 1) & (m["line"] < nxt + 1)
+    assert hit.sum() >= 2
+    e_wrong = m["e_mm"][hit].sum()
+    e_all = m["e_mm"][m["kind"] == Kind.EXTRUDE].sum()
+    assert r.summary["fidelity_r"] == pytest.approx(1 - e_wrong / e_all, rel=1e-9)
+    wrong_lines = set((m["line"][hit] - 1).tolist())  # one line fewer above them now
+    bad = r.moves[r.moves["mismatch_mm"] > 0]
+    assert set(bad["line"].tolist()) == wrong_lines
+    assert {w["line"] for w in r.summary["worst_moves"]} <= wrong_lines
+    # The boundary written there now lands elsewhere (or nowhere): the worst one is at that move.
+    worst = r.summary["boundaries"]["worst"][0]
+    assert worst["line"] == min(wrong_lines)
+    assert worst["distance_mm"] is None or worst["distance_mm"] > 0
+
+
+def test_toggle_one_move_late_is_caught_on_that_move(bar_processed):
+    prof, pmap = load_profile("sandraw-s180"), load_pole_map(BAR_MAP)
+    good = simulate(bar_processed, prof, pmap)
+    coil = _coil_lines(bar_processed)
+    c = next(c for c in coil[len(coil) // 2:]
+             if bar_processed[c + 1].startswith("G1 X") and " E" in bar_processed[c + 1])
+    late = list(bar_processed)
+    late[c], late[c + 1] = late[c + 1], late[c]
+    r = simulate(late, prof, pmap)
+    move = good.moves[good.moves["line"] == c + 2][0]    # the extrusion right after the command
+    bad = r.moves[r.moves["mismatch_mm"] > 0]
+    assert bad["line"].tolist() == [c + 1]               # now one line earlier, before the command
+    assert bad["mismatch_mm"][0] == pytest.approx(move["length_mm"])
+    e_all = good.moves["e_mm"][good.moves["kind"] == Kind.EXTRUDE].sum()
+    assert r.summary["fidelity_r"] == pytest.approx(1 - move["e_mm"] / e_all, rel=1e-9)
+    assert r.summary["worst_moves"][0]["line"] == c + 1
+    # The boundary now lands one move late: the distance is that move's length.
+    assert r.summary["boundaries"]["max_mm"] == pytest.approx(move["length_mm"], rel=1e-6)
