@@ -316,10 +316,11 @@ class ToolChangeCleaner:
             self._travel_to_tower(gap, towers[0])
         if changes:
             self.report.tool_changes += len(changes)
-        if (changes or towers) and closing is not None:
+        if changes or towers:
             # After the last extrusion nothing depends on where the filament is: no balancing there,
             # so the end G-code's own retraction stays as written.
-            self._balance(gap, (changes or towers)[0])
+            if closing is not None:
+                self._balance(gap, (changes or towers)[0])
         else:
             for ln in gap:
                 r = ln.row
@@ -567,7 +568,7 @@ class ToolChangeCleaner:
             if target is None:
                 return
         k = 25.4 if flags & FLAG_INCH else 1.0
-        off = self._offset_at(ln.no)
+        off = self._offset_at(ln.no - 1)  # the travel goes before the line (and before a G92's offset)
         words = []
         for ax, letter in enumerate("XYZ"):
             if named and letter in named:
@@ -622,7 +623,7 @@ class ToolChangeCleaner:
 
     # -- report ------------------------------------------------------------------------------------
     def _note(self, ln: _Line, action: str, e_mm: float) -> None:
-        key = (ln.reason.split(" (")[0], ln.tower, action)
+        key = (ln.reason.split(" (")[0], action)
         b = self._block
         text = ln.raw.strip()
         if b is not None and self._block_key == key:

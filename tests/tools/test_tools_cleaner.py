@@ -201,3 +201,69 @@ def test_change_after_the_last_extrusion_leaves_the_end_code_alone():
     out, report = clean(lines)
     assert out == lines[:5] + [lines[6], lines[7], "M104 S0 ; gcodemag: was 'M104 T1 S0'\n"]
     assert report.tool_changes == 1
+
+
+# -- random slices: whatever is removed, the extrusions stay exactly as sliced ------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_STEP = st.one_of(
+    st.tuples(st.just("extrude"), st.integers(0, 40), st.integers(0, 40)),
+    st.tuples(st.just("travel"), st.integers(0, 40), st.integers(0, 40)),
+    st.tuples(st.just("z"), st.integers(1, 5), st.just(0)),
+    st.tuples(st.just("retract"), st.integers(1, 20), st.just(0)),
+    st.tuples(st.just("prime"), st.integers(1, 20), st.just(0)),
+    st.tuples(st.just("tool"), st.integers(0, 2), st.just(0)),
+    st.tuples(st.just("temp"), st.integers(0, 2), st.sampled_from([0, 150, 200])),
+    st.tuples(st.just("tower"), st.integers(0, 2), st.integers(1, 3)),
+    st.tuples(st.just("g92"), st.just(0), st.just(0)),
+)
+
+
+def _slice(steps, relative_e):
+    lines = ["M83\n" if relative_e else "M82\n", "G90\n", "G92 E0\n", "T0\n"]
+    e = 0.0
+
+    def emove(de, extra=""):
+        nonlocal e
+        e += de
+        return f"G1 {extra}E{de if relative_e else e:.5f}\n".replace("  ", " ")
+
+    for kind, a, b in steps:
+        if kind == "extrude":
+            lines.append(emove(0.5, f"X{a} Y{b} "))
+        elif kind == "travel":
+            lines.append(f"G1 X{a} Y{b} F9000\n")
+        elif kind == "z":
+            lines.append(f"G1 Z{a * 0.2:.1f}\n")
+        elif kind == "retract":
+            lines.append(emove(-a * 0.5, "F2100 "))
+        elif kind == "prime":
+            lines.append(emove(a * 0.5))
+        elif kind == "tool":
+            lines.append(f"T{a}\n")
+        elif kind == "temp":
+            lines.append(f"M104 T{a} S{b}\n")
+        elif kind == "tower":
+            lines += [";TYPE:Wipe tower\n", "G1 X170 Y170 F9000\n", emove(1.0, "X180 "), f"T{a}\n",
+                      emove(-b), emove(b + 1.0, "X170 Y171 "), "G1 Z3\n", ";TYPE:Perimeter\n"]
+        elif kind == "g92":
+            lines.append("G92 E0\n")
+            e = 0.0
+    return lines
+
+
+@settings(max_examples=80, deadline=None)
+@given(steps=st.lists(_STEP, min_size=1, max_size=40), relative_e=st.booleans())
+def test_random_slices_keep_their_extrusions(steps, relative_e):
+    lines = _slice(steps, relative_e)
+    out, report = clean(lines, tools=(0, 1, 2))
+    orig, features = read_moves(lines)
+    tower = [k for k, f in enumerate(features) if f == "Wipe tower"]
+    expected = orig[(orig["kind"] == Kind.EXTRUDE) & ~np.isin(orig["feature"], tower)]
+    got = extrusions(out)
+    assert len(got) == len(expected)
+    for col in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm", "feed_mm_s"):
+        np.testing.assert_allclose(got[col], expected[col], atol=1e-6, err_msg=col)
+    assert [raw for raw in out if raw[:1] == "T"] == [raw for raw in lines if raw[:1] == "T"]
+    assert clean(out, tools=(0, 1, 2))[0] == out
