@@ -136,10 +136,24 @@ def fit_coil(data: dict[str, np.ndarray], profile: Profile) -> CoilFit:
         i0 = float(coil["current_a"])
         power = i0 ** 2 * r20 * (1 + alpha * (temp - 20.0))
         src = f"profile current {i0:g} A throughout"
-    A = np.column_stack([_cumtrapz(power, t), -_cumtrapz(temp, t), t])
     y = temp - temp[0]
-    sol, *_ = np.linalg.lstsq(A, y, rcond=None)
-    k1, k2, k3 = (float(v) for v in sol)
+    has_off = "current_a" in data and bool(np.any(np.abs(data["current_a"]) < 1e-6))
+    if has_off:
+        A = np.column_stack([_cumtrapz(power, t), -_cumtrapz(temp, t), t])
+        sol, *_ = np.linalg.lstsq(A, y, rcond=None)
+        k1, k2, k3 = (float(v) for v in sol)
+    else:
+        # Heating only: the T-dependent part of P = I^2 R(T) cannot be told apart from the loss to
+        # ambient, so the ambient is taken as the start of the curve (start the measurement cold).
+        k0 = min(5, len(temp))
+        amb0 = float(np.polyval(np.polyfit(t[:k0], temp[:k0], 1), 0.0))  # the curve's start, smoothed
+        A = np.column_stack([_cumtrapz(power, t), -_cumtrapz(temp - amb0, t)])
+        sol, *_ = np.linalg.lstsq(A, y, rcond=None)
+        k1, k2 = (float(v) for v in sol)
+        k3 = k2 * amb0
+        A = np.column_stack([A[:, 0], -_cumtrapz(temp, t), t])
+        sol = np.array([k1, k2, k3])
+        src += ", ambient = first samples"
     if not (k1 > 0 and k2 > 0):
         raise CheckError("the curve does not fit a heating/cooling response (no clear rise towards a "
                          "steady temperature); measure longer or check the columns")
