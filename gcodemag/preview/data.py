@@ -49,6 +49,7 @@ DEFAULT_FILAMENT_MM = 1.75
 _ARC_STEP_MM = 0.5
 _ARC_STEP_RAD = math.radians(10.0)
 _CHUNK_LINES = 16384
+_SPIRAL_GAP_MM = 0.04  # Z levels closer than this are a spiral's climb, not layers
 _FILAMENT_KEYS = ("; filament_diameter =", ";Filament Diameter", "; filament_diameter=")
 
 
@@ -301,6 +302,18 @@ def _split_at_map(seg: np.ndarray, pmap: PoleMap) -> np.ndarray:
     return out[np.argsort(out["line"], kind="stable")]
 
 
+def _spiral_layer_starts(z_levels: np.ndarray) -> np.ndarray:
+    """Lower edges of the layers of a spiral: greedy spans of one nominal layer height."""
+    gaps = np.diff(z_levels)
+    big = gaps[gaps >= _SPIRAL_GAP_MM]
+    h = float(np.median(big)) if len(big) else 0.2
+    starts = [float(z_levels[0])]
+    for z in z_levels[1:].tolist():
+        if z >= starts[-1] + h - 1e-6:
+            starts.append(z)
+    return np.asarray(starts)
+
+
 def _finish(seg: np.ndarray, file: str, filament_mm: float, pmap: PoleMap | None, source: str,
             notes: list[str]) -> Toolpath:
     """Layers, bead widths and heights, fidelity."""
@@ -310,7 +323,19 @@ def _finish(seg: np.ndarray, file: str, filament_mm: float, pmap: PoleMap | None
     zq = np.round(seg["z1"], 3)
     defining = ext & seg["part"] if np.any(ext & seg["part"]) else ext
     layers = np.unique(zq[defining]) if defining.any() else np.zeros(0)
-    if len(layers):
+    spiral = len(layers) > 1 and np.count_nonzero(np.diff(layers) < _SPIRAL_GAP_MM) > len(layers) // 4
+    if spiral:
+        # Spiral vase: Z rises along the path. A layer is one nominal layer height of the climb;
+        # its Z is the top of that span.
+        starts = _spiral_layer_starts(layers)
+        k = np.clip(np.searchsorted(starts, zq, side="right") - 1, 0, len(starts) - 1)
+        seg["layer"] = k
+        tops = np.array([layers[(layers >= a) & (layers < b)].max() for a, b in
+                         zip(starts, np.append(starts[1:], np.inf))])
+        layers = tops
+        spiral_h = np.append(np.diff(starts), np.median(np.diff(starts)) if len(starts) > 1 else 0.2)
+        notes.append(f"spiral (vase) Z: {len(tops)} layers of one nominal layer height each")
+    elif len(layers):
         # Nearest layer top (a purge line or a z-hop is not a layer of its own).
         k = np.clip(np.searchsorted(layers, zq), 1, max(len(layers) - 1, 1))
         below = layers[np.maximum(k - 1, 0)]
@@ -323,7 +348,9 @@ def _finish(seg: np.ndarray, file: str, filament_mm: float, pmap: PoleMap | None
         first_ext = int(np.argmax(ext))
         owner = np.where(last >= 0, last, first_ext)
         seg["layer"] = np.where(ext, seg["layer"], seg["layer"][owner])
-    if len(layers):
+    if spiral:
+        h = np.clip(spiral_h, 0.05, 1.0)
+    elif len(layers):
         h = np.diff(np.concatenate([[0.0], layers]))
         h = np.clip(h, 0.05, 1.0)
     else:

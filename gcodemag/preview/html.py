@@ -329,16 +329,18 @@ _JS = r"""
       ctx.setLineDash([]);
     }
     ctx.lineJoin = "round";
-    for (const p of L.ext) {
-      if (p.c % 2 === 1) {
-        path(p.pts); ctx.lineCap = "round"; ctx.strokeStyle = D.mismatch;
-        ctx.lineWidth = p.w * scale + 5; ctx.stroke();
-      }
-    }
     ctx.lineCap = "butt";
     for (const p of L.ext) {
       path(p.pts); ctx.strokeStyle = D.pal[p.c >> 1]; ctx.lineWidth = Math.max(p.w * scale, 0.5);
       ctx.stroke();
+    }
+    // Beads that disagree with the map: a halo over their neighbours, then the bead again.
+    for (const p of L.ext) {
+      if (p.c % 2 !== 1) continue;
+      path(p.pts); ctx.lineCap = "round"; ctx.strokeStyle = D.mismatch;
+      ctx.lineWidth = p.w * scale + 5; ctx.stroke();
+      ctx.lineCap = "butt"; ctx.strokeStyle = D.pal[p.c >> 1];
+      ctx.lineWidth = Math.max(p.w * scale, 0.5); ctx.stroke();
     }
     if (showMap && mi >= 0) {
       ctx.strokeStyle = D.boundary; ctx.lineWidth = 1;

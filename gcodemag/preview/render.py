@@ -90,7 +90,8 @@ def _legend(fig, pal: dict, *, travel: bool, has_map: bool, mismatch: bool, y: f
         handles.append(Line2D([], [], color=pal["travel"], lw=0.8, ls="--", label="travel"))
     if has_map:
         handles.append(Patch(facecolor="none", edgecolor=pal["boundary"], lw=1.0, label="pole-map domains"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False, fontsize=9,
+    ncol = min(len(handles), max(2, int(fig.get_figwidth() / 1.5)))
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, frameon=False, fontsize=9,
                bbox_to_anchor=(0.5, y))
 
 
@@ -113,7 +114,7 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
     pw, ph = _panel_size(dx, dy)
     if ncol > 1:
         pw, ph = pw * 0.7, ph * 0.7
-    gap_w, gap_h, top_in, bottom_in, side_in = 0.75, 0.55, 0.75, 0.65, 0.7
+    gap_w, gap_h, top_in, bottom_in, side_in = 0.75, 0.55, 0.75, 0.95, 0.7
     fig_w = side_in * 2 + ncol * pw + (ncol - 1) * gap_w
     fig_h = top_in + bottom_in + nrow * ph + (nrow - 1) * gap_h
     fig = plt.figure(figsize=(fig_w, fig_h), dpi=_DPI)
@@ -152,14 +153,17 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
                               np.column_stack([ext["x1"], ext["y1"]])], axis=1)
             widths = ext["width_mm"] * pt_per_mm
             bad = (ext["target"] >= 0) & (ext["realised"] != ext["target"])
-            if bad.any():
-                any_mismatch = True
-                ax.add_collection(LineCollection(lines[bad], colors=pal["mismatch"],
-                                                 linewidths=widths[bad] + 4.0, capstyle="round",
-                                                 zorder=2))
             colours = np.array([pal[p] for p in POL_NAMES], dtype=object)[ext["realised"]]
             ax.add_collection(LineCollection(lines, colors=list(colours), linewidths=widths,
                                              capstyle="butt", joinstyle="round", zorder=3))
+            if bad.any():
+                # Drawn over their neighbours, so a short wrong piece is seen at any size.
+                any_mismatch = True
+                ax.add_collection(LineCollection(lines[bad], colors=pal["mismatch"],
+                                                 linewidths=widths[bad] + 4.0, capstyle="round",
+                                                 zorder=3.5))
+                ax.add_collection(LineCollection(lines[bad], colors=list(colours[bad]),
+                                                 linewidths=widths[bad], capstyle="butt", zorder=3.6))
         ptitle = f"layer {k} of {len(tp.layers_z_mm)}, Z {z:.2f} mm"
         ax.set_title(ptitle, fontsize=9)
         bar = _scale_bar_mm(dx)
@@ -240,7 +244,7 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
     z0, z1 = 0.0 - 0.5, hi[2] + 1.0
     dx, dz = h1 - h0, z1 - z0
     pw, ph = _panel_size(dx, dz)
-    top_in, bottom_in, side_in = 0.75, 0.75, 0.55
+    top_in, bottom_in, side_in = 0.75, 0.95, 0.55
     fig_w, fig_h = pw + 2 * side_in, ph + top_in + bottom_in
     fig = plt.figure(figsize=(fig_w, fig_h), dpi=_DPI)
     ax = fig.add_axes((side_in / fig_w, bottom_in / fig_h, pw / fig_w, ph / fig_h))
@@ -261,7 +265,8 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
     ax.set_ylabel("Z (mm)", fontsize=8)
     ptitle = f"side view: section at {c_ax.upper()} = {at:.2f} mm (slab {2 * half:.2f} mm)"
     ax.set_title(ptitle, fontsize=9)
-    head = (title or Path(tp.file).name) + "\n" + f"polarity: {tp.source}; shading: pole-map target"
+    head = (title or Path(tp.file).name) + "\n" + f"polarity: {tp.source}" + (
+        "; shading: pole-map target" if tp.pole_map is not None else "")
     fig.suptitle(head, fontsize=10, y=1 - 0.08 / fig_h)
     _legend(fig, pal, travel=False, has_map=tp.pole_map is not None,
             mismatch=bool(len(e)) and bool(np.any((e["target"] >= 0) & (e["realised"] != e["target"]))),

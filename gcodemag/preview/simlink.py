@@ -58,7 +58,7 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     else:
         seg = _segments_from_sim(res, pmap)
         tp = None
-    _realise(seg, res)
+    seg = _realise(seg, res)
     if tp is None:
         tp = _finish(seg, path, float(res.filament_diameter_mm or 1.75), pmap, "", [])
     else:
@@ -141,17 +141,68 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
     return out[np.argsort(out["line"], kind="stable")]
 
 
-def _realise(seg: np.ndarray, res) -> None:
-    """Polarity in effect at the middle of each segment's time span."""
+def _realise(seg: np.ndarray, res) -> np.ndarray:
+    """Realised polarity of every segment; segments are split where a switch lands inside them.
+
+    The polarity in effect at the start of each move, then every switch that the simulator places
+    strictly inside a move (inline sync with a minimum interval, immediate sync, ...) at its distance
+    along the move (the planner's trapezoid).
+    """
+    from ..sim.planner import distance_at
     m = res.moves
-    k = np.searchsorted(m["line"], seg["line"], side="left")
-    k = np.clip(k, 0, max(len(m) - 1, 0))
-    t0, t1 = m["t0_s"][k], m["t1_s"][k]
-    fm = 0.5 * (seg["f0"].astype(float) + seg["f1"].astype(float))
-    t_mid = t0 + fm * (t1 - t0)
     ts, pol = res.switches.t_s, res.switches.pol
-    if len(ts):
-        j = np.searchsorted(ts, t_mid + _TOL_S, side="right") - 1
-        seg["realised"] = np.where(j >= 0, pol[np.maximum(j, 0)], POL_OFF)
-    else:
+    k = np.clip(np.searchsorted(m["line"], seg["line"], side="left"), 0, max(len(m) - 1, 0))
+    if not len(ts) or not len(m):
         seg["realised"] = POL_OFF
+        return seg
+    t0 = m["t0_s"]
+    j = np.searchsorted(ts, t0[k] + _TOL_S, side="right") - 1
+    seg["realised"] = np.where(j >= 0, pol[np.maximum(j, 0)], POL_OFF)
+    mi = np.searchsorted(t0, ts, side="right") - 1
+    ok = (mi >= 0) & (ts > t0[np.maximum(mi, 0)] + _TOL_S) & (ts < m["t1_s"][np.maximum(mi, 0)] - _TOL_S)
+    if not ok.any():
+        return seg
+    inside: dict[int, list[tuple[float, int]]] = {}
+    for sw in np.nonzero(ok)[0].tolist():
+        r = m[int(mi[sw])]
+        length = float(r["length_mm"])
+        d = distance_at(float(ts[sw] - r["t0_s"]), length, float(r["accel_mm_s2"]), float(r["v_in_mm_s"]),
+                        float(r["v_out_mm_s"]), float(r["v_nom_mm_s"]))
+        inside.setdefault(int(mi[sw]), []).append((d / length if length > 0 else 0.0, int(pol[sw])))
+    rows = np.nonzero(np.isin(k, list(inside)))[0]
+    drop = np.zeros(len(seg), dtype=bool)
+    pieces = []
+    for r in rows.tolist():
+        row = seg[r]
+        f0, f1 = float(row["f0"]), float(row["f1"])
+        cur = int(row["realised"])
+        cuts = []
+        for u, p in inside[int(k[r])]:
+            if u <= f0:
+                cur = p
+            elif u < f1:
+                cuts.append((u, p))
+        row["realised"] = cur
+        seg[r] = row
+        if not cuts:
+            continue
+        drop[r] = True
+        a = np.array([row["x0"], row["y0"], row["z0"]])
+        b = np.array([row["x1"], row["y1"], row["z1"]])
+        bounds = [f0] + [u for u, _ in cuts] + [f1]
+        pols = [cur] + [p for _, p in cuts]
+        for (ua, ub), p in zip(zip(bounds[:-1], bounds[1:]), pols):
+            if ub <= ua:
+                continue
+            ta, tb = (ua - f0) / (f1 - f0), (ub - f0) / (f1 - f0)
+            q = row.copy()
+            q["x0"], q["y0"], q["z0"] = a + ta * (b - a)
+            q["x1"], q["y1"], q["z1"] = a + tb * (b - a)
+            q["e_mm"] = row["e_mm"] * (tb - ta)
+            q["f0"], q["f1"] = ua, ub
+            q["realised"] = p
+            pieces.append(q)
+    if not pieces:
+        return seg
+    out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])
+    return out[np.lexsort((out["f0"], out["line"]))]
