@@ -150,8 +150,8 @@ def _cleaned(lines, name, tool_polarity, prof):
 def _cleaner_summary(report) -> str:
     counts = ", ".join(f"{n} {what}" for what, n in report.counts().items())
     return (f"one nozzle: removed {len(report.blocks)} blocks ({counts or 'none'}): "
-            f"{report.lines_removed} lines removed, {report.lines_inserted} inserted, "
-            f"{report.tool_changes} tool changes; the blocks and their lines are in --report "
+            f"{report.lines_removed} lines removed, {report.lines_inserted} inserted, tool changes "
+            f"{report.tool_changes}; the blocks and their lines are in --report "
             "under tool_cleanup")
 
 

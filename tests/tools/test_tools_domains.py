@@ -15,6 +15,7 @@ from click.testing import CliRunner
 
 from gcodemag.api import process
 from gcodemag.cli import main
+from gcodemag.errors import InputError
 
 from tools_toolpath import (SAMPLES, TWO_TOOL, Kind, agreement, coil_states, part_toolpath,
                             read_moves)
@@ -174,3 +175,13 @@ def test_in_place_as_post_processing_script(tmp_path):
     assert lines[1].startswith("; gcodemag-processed")
     e, pol = part_toolpath(lines)
     assert set(pol) == {"N", "S"}
+
+
+def test_painted_output_cannot_be_painted_again(tmp_path):
+    painted = tmp_path / "once.gcode"
+    process(str(SAMPLES / "cura_bar_2tool.gcode"), poles_from_tools="T0=N,T1=S", output=str(painted))
+    for reprocess in (False, True):
+        with pytest.raises(InputError) as exc:
+            process(str(painted), poles_from_tools="T0=N,T1=S", reprocess=reprocess,
+                    output=str(tmp_path / "twice.gcode"))
+        assert "already processed" in str(exc.value)
