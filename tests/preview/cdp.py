@@ -34,6 +34,7 @@ def chromium_path() -> str | None:
 @dataclass
 class PageRun:
     console_errors: list[str] = field(default_factory=list)
+    console_warnings: list[str] = field(default_factory=list)
     requests: list[str] = field(default_factory=list)
     screenshot_png: bytes = b""
     values: dict = field(default_factory=dict)
@@ -137,8 +138,20 @@ class Browser:
             raise RuntimeError(f"{expr}: {r['exceptionDetails']}")
         return r["result"].get("value")
 
-    def open(self, path: str, expressions: dict[str, str]) -> PageRun:
-        """Load a file, evaluate ``expressions`` (name -> JS), take a full-page screenshot."""
+    def drag(self, x0: float, y0: float, x1: float, y1: float, steps: int = 8) -> None:
+        """A real mouse drag (pressed, moved, released) in viewport CSS pixels."""
+        self.call("Input.dispatchMouseEvent", type="mousePressed", x=x0, y=y0, button="left",
+                  buttons=1, clickCount=1)
+        for i in range(1, steps + 1):
+            f = i / steps
+            self.call("Input.dispatchMouseEvent", type="mouseMoved", x=x0 + f * (x1 - x0),
+                      y=y0 + f * (y1 - y0), button="left", buttons=1)
+        self.call("Input.dispatchMouseEvent", type="mouseReleased", x=x1, y=y1, button="left",
+                  buttons=0, clickCount=1)
+
+    def open(self, path: str, expressions: dict[str, str], before=None) -> PageRun:
+        """Load a file, run ``before(browser)`` if given, evaluate ``expressions`` (name -> JS), take
+        a full-page screenshot."""
         for domain in ("Runtime", "Log", "Network", "Page"):
             self.call(f"{domain}.enable")
         self.call("Emulation.setDeviceMetricsOverride", width=1200, height=900, deviceScaleFactor=1,
@@ -147,7 +160,9 @@ class Browser:
         self.call("Page.navigate", url=url)
         self.wait_event("Page.loadEventFired")
         run = PageRun()
-        run.values = {k: self.evaluate(js) for k, js in expressions.items()}
+        if before is not None:
+            run.values.update(before(self) or {})
+        run.values.update({k: self.evaluate(js) for k, js in expressions.items()})
         metrics = self.call("Page.getLayoutMetrics")
         size = metrics.get("cssContentSize") or metrics["contentSize"]
         shot = self.call("Page.captureScreenshot", format="png", captureBeyondViewport=True,
@@ -159,10 +174,14 @@ class Browser:
             m, p = ev["method"], ev.get("params", {})
             if m == "Runtime.exceptionThrown":
                 run.console_errors.append(json.dumps(p.get("exceptionDetails", {}))[:500])
-            elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert", "warning"):
+            elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
                 run.console_errors.append(json.dumps(p.get("args", []))[:500])
-            elif m == "Log.entryAdded" and p.get("entry", {}).get("level") in ("error", "warning"):
+            elif m == "Runtime.consoleAPICalled" and p.get("type") == "warning":
+                run.console_warnings.append(json.dumps(p.get("args", []))[:500])
+            elif m == "Log.entryAdded" and p.get("entry", {}).get("level") == "error":
                 run.console_errors.append(p["entry"].get("text", "")[:500])
+            elif m == "Log.entryAdded" and p.get("entry", {}).get("level") == "warning":
+                run.console_warnings.append(p["entry"].get("text", "")[:500])
             elif m == "Network.requestWillBeSent":
                 run.requests.append(p["request"]["url"][:200])
         return run

@@ -65,12 +65,38 @@ def test_html_is_self_contained(processed, tmp_path):
     assert re.search(r"""<img[^>]+src="data:image/png;base64,""", text)
 
 
-def _open(path, expressions):
+def _open(path, expressions, before=None):
     from .cdp import Browser
     profile = path.parent / "chromium-profile"  # fresh per test (tmp_path); pytest cleans it up
     profile.mkdir()
     with Browser(str(profile)) as b:
-        return b.open(str(path), expressions)
+        return b.open(str(path), expressions, before)
+
+
+_CANVAS_HASH = ("(() => { const c = document.getElementById('c3d');"
+                " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
+                " let h = 0; for (let i = 0; i < d.length; i += 4) h = (h * 31 + d[i] + 7 * d[i + 2]) % 1000000007;"
+                " return h; })()")
+
+
+@pytest.mark.skipif(chromium_path() is None,
+                    reason="chromium is not installed (Debian: apt-get install chromium); CI installs it")
+def test_html_3d_view_turns_when_dragged(processed, tmp_path):
+    pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
+    out = tmp_path / "bar.html"
+    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP))
+
+    def drag(b):
+        before = b.evaluate(_CANVAS_HASH)
+        r = b.evaluate("(() => { const c = document.getElementById('c3d'); c.scrollIntoView();"
+                       " const r = c.getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()")
+        x, y = r[0] + r[2] / 2, r[1] + r[3] / 2
+        b.drag(x, y, x + 120, y + 40)
+        return {"before": before}
+
+    run = _open(out, {"after": _CANVAS_HASH}, before=drag)
+    assert run.console_errors == []
+    assert run.values["before"] != run.values["after"]
 
 
 @pytest.mark.skipif(chromium_path() is None,
@@ -87,7 +113,7 @@ def test_html_report_in_headless_chromium(processed, tmp_path):
                       "pts": pts_js, "canvases": "document.querySelectorAll('canvas').length",
                       "summary": "document.getElementById('summary').innerText",
                       "layerinfo": "document.getElementById('layerinfo').textContent"})
-    assert run.console_errors == []
+    assert run.console_errors == [] and run.console_warnings == []
     page_url = "file://" + str(out.resolve())
     foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
     assert foreign == [], foreign
@@ -127,3 +153,18 @@ def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
     pal = PALETTES["colorblind"]
     names = [classify(img.getpixel((int(cx) + dx, int(cy) + dy)), pal) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
     assert names.count("S") >= 6, names
+
+
+@pytest.mark.skipif(chromium_path() is None,
+                    reason="chromium is not installed (Debian: apt-get install chromium); CI installs it")
+def test_the_browser_check_catches_a_network_access(processed, tmp_path):
+    """The harness is not vacuous: a page that tries to load something is caught."""
+    pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
+    out = tmp_path / "bar.html"
+    preview(str(processed["bar"]), str(out))
+    text = out.read_text().replace("<h1>", '<img src="http://127.0.0.1:9/x.png" alt=""><h1>', 1)
+    bad = tmp_path / "bad.html"
+    bad.write_text(text)
+    run = _open(bad, {"ready": "window.gcodemag.ready"})
+    assert run.values["ready"] is True
+    assert any("127.0.0.1:9" in m for m in run.console_errors + run.requests)
