@@ -4,7 +4,7 @@
     python bench/bench_check.py [FILE]
 
 The file is first processed with the checkerboard map of bench_process.py (cached as
-bench/out/bench.mag.gcode), then checked with that map. Prints the seconds and lines/s of the bare
+bench/out/bench.check.mag.gcode), then checked with that map. Prints the seconds and lines/s of the bare
 loop and of the check, their ratio, and the check's peak RSS. Target: check <= 10 s on the 2-core
 machine. Each measurement runs in a fresh subprocess so RSS is its own.
 """
@@ -59,7 +59,7 @@ def main() -> None:
         sys.exit(f"{path} not found: run python bench/make_bench_file.py first")
     map_path = HERE / "out" / "checker.toml"
     map_path.write_text("\n".join(MAP) + "\n")
-    processed = path.with_name(path.stem + ".mag.gcode")
+    processed = path.with_name(path.stem + ".check.mag.gcode")  # own name: others write bench.mag.gcode
     if not processed.exists() or processed.stat().st_mtime < path.stat().st_mtime:
         import gcodemag
         gcodemag.process(str(path), str(map_path), output=str(processed))

@@ -11,6 +11,7 @@ along every extrusion with the pole map.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import islice
 from typing import Iterable
 
 import numpy as np
@@ -20,7 +21,7 @@ from ..gcode.reader import GcodeReader, Kind
 from ..polemap.model import PoleMap
 from ..process import NON_OBJECT_FEATURES, PAUSE_CODES
 from ..profiles import Profile
-from ..split import line_pieces
+from . import fastmap
 from . import planner as pl
 from .sync import Switches, switch_times
 from .thermal import Segment, coil_params, duty_stats, integrate, steady_state_c
@@ -148,7 +149,6 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     n_moves = 0
     n_lines = 0
     filament_d = 1.75
-    chunk: list[str] = []
 
     def run_chunk(buf: list[str]) -> None:
         nonlocal n_moves, cur_lim, lim, n_lines, filament_d
@@ -157,8 +157,10 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         idx = mv["idx"]
         base = n_moves
         lim_ids = np.full(len(mv), cur_lim, dtype=np.int64)
-        for i, code, words in ch.events:
-            k = base + int(np.searchsorted(idx, i))
+        events = ch.events
+        ev_k = (base + np.searchsorted(idx, np.fromiter((ev[0] for ev in events), dtype=np.int64,
+                                                         count=len(events)))).tolist()
+        for (i, code, words), k in zip(events, ev_k):
             if k != acc.cur_k:
                 acc.cur_k, acc.cur_off = k, 0.0
             if code in pl.LIMIT_CODES:
@@ -224,17 +226,18 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
             n_moves += len(mv)
         n_lines += len(buf)
 
-    for raw in lines:
-        if raw.startswith("; filament_diameter = "):
-            try:
-                filament_d = float(raw.split("=", 1)[1].split(",")[0])
-            except ValueError:
-                pass
-        chunk.append(raw)
-        if len(chunk) >= CHUNK_LINES:
-            run_chunk(chunk)
-            chunk = []
-    run_chunk(chunk)
+    it = iter(lines)
+    while True:
+        chunk = list(islice(it, CHUNK_LINES))
+        for raw in chunk:
+            if raw[:3] == "; f" and raw.startswith("; filament_diameter = "):
+                try:
+                    filament_d = float(raw.split("=", 1)[1].split(",")[0])
+                except ValueError:
+                    pass
+        run_chunk(chunk)
+        if len(chunk) < CHUNK_LINES:
+            break
 
     moves = np.concatenate(rows_list) if rows_list else np.zeros(0, dtype=SIM_DTYPE)
     st = np.concatenate(st_list) if st_list else np.zeros(0, dtype=pl.STATIC_DTYPE)
@@ -378,18 +381,13 @@ def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap) -> np.nd
 def _classify(moves: np.ndarray, pmap: PoleMap) -> dict[int, list]:
     """Fill ``domain`` and ``target`` of the extrusion moves; return the pieces of crossing moves."""
     ext = np.nonzero(moves["kind"] == Kind.EXTRUDE)[0]
-    splits: dict[int, list] = {}
     pol_code = np.array([POL_CODE[p] for p in pmap.polarity_of], dtype=np.int8)
-    step = 65536
-    lines_only = ext  # arcs are not kept in SIM_DTYPE: a straight chord stands in for them
-    for a in range(0, len(lines_only), step):
-        rows = lines_only[a:a + step]
-        p0 = np.column_stack([moves["x0"][rows], moves["y0"][rows], moves["z0"][rows]])
-        p1 = np.column_stack([moves["x1"][rows], moves["y1"][rows], moves["z1"][rows]])
-        dom, sp = line_pieces(pmap, p0, p1)
-        moves["domain"][rows] = dom
-        for r, pieces in sp.items():
-            splits[int(rows[r])] = pieces
+    # Arcs are not kept in SIM_DTYPE: their chord stands in for them here.
+    p0 = np.column_stack([moves["x0"][ext], moves["y0"][ext], moves["z0"][ext]])
+    p1 = np.column_stack([moves["x1"][ext], moves["y1"][ext], moves["z1"][ext]])
+    dom, sp = fastmap.classify(pmap, p0, p1)
+    moves["domain"][ext] = dom
+    splits = {int(ext[r]): pieces for r, pieces in sp.items()}
     moves["target"][ext] = pol_code[moves["domain"][ext]]
     for k, pieces in splits.items():
         # "Polarity over most of the move" for the per-move column; the pieces keep the detail.

@@ -1,0 +1,116 @@
+"""Pole-map lookups for a whole file of moves at once.
+
+:func:`domain_ids` gives the same answer as :meth:`PoleMap.domain_ids` (regions in file order, the
+later one winning, stripes by index) but tests each region only on the points in the grid cells its
+bounds overlap, so a map of many small regions costs about one pass over the points.
+
+:func:`classify` gives every straight move its domain and the exact pieces of the moves that cross a
+boundary. A move is handed to the exact splitter (:func:`gcodemag.split.line_pieces`) when its start,
+middle and end are not all in one domain, or when it is longer along an axis than the narrowest region
+or stripe is along that axis; other moves keep their middle's domain. For convex regions a move whose
+ends are in the same region is inside it all along, and stripes are monotonic along a segment, so the
+shortcut only matters for a move that cuts through a region it neither starts nor ends in — which the
+length rule catches unless the move cuts a corner of a region wider than the move is long.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..polemap.model import PoleMap
+from ..split import line_pieces
+
+__all__ = ["domain_ids", "classify"]
+
+_GRID = 64
+
+
+def _first_ids(pmap: PoleMap) -> list[int]:
+    out, k = [], 1
+    for r in pmap.regions:
+        out.append(k)
+        k += r.n_domains
+    return out
+
+
+def domain_ids(pmap: PoleMap, pts: np.ndarray) -> np.ndarray:
+    """pts : (n, 3) float, bed mm -> (n,) int domain ids, as ``pmap.domain_ids``."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    n = len(pts)
+    out = np.zeros(n, dtype=np.int32)
+    if n == 0:
+        return out
+    lo = pts[:, :2].min(axis=0)
+    hi = pts[:, :2].max(axis=0)
+    cell = np.maximum((hi - lo) / _GRID, 1e-9)
+    cx = np.clip(((pts[:, 0] - lo[0]) / cell[0]).astype(np.int64), 0, _GRID - 1)
+    cy = np.clip(((pts[:, 1] - lo[1]) / cell[1]).astype(np.int64), 0, _GRID - 1)
+    cid = cx * _GRID + cy
+    order = np.argsort(cid, kind="stable")
+    starts = np.searchsorted(cid[order], np.arange(_GRID * _GRID + 1))
+    for r, first in zip(pmap.regions, _first_ids(pmap)):
+        b = r.shape.bounds()
+        if b is None or not np.all(np.isfinite(b[0][:2])) or not np.all(np.isfinite(b[1][:2])):
+            sel = np.arange(n)
+        else:
+            blo, bhi = np.asarray(b[0], dtype=float), np.asarray(b[1], dtype=float)
+            if bhi[0] < lo[0] or blo[0] > hi[0] or bhi[1] < lo[1] or blo[1] > hi[1]:
+                continue
+            # One cell of margin: the cell arithmetic must never lose a point on the bounds.
+            x0, x1 = (int(np.floor((v - lo[0]) / cell[0])) for v in (blo[0], bhi[0]))
+            y0, y1 = (int(np.floor((v - lo[1]) / cell[1])) for v in (blo[1], bhi[1]))
+            x0, y0 = max(x0 - 1, 0), max(y0 - 1, 0)
+            x1, y1 = min(x1 + 1, _GRID - 1), min(y1 + 1, _GRID - 1)
+            parts = [order[starts[c * _GRID + y0]:starts[c * _GRID + y1 + 1]] for c in range(x0, x1 + 1)]
+            sel = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+            if not len(sel):
+                continue
+        sub = pts[sel]
+        inside = r.shape.contains(sub)
+        if r.stripes is None:
+            out[sel[inside]] = first
+        else:
+            idx = r.stripes.index(r.stripes.coordinate(sub))
+            hit = inside & (idx >= 0)
+            out[sel[hit]] = first + idx[hit]
+    return out
+
+
+def _narrowest(pmap: PoleMap) -> np.ndarray:
+    """Smallest extent along x, y, z of any region's bounds or stripe (inf where none)."""
+    w = np.full(3, np.inf)
+    for r in pmap.regions:
+        b = r.shape.bounds()
+        if b is not None:
+            ext = np.asarray(b[1], dtype=float) - np.asarray(b[0], dtype=float)
+            w = np.minimum(w, np.where(np.isfinite(ext), ext, np.inf))
+        if r.stripes is not None:
+            widths = np.diff(r.stripes.edges)
+            ax = np.abs(np.asarray(r.stripes.axis, dtype=float))
+            if len(widths):
+                # A stripe of width s along a unit axis is at least s wide along each axis it uses.
+                with np.errstate(divide="ignore"):
+                    w = np.minimum(w, np.where(ax > 1e-12, widths.min() / np.maximum(ax, 1e-12), np.inf))
+    return w
+
+
+def classify(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, dict[int, list]]:
+    """Same return as :func:`gcodemag.split.line_pieces`: (domain (m,), {row: pieces})."""
+    m = len(p0)
+    if m == 0:
+        return np.zeros(0, dtype=np.int32), {}
+    mid = domain_ids(pmap, (p0 + p1) * 0.5)
+    d0 = domain_ids(pmap, p0)
+    d1 = domain_ids(pmap, p1)
+    ext = np.abs(p1 - p0)
+    long_ = (ext > _narrowest(pmap)[None, :]).any(axis=1)
+    cand = np.nonzero((d0 != mid) | (d1 != mid) | long_)[0]
+    splits: dict[int, list] = {}
+    step = 65536
+    for a in range(0, len(cand), step):
+        rows = cand[a:a + step]
+        dom, sp = line_pieces(pmap, p0[rows], p1[rows])
+        mid[rows] = dom
+        for r, pieces in sp.items():
+            splits[int(rows[r])] = pieces
+    return mid, splits
