@@ -190,6 +190,7 @@ class ToolChangeCleaner:
         self._tower = 0
         self._towers = 0
         self._tower_slicer = "prusaslicer"
+        self._tower_by_marker = False
         self._tower_ranges: dict[str, list[int]] = {}  # slicer -> [first, last] line of its towers
         self._e_mode: bool | None = None
         self._rel_xyz = False
@@ -257,8 +258,11 @@ class ToolChangeCleaner:
                     self._start_tower(slicer, ln.no)
             elif text.startswith(_TOWER_START) and not self._tower:
                 self._start_tower("prusaslicer" if text.startswith("; CP") else "orca", ln.no)
+                self._tower_by_marker = True
             ln.tower = self._tower
-            if self._tower and text.startswith(_TOWER_END):
+            # A tower under a feature comment lasts until the next feature: PrusaSlicer prints the
+            # tower's brim and sparse layers after "; CP ... END", still under ;TYPE:Wipe tower.
+            if self._tower and self._tower_by_marker and text.startswith(_TOWER_END):
                 self._tower = 0
         else:
             ln.tower = self._tower
@@ -287,6 +291,7 @@ class ToolChangeCleaner:
             self._orig_pos = (float(r["x1"]), float(r["y1"]), float(r["z1"]))
 
     def _start_tower(self, slicer: str, line_no: int) -> None:
+        self._tower_by_marker = False
         self._towers += 1
         self._tower = self._towers
         self._tower_slicer = slicer
@@ -312,8 +317,9 @@ class ToolChangeCleaner:
                 self._temperature(ln, first_tool, end=closing is None)
             elif changes and ln.raw[:1] == ";" and ln.raw.strip() in _CHANGE_COMMENTS:
                 ln.action, ln.reason = DROP, "tool-change comment"
-        if towers:
-            self._travel_to_tower(gap, towers[0])
+        for k in towers:
+            if k == 0 or not gap[k - 1].tower:
+                self._travel_to_tower(gap, k)
         if changes:
             self.report.tool_changes += len(changes)
         if changes or towers:
@@ -337,6 +343,8 @@ class ToolChangeCleaner:
     def _travel_to_tower(self, gap: list[_Line], start: int) -> None:
         """The slicer travels to the tower before its feature comment: those travels go too."""
         for ln in reversed(gap[:start]):
+            if ln.tower:
+                break
             r = ln.row
             if r is None:
                 if ln.raw[:1] != ";" and _MOTION_HEAD.match(ln.raw):

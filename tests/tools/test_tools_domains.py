@@ -8,6 +8,8 @@ read back from the outputs (CoilMatcher, line by line) and the two are compared 
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -134,8 +136,9 @@ def test_wipe_tower_removed_and_warned(tmp_path):
         np.testing.assert_allclose(ext[col], keep[col], atol=1e-9)
     states = coil_states(lines)
     assert [states[int(r["line"]) - 1] for r in ext] == ["N", "N", "S", "S"]
-    # The tower lifted to Z .6: the travel back to the part puts Z where the slicer left it.
-    assert "G0 Z0.6 ; gcodemag: back to where the removed moves ended\n" in lines
+    # The tower (up to the next feature comment, as PrusaSlicer prints its brim after "CP ... END")
+    # lifted to Z .6: the travel back to the part puts the head where the slicer left it.
+    assert "G0 X100 Y100 Z0.6 ; gcodemag: back to where the removed moves ended\n" in lines
     assert "M104 T0 S0\n" not in lines
 
 
@@ -185,3 +188,37 @@ def test_painted_output_cannot_be_painted_again(tmp_path):
             process(str(painted), poles_from_tools="T0=N,T1=S", reprocess=reprocess,
                     output=str(tmp_path / "twice.gcode"))
         assert "already processed" in str(exc.value)
+
+
+@pytest.mark.skipif(shutil.which("prusa-slicer") is None, reason="needs prusa-slicer to slice a tower")
+def test_real_prusaslicer_wipe_tower(tmp_path):
+    # The bar halves sliced with the wipe tower on (relative E, as PrusaSlicer requires for a tower).
+    gcode = tmp_path / "tower.gcode"
+    cfg = SAMPLES / "config"
+    subprocess.run(["prusa-slicer", "--export-gcode", "--loglevel", "1",
+                    "--load", str(cfg / "prusaslicer_base.ini"),
+                    "--load", str(cfg / "prusaslicer_2tool.ini"),
+                    "--load", str(cfg / "prusaslicer_relE.ini"), "--wipe-tower",
+                    "--center", "100,100", "--output", str(gcode),
+                    str(SAMPLES / "meshes" / "bar_2tool.amf")], check=True, capture_output=True)
+    lines = gcode.read_text().splitlines(keepends=True)
+    orig, features = read_moves(lines)
+    tower = [k for k, f in enumerate(features) if f == "Wipe tower"]
+    assert tower, "the slice has no wipe tower"
+    on_tower = orig[np.isin(orig["feature"], tower) & (orig["kind"] == Kind.EXTRUDE)]
+    out = tmp_path / "out.gcode"
+    summary = process(str(gcode), poles_from_tools="T0=N,T1=S", output=str(out))
+    assert any("wipe_tower = 0" in w for w in summary.warnings)
+    done = out.read_text().splitlines(keepends=True)
+    moves, _ = read_moves(done)
+    # Nothing is extruded where the tower (and PrusaSlicer's priming lines) were.
+    ext = moves[moves["kind"] == Kind.EXTRUDE]
+    pts = np.column_stack([ext["x1"], ext["y1"], ext["z1"]])
+    tower_pts = np.column_stack([on_tower["x1"], on_tower["y1"], on_tower["z1"]])
+    dist = np.linalg.norm(pts[:, None, :] - tower_pts[None, :, :], axis=2).min(axis=1)
+    assert dist.min() > 0.3
+    keep = orig[(orig["kind"] == Kind.EXTRUDE) & ~np.isin(orig["feature"], tower)]
+    for col in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
+        np.testing.assert_allclose(ext[col], keep[col], atol=1e-6)
+    a = part_toolpath(done)
+    assert set(a[1]) == {"N", "S"}
