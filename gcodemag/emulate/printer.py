@@ -116,7 +116,10 @@ class EmulatorConfig:
     parse_s : float
         Time to parse and run each command (the firmware's per-line cost).
     link_delay_s : float
-        Delay before each response reaches the host: the link's round trip (USB: 1-2 ms).
+        Delay before each response reaches the host (USB: 1-2 ms round trip in all).
+    wire_delay_s : float
+        Delay before the host's bytes reach the receive buffer: lines sent before an error can then
+        still arrive after the buffer was flushed, as on a real link.
     time_scale : float
         Factor on move durations (0: moves take no time).
     keepalive_s : float or None
@@ -145,6 +148,7 @@ class EmulatorConfig:
     rx_buffer_bytes: int = 128
     parse_s: float = 0.0
     link_delay_s: float = 0.0
+    wire_delay_s: float = 0.0
     time_scale: float = 1.0
     keepalive_s: float | None = 2.0
     boot_delay_s: float = 0.05
@@ -291,6 +295,8 @@ class VirtualPrinter:
         # firmware state
         self._rx = bytearray()
         self._rx_lines = 0
+        self._inbound: deque[tuple[float, int, bytes]] = deque()
+        self._blocking = False  # in a blocking command: Marlin reads no new commands meanwhile
         self._ring: deque[_Cmd] = deque()
         self._planner: deque[float] = deque()
         self._last_n = 0
@@ -434,6 +440,7 @@ class VirtualPrinter:
         self._link_gen += 1  # pending output for the old link is dropped
         self._rx.clear()
         self._rx_lines = 0
+        self._inbound.clear()
         if reconnect_after_s is not None:
             self._reconnect_at = self._now() + reconnect_after_s
         self._cv.notify_all()
@@ -465,29 +472,53 @@ class VirtualPrinter:
                         self._reboot_at = self._now()  # the host opened the port: DTR reset
                         self._cv.notify_all()
                     continue
-                self._on_bytes(data[1:])
+                if self.config.wire_delay_s > 0:
+                    self._inbound.append((self._now() + self.config.wire_delay_s, gen, data[1:]))
+                    self._cv.notify_all()
+                else:
+                    self._on_bytes(data[1:])
 
     def _on_bytes(self, data: bytes) -> None:
         now = self._now()
         if now < self._booting_until or self._reboot_at is not None:
             return  # the bootloader does not listen
-        room = self.config.rx_buffer_bytes - len(self._rx)
-        if len(data) > room:
-            self._stats["rx_overflow_bytes"] += len(data) - max(room, 0)
-            data = data[:max(room, 0)]
-        if not data:
-            return
-        start = len(self._rx)
-        self._rx += data
-        new_lines = data.count(b"\n")
-        self._rx_lines += new_lines
-        if new_lines and self.config.dialect == "marlin":
-            line_start = self._rx.rfind(b"\n", 0, start) + 1
-            self._emergency_parse(bytes(self._rx[line_start:]))
+        # bytes come in one by one on a real UART and the firmware drains complete lines as they
+        # arrive, so a chunk is taken line by line rather than dumped into the buffer at once
+        for piece in data.splitlines(keepends=True):
+            room = self.config.rx_buffer_bytes - len(self._rx)
+            if len(piece) > room:
+                self._stats["rx_overflow_bytes"] += len(piece) - max(room, 0)
+                piece = piece[:max(room, 0)]
+            if not piece:
+                continue
+            start = len(self._rx)
+            self._rx += piece
+            if not piece.endswith(b"\n"):
+                continue
+            self._rx_lines += 1
+            if self.config.dialect == "marlin":
+                line_start = self._rx.rfind(b"\n", 0, start) + 1
+                self._emergency_parse(bytes(self._rx[line_start:]))
+            self._note_in_flight()
+            if not (self._blocking or self._killed or self._hung or self._banner_at is not None):
+                # a command's parse time is short next to a line's arrival, so the firmware moves
+                # lines into its command buffer as they come, except while a command blocks
+                self._intake()
+        self._cv.notify_all()
+
+    def _note_in_flight(self) -> None:
         in_flight = self._rx_lines + len(self._ring)
         if in_flight > self._stats["max_in_flight"]:
             self._stats["max_in_flight"] = in_flight
-        self._cv.notify_all()
+
+    def _deliver(self) -> float | None:
+        """Move bytes that have crossed the wire into the receive buffer; return the next due time."""
+        now = self._now()
+        while self._inbound and self._inbound[0][0] <= now:
+            _, gen, data = self._inbound.popleft()
+            if gen == self._link_gen:
+                self._on_bytes(data)
+        return self._inbound[0][0] if self._inbound else None
 
     def _emergency_parse(self, chunk: bytes) -> None:
         # Marlin's EMERGENCY_PARSER acts on M112/M108 as they arrive, ahead of the queue
@@ -530,6 +561,7 @@ class VirtualPrinter:
     def _firmware_loop(self) -> None:
         with self._cv:
             while not self._stopping:
+                self._deliver()
                 now = self._now()
                 if self._reconnect_at is not None and now >= self._reconnect_at:
                     self._reconnect_at = None
@@ -560,7 +592,8 @@ class VirtualPrinter:
                 self._cv.wait(self._next_timer(now))
 
     def _next_timer(self, now: float) -> float | None:
-        times = [t for t in (self._reconnect_at, self._reboot_at, self._banner_at) if t is not None]
+        inbound = self._inbound[0][0] if self._inbound else None
+        times = [t for t in (self._reconnect_at, self._reboot_at, self._banner_at, inbound) if t is not None]
         return max(0.0, min(times) - now) if times else None
 
     def _boot(self) -> None:
@@ -569,6 +602,7 @@ class VirtualPrinter:
         self._stats["boots"] += 1
         self._rx.clear()
         self._rx_lines = 0
+        self._inbound.clear()
         self._ring.clear()
         self._planner.clear()
         self._last_n = 0
@@ -689,35 +723,44 @@ class VirtualPrinter:
     # execution
 
     def _wait_until(self, end: float, epoch: int, busy: str | None = "processing") -> bool:
-        """Let time pass until ``end`` with keepalives; False if rebooted or stopped meanwhile."""
+        """Let time pass until ``end`` with keepalives; False if rebooted or stopped meanwhile.
+
+        With ``busy`` set the command blocks (planner full, homing, heating, user prompt): no new
+        lines are read meanwhile and keepalives go out every ``keepalive_s``.
+        """
         next_ka = self._now() + self._keepalive_s if self._keepalive_s else None
-        while True:
-            if self._stopping or epoch != self._epoch or self._killed:
-                return False
-            now = self._now()
-            if busy == "paused for user" and self._user_continue:
-                self._user_continue = False
-                return True
-            if now >= end:
-                return True
-            if busy and next_ka is not None and now >= next_ka:
-                self._emit(f"echo:busy: {busy}")
-                self._stats["keepalives"] += 1
-                next_ka += self._keepalive_s
-            wake = end if next_ka is None or not busy else min(end, next_ka)
-            timers = [t for t in (self._reboot_at, self._reconnect_at) if t is not None]
-            if timers:
-                wake = min(wake, min(timers))
-            self._cv.wait(max(0.0, wake - now))
-            if self._reboot_at is not None and self._now() >= self._reboot_at:
-                return False
-            if self._reconnect_at is not None and self._now() >= self._reconnect_at:
-                self._reconnect_at = None
-                self._cv.release()
-                try:
-                    self._new_link()
-                finally:
-                    self._cv.acquire()
+        self._blocking = busy is not None
+        try:
+            while True:
+                inbound = self._deliver()
+                if self._stopping or epoch != self._epoch or self._killed:
+                    return False
+                now = self._now()
+                if busy == "paused for user" and self._user_continue:
+                    self._user_continue = False
+                    return True
+                if now >= end:
+                    return True
+                if busy and next_ka is not None and now >= next_ka:
+                    self._emit(f"echo:busy: {busy}")
+                    self._stats["keepalives"] += 1
+                    next_ka += self._keepalive_s
+                wake = end if next_ka is None or not busy else min(end, next_ka)
+                timers = [t for t in (self._reboot_at, self._reconnect_at, inbound) if t is not None]
+                if timers:
+                    wake = min(wake, min(timers))
+                self._cv.wait(max(0.0, wake - now))
+                if self._reboot_at is not None and self._now() >= self._reboot_at:
+                    return False
+                if self._reconnect_at is not None and self._now() >= self._reconnect_at:
+                    self._reconnect_at = None
+                    self._cv.release()
+                    try:
+                        self._new_link()
+                    finally:
+                        self._cv.acquire()
+        finally:
+            self._blocking = False
 
     def _sync(self, epoch: int) -> bool:
         end = self._planner[-1] if self._planner else self._now()

@@ -21,6 +21,7 @@ __all__ = ["Words", "split_comment", "lex", "number_decimals", "TEXT_COMMANDS"]
 #: Commands whose arguments are text, not letter+number words.
 TEXT_COMMANDS = frozenset({"M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928", "M16", "M808"})
 
+_MOTION_CODES = frozenset({"G0", "G1", "G2", "G3"})
 _WORD_RE = re.compile(r"\s*([A-Za-z])\s*([^A-Za-z\s;(]*)")
 
 
@@ -114,8 +115,11 @@ def lex(raw: str, *, file: str | None = None, line_no: int | None = None) -> Wor
     tail = head[len(letter) + len(number):] + (" " + " ".join(parts[1:]) if len(parts) > 1 else "")
     if canonical in TEXT_COMMANDS or not tail.strip():
         return Words(canonical, {})
-    if letter == "G":
+    if canonical in _MOTION_CODES:
         return Words(canonical, _words(tail, raw, file, line_no))
+    if letter == "G":
+        # Other G codes take bare axis letters ("G28 X", "G92 E"): a word may have no number.
+        return Words(canonical, _words(tail, raw, file, line_no, allow_empty=True))
     # M codes carry vendor dialects (RRF's quoted strings, Marlin's M486 A<name>): a word we cannot
     # read is left as text; the reader asks for numbers it needs through `number()`, which is strict.
     try:
@@ -143,7 +147,7 @@ def _is_plain_number(text: str) -> bool:
     return body.replace(".", "", 1).isdigit()
 
 
-def _words(text: str, raw: str, file, line_no) -> dict[str, str]:
+def _words(text: str, raw: str, file, line_no, allow_empty: bool = False) -> dict[str, str]:
     words: dict[str, str] = {}
     for w in text.split():  # fast path: space-separated words, plain numbers
         if len(w) < 2 or not w[0].isalpha() or not _is_plain_number(w[1:]):
@@ -164,7 +168,8 @@ def _words(text: str, raw: str, file, line_no) -> dict[str, str]:
         if not number and after in ("nan", "inf"):
             raise _bad(f"number '{after}' in word '{letter}{after}' is not finite", raw,
                        _col_of(raw, m.group(1) + stripped[m.end():m.end() + 3]), file, line_no)
-        _check_number(letter, number, raw, file, line_no)
+        if number or not allow_empty:
+            _check_number(letter, number, raw, file, line_no)
         words[letter] = number
         pos = m.end()
     return words

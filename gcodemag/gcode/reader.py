@@ -63,6 +63,15 @@ MOVE_DTYPE = np.dtype([
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
+# Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
+# without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
+_PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
+# A letter with no number, or a number with no letter ("G1 X1 2"), is not plain either.
+_BARE_LETTERS = tuple(a + b for a in (b"X", b"Y", b"Z", b"E", b"F", b"G") for b in (b" ", b"\n", b"\r")) + tuple(
+    b" " + bytes([c]) for c in b"0123456789-.")
+_TAGS = (("G", " 7 "), ("X", " 1 "), ("Y", " 2 "), ("Z", " 3 "), ("E", " 4 "), ("F", " 5 "),
+         ("\r", " "), ("\n", " 9 0 "))
+_TAG_VALUES = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 9.0])
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
 
 
@@ -94,6 +103,9 @@ class GcodeReader:
         Marlin/Klipper: G90/G91 also set the E mode unless M82/M83 was given. RepRapFirmware: False.
     """
 
+    #: Parse plain motion lines in bulk with numpy (tests switch it off to compare with the lexer).
+    vectorised = True
+
     def __init__(self, *, file: str = "<input>", g90_sets_e: bool = True) -> None:
         self.file = file
         self.g90_sets_e = g90_sets_e
@@ -116,83 +128,141 @@ class GcodeReader:
     def read_chunk(self, lines: list[str]) -> Chunk:
         """Read the next chunk of lines (in file order). Raises :class:`ParseError` on a bad line."""
         first = self.line_no + 1
-        rows: list[tuple] = []
+        segments: list[np.ndarray] = []
+        rows: list[tuple] = []           # records of the careful path, in order
         events: list[tuple[int, str, dict[str, str]]] = []
-        append = rows.append
-        # The common line ("G1 X.. Y.. E.." in mm) is read inline with the state in locals: this loop
-        # is the hot path of every command. Any other line syncs the state back and takes _line().
-        x, y, z, e = self.pos
-        ox, oy, oz = self.offset
-        feed = self.feed_mm_s
-        rel, rel_e, flags, feature, tool = self.rel_xyz, self.rel_e, self._flags(), self.feature, self.tool
-        inch = self.inch
-        EXTRUDE, WIPE, TRAVEL, UNRETRACT, RETRACT = (Kind.EXTRUDE, Kind.WIPE, Kind.TRAVEL,
-                                                    Kind.UNRETRACT, Kind.RETRACT)
+        run: list[int] = []              # indices of plain "G0/G1 X.. Y.. E.." lines not yet read
+        feature_at: list[tuple[int, int]] = []  # (index, feature) changes inside the current run
+        # The plain motion line is the bulk of every file: such lines are gathered into runs and
+        # parsed together with numpy (_read_run); every other line goes through the lexer.
+        run_feature = self.feature
         for i, raw in enumerate(lines):
             c = raw[:1]
+            if c == "G" and (raw[1:3] == "1 " or raw[1:3] == "0 ") and ";" not in raw:
+                if not run:
+                    run_feature = self.feature
+                run.append(i)
+                continue
             if c == ";":
                 if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
                     self._comment(i, raw, events)
-                    feature = self.feature
+                    if run:
+                        feature_at.append((i, self.feature))
                 continue
-            if c == "G" and not inch and raw[2:3] == " " and (raw[1] == "1" or raw[1] == "0"):
-                semi = raw.find(";")
-                code = raw if semi < 0 else raw[:semi]
-                # float() also takes "nan", "inf", "1e3" and "1_0", which G-code does not: any line
-                # with such letters takes the careful path (and gets its error there).
-                if not ("n" in code or "e" in code or "_" in code or "*" in code or "(" in code):
-                    parts = code.split()
-                    nx, ny, nz, ne = x, y, z, e
-                    nfeed = feed
-                    try:
-                        for w in parts[1:]:
-                            a = w[0]
-                            if a == "X":
-                                nx = x + float(w[1:]) if rel else float(w[1:])
-                            elif a == "Y":
-                                ny = y + float(w[1:]) if rel else float(w[1:])
-                            elif a == "E":
-                                ne = e + float(w[1:]) if rel_e else float(w[1:])
-                            elif a == "Z":
-                                nz = z + float(w[1:]) if rel else float(w[1:])
-                            elif a == "F":
-                                nfeed = float(w[1:]) / 60.0
-                            else:
-                                raise ValueError(a)
-                    except ValueError:
-                        pass  # not the plain form: the careful path below reads (or rejects) it
-                    else:
-                        feed = nfeed
-                        self.motion = 1 if raw[1] == "1" else 0
-                        de = ne - e
-                        if nx != x or ny != y or nz != z:
-                            kind = EXTRUDE if de > 0 else (WIPE if de < 0 else TRAVEL)
-                        elif de > 0:
-                            kind = UNRETRACT
-                        elif de < 0:
-                            kind = RETRACT
-                        else:
-                            continue
-                        append((first + i, i, kind, 0, flags, feature, x + ox, y + oy, z + oz,
-                                nx + ox, ny + oy, nz + oz, de, e, feed, 0.0, 0.0, 0, tool))
-                        x, y, z, e = nx, ny, nz, ne
-                        continue
             if not raw.strip():
                 continue
-            self.pos = [x, y, z, e]
-            self.feed_mm_s = feed
+            if run:
+                self._flush_run(lines, run, feature_at, run_feature, first, rows, segments)
+                run, feature_at = [], []
             self._line(i, first + i, raw, rows, events)
-            x, y, z, e = self.pos
-            ox, oy, oz = self.offset
-            feed = self.feed_mm_s
-            rel, rel_e, flags, feature, tool = (self.rel_xyz, self.rel_e, self._flags(), self.feature,
-                                                self.tool)
-            inch = self.inch
-        self.pos = [x, y, z, e]
-        self.feed_mm_s = feed
+        if run:
+            self._flush_run(lines, run, feature_at, run_feature, first, rows, segments)
+        if rows:
+            segments.append(np.array(rows, dtype=MOVE_DTYPE))
         self.line_no += len(lines)
-        moves = np.array(rows, dtype=MOVE_DTYPE) if rows else np.zeros(0, dtype=MOVE_DTYPE)
+        if not segments:
+            moves = np.zeros(0, dtype=MOVE_DTYPE)
+        else:
+            moves = segments[0] if len(segments) == 1 else np.concatenate(segments)
         return Chunk(lines, first, moves, events)
+
+    def _flush_run(self, lines, run, feature_at, start_feature, first, rows, segments) -> None:
+        """Read a run of plain motion lines; ``feature_at`` are the (index, feature) changes made by
+        comment lines inside the run, ``start_feature`` the feature in force at its start."""
+        if rows:
+            segments.append(np.array(rows, dtype=MOVE_DTYPE))
+            rows.clear()
+        block = self._read_run(lines, run, feature_at, start_feature, first)
+        if block is None:  # not all plain after all: read them one by one (errors come from there)
+            final = self.feature
+            changes = list(feature_at)
+            self.feature = start_feature
+            for i in run:
+                while changes and changes[0][0] < i:
+                    self.feature = changes.pop(0)[1]
+                self._line(i, first + i, lines[i], rows, [])
+            self.feature = final
+        elif len(block):
+            segments.append(block)
+
+    def _read_run(self, lines, run, feature_at, start_feature, first):
+        """Parse plain G0/G1 lines at once. Returns records, or None if a line is not plain."""
+        text = "".join([lines[i] for i in run])
+        if self.inch or not self.vectorised or not text.isascii():
+            return None
+        raw = text.encode("ascii")
+        if raw.translate(None, _PLAIN_BYTES) or any(raw.find(b) >= 0 for b in _BARE_LETTERS):
+            return None
+        if not text.endswith("\n"):
+            text += "\n"
+        for a, b in _TAGS:
+            text = text.replace(a, b)
+        try:
+            flat = np.array(text.split(), dtype=np.float64)
+        except ValueError:
+            return None
+        if len(flat) % 2:
+            return None
+        tags = flat[0::2]
+        vals = flat[1::2]
+        if not np.all(np.isin(tags, _TAG_VALUES)):
+            return None
+        ends = tags == 9.0
+        n = int(ends.sum())
+        if n != len(run):
+            return None
+        line_of = np.cumsum(ends) - ends  # index (within the run) of the line each pair belongs to
+        x, y, z, e = self.pos
+        cols = {}
+        for tag, start in ((1.0, x), (2.0, y), (3.0, z), (4.0, e), (5.0, np.nan)):
+            col = np.full(n, np.nan)
+            sel = tags == tag
+            col[line_of[sel]] = vals[sel]
+            cols[tag] = col
+        rel, rel_e = self.rel_xyz, self.rel_e
+
+        def after(col, start, relative):
+            if relative:  # summed in order from the start, exactly as one move after another would
+                return np.cumsum(np.concatenate([[start], np.nan_to_num(col)]))[1:]
+            return _ffill(col, start)
+
+        nx = after(cols[1.0], x, rel)
+        ny = after(cols[2.0], y, rel)
+        nz = after(cols[3.0], z, rel)
+        ne = after(cols[4.0], e, rel_e)
+        feed = _ffill(cols[5.0] / 60.0, self.feed_mm_s)
+        px = np.concatenate([[x], nx[:-1]])
+        py = np.concatenate([[y], ny[:-1]])
+        pz = np.concatenate([[z], nz[:-1]])
+        pe = np.concatenate([[e], ne[:-1]])
+        de = ne - pe
+        moved = (nx != px) | (ny != py) | (nz != pz)
+        kind = np.where(moved, np.where(de > 0, Kind.EXTRUDE, np.where(de < 0, Kind.WIPE, Kind.TRAVEL)),
+                        np.where(de > 0, Kind.UNRETRACT, np.where(de < 0, Kind.RETRACT, -1)))
+        self.pos = [float(nx[-1]), float(ny[-1]), float(nz[-1]), float(ne[-1])]
+        self.feed_mm_s = float(feed[-1])
+        self.motion = 1 if lines[run[-1]][1] == "1" else 0
+        keep = kind >= 0
+        idx = np.asarray(run)
+        out = np.zeros(int(keep.sum()), dtype=MOVE_DTYPE)
+        ox, oy, oz = self.offset
+        out["idx"] = idx[keep]
+        out["line"] = out["idx"] + first
+        out["kind"] = kind[keep]
+        out["flags"] = self._flags()
+        if feature_at:
+            change_idx = np.array([i for i, _ in feature_at])
+            change_val = np.array([start_feature] + [f for _, f in feature_at])
+            out["feature"] = change_val[np.searchsorted(change_idx, out["idx"], side="right")]
+        else:
+            out["feature"] = start_feature
+        out["x0"], out["y0"], out["z0"] = px[keep] + ox, py[keep] + oy, pz[keep] + oz
+        out["x1"], out["y1"], out["z1"] = nx[keep] + ox, ny[keep] + oy, nz[keep] + oz
+        out["e_mm"] = de[keep]
+        out["e0"] = pe[keep]
+        out["feed_mm_s"] = feed[keep]
+        out["tool"] = self.tool
+        return out
 
     @property
     def rel_e(self) -> bool:
@@ -298,10 +368,10 @@ class GcodeReader:
         for axis, letter in enumerate("XYZ"):
             if letter in words:
                 machine = self.pos[axis] + self.offset[axis]
-                self.pos[axis] = float(words[letter]) * k
+                self.pos[axis] = float(words[letter] or 0) * k
                 self.offset[axis] = machine - self.pos[axis]
         if "E" in words:
-            self.pos[3] = float(words["E"]) * k
+            self.pos[3] = float(words["E"] or 0) * k
         self._log_offset(line_no)
 
     def _home(self, i, line_no, words, rows) -> None:
@@ -348,6 +418,15 @@ class GcodeReader:
             raise ParseError("arc end point is not on the arc's circle (radius mismatch > 0.05 mm)",
                              file=self.file, line=line_no, col=col, source_line=raw)
         self._emit(i, line_no, rows, nx, ny, nz, ne, motion, cx, cy, turns)
+
+
+def _ffill(col: np.ndarray, start: float) -> np.ndarray:
+    """Forward-fill NaNs (absent words keep the modal value), starting from ``start``."""
+    ok = ~np.isnan(col)
+    pos = np.where(ok, np.arange(len(col)), -1)
+    np.maximum.accumulate(pos, out=pos)
+    filled = np.where(pos >= 0, col[np.maximum(pos, 0)], start)
+    return filled
 
 
 def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file) -> tuple[float, float]:

@@ -45,7 +45,7 @@ def domain_ids(pmap: PoleMap, pts: np.ndarray) -> np.ndarray:
     cell = np.maximum((hi - lo) / _GRID, 1e-9)
     cx = np.clip(((pts[:, 0] - lo[0]) / cell[0]).astype(np.int64), 0, _GRID - 1)
     cy = np.clip(((pts[:, 1] - lo[1]) / cell[1]).astype(np.int64), 0, _GRID - 1)
-    cid = cx * _GRID + cy
+    cid = (cx * _GRID + cy).astype(np.int16)  # small ints: numpy's stable sort is a radix sort
     order = np.argsort(cid, kind="stable")
     starts = np.searchsorted(cid[order], np.arange(_GRID * _GRID + 1))
     for r, first in zip(pmap.regions, _first_ids(pmap)):
@@ -99,9 +99,15 @@ def classify(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray,
     m = len(p0)
     if m == 0:
         return np.zeros(0, dtype=np.int32), {}
-    mid = domain_ids(pmap, (p0 + p1) * 0.5)
-    d0 = domain_ids(pmap, p0)
-    d1 = domain_ids(pmap, p1)
+    # Consecutive extrusions share their end points: look each vertex up once.
+    joined = np.ones(m, dtype=bool)
+    joined[1:] = ~(p0[1:] == p1[:-1]).all(axis=1)
+    starts = np.nonzero(joined)[0]
+    ids = domain_ids(pmap, np.concatenate([(p0 + p1) * 0.5, p1, p0[starts]]))
+    mid, d1 = ids[:m], ids[m:2 * m]
+    d0 = np.empty(m, dtype=ids.dtype)
+    d0[1:] = d1[:-1]
+    d0[starts] = ids[2 * m:]
     ext = np.abs(p1 - p0)
     long_ = (ext > _narrowest(pmap)[None, :]).any(axis=1)
     cand = np.nonzero((d0 != mid) | (d1 != mid) | long_)[0]

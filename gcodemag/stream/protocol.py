@@ -397,8 +397,10 @@ class ProtocolConfig:
         After a resend request is ignored as an echo of lines already in flight, how long to wait for
         the line's ``ok`` before polling.
     ok_after_resend : bool or None
-        Whether the firmware sends ``ok`` after ``Resend:`` (Marlin 1.1 does, 2.x does not); None
-        infers it per request. Only matters without ADVANCED_OK.
+        Whether the firmware sends ``ok`` after ``Resend:`` (Marlin 1.1 does, 2.x does not). None
+        decides per request: an ``ok`` is taken for the resend's own only when nothing else can explain
+        it; a numbered ``M105`` after each resend corrects the count if that guess was wrong. Only
+        matters without ADVANCED_OK.
     handshake_timeout_s : float
         Wait for the ``ok`` to ``M110 N0`` before sending it again.
     handshake_attempts : int
@@ -535,8 +537,7 @@ class LinkProtocol:
         self._resend_log: deque[tuple[int, float]] = deque()
         self._pending_error: CommError | None = None
         self._resend_ok: Literal["clear", "ambiguous"] | None = None
-        self._resend_ok_seen = 0
-        self._resend_ok_missing = 0
+        self._barrier_after_resend = False
         self._m105_has_temps = False
         self._acked_n = 0
         self._last_activity_s = 0.0
@@ -588,11 +589,10 @@ class LinkProtocol:
         """True when a new file line may be submitted (handshake done, window open, no resend)."""
         if self.state not in ("ready", "raw") or self.aborting:
             return False
-        if self.state == "ready" and (self._send_ptr < self._next_n or self._hold_from is not None):
-            return False
-        if self._raw_queue:
-            return False
-        return len(self._inflight) < self.window
+        if self._raw_queue or self._hold_from is not None or self._send_ptr < self._high_water:
+            return False  # resends go first
+        queued = self._next_n - self._send_ptr
+        return len(self._inflight) + queued < self.window
 
     # -- handshake ---------------------------------------------------------------------------------
 
@@ -675,6 +675,10 @@ class LinkProtocol:
         deadline = self.deadline_s()
         if deadline is not None and now_s >= deadline:
             self._on_timeout(now_s)
+        if self._barrier_after_resend and self._send_ptr >= self._next_n:
+            # plain oks carry no line number: after a resend episode a numbered M105 settles the count
+            self._barrier_after_resend = False
+            self.submit(POLL_COMMAND, None, kind="poll", oob=True)
         while self._send_ptr < self._next_n:
             n = self._send_ptr
             if self._hold_from is not None and n >= self._hold_from:
@@ -779,8 +783,6 @@ class LinkProtocol:
         resend_ok, self._resend_ok = self._resend_ok, None
         if isinstance(response, Ok):
             return self._on_ok(response, now_s, resend_ok)
-        if resend_ok == "clear":
-            self._resend_ok_missing += 1
         if isinstance(response, Resend):
             return self._on_resend(response, now_s)
         if isinstance(response, CommError):
@@ -847,15 +849,15 @@ class LinkProtocol:
         return Received(ok, self._pop_head(now_s))
 
     def _swallow_resend_ok(self, resend_ok: str) -> bool:
+        # "clear": nothing was sent since the Resend and no other ok is due, so this ok can only be
+        # the one some firmware sends after a resend request. Otherwise, with one line in flight it
+        # is counted; with a wider window it is not, because counting too few only holds the window
+        # shut until the barrier that follows every resend in plain mode, while counting too many
+        # would over-fill the firmware's buffer.
         cfg = self.config.ok_after_resend
-        if cfg is False:
-            return False
-        if cfg is True:
-            return True
-        if resend_ok == "clear":
-            self._resend_ok_seen += 1
-            return True
-        return self._resend_ok_seen > self._resend_ok_missing
+        if cfg is None:
+            return resend_ok == "clear" or self.config.window > 1
+        return cfg
 
     def _pop_head(self, now_s: float) -> tuple[Ack, ...]:
         if not self._inflight:
@@ -951,6 +953,8 @@ class LinkProtocol:
         self._check_loop(r, now_s)
         self._rewind(r, stale=max(0, len(ahead) - 1))
         self._resend_ok = "clear" if nothing_due else "ambiguous"
+        if not self.advanced_ok and self._resync_n is None:
+            self._barrier_after_resend = True
         return Received(resend, note=f"resending from line {r}")
 
     def _rewind(self, r: int, stale: int) -> None:

@@ -1,0 +1,112 @@
+"""The modal reader: firmware-like state tracking, checked by hand and against independent readers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcodemag.gcode.lexer import lex
+from gcodemag.gcode.reader import GcodeReader, Kind
+
+from .oracle import CORPUS, SAMPLES
+
+
+def read(text, **kw):
+    r = GcodeReader(**kw)
+    return r, r.read_chunk(text.splitlines(keepends=True)).moves
+
+
+def test_modes_by_hand():
+    text = """G21
+G90
+M83
+G1 X10 Y0 Z0.2 F1200
+G1 X20 E1.5
+G91
+G1 X-5 Y5 E0.5
+G90
+G92 X0 Y0
+G1 X1 Y1 E0.25
+G20
+G1 X1 E0.1
+G21
+G10
+G11
+G1 E-1
+G1 E1
+G1 X3 E-0.2
+G28 X
+"""
+    r, m = read(text)
+    kinds = [Kind.NAMES[k] for k in m["kind"]]
+    assert kinds == ["travel", "extrude", "extrude", "extrude", "extrude", "fw_retract",
+                     "fw_unretract", "retract", "unretract", "wipe", "home"]
+    assert m["x1"][1] == 20 and m["e_mm"][1] == 1.5
+    assert (m["x1"][2], m["y1"][2]) == (15, 5)
+    # G92 X0 Y0 at machine (15, 5): logical (1, 1) is machine (16, 6)
+    assert (m["x1"][3], m["y1"][3]) == (16, 6)
+    assert m["x1"][4] == pytest.approx(15 + 25.4) and m["e_mm"][4] == pytest.approx(2.54)
+    assert m["feed_mm_s"][1] == 20.0
+    assert m["x1"][-1] == 0.0  # homed X: machine 0, offset cleared
+
+
+def test_g90_sets_e_mode_on_marlin_not_on_rrf():
+    text = "G91\nG1 X1 E1\nG1 X2 E1\n"
+    _, m = read(text)
+    assert list(m["e_mm"]) == [1, 1]  # G91 made E relative too (Marlin)
+    _, m = read("M82\n" + text)
+    assert list(m["e_mm"]) == [1, 0]  # M82 says otherwise: E stays absolute
+    _, m = read(text, g90_sets_e=False)
+    assert list(m["e_mm"]) == [1, 0]  # RepRapFirmware: G91 never touches E
+
+
+def test_arcs_ij_and_r():
+    _, m = read("G1 X10 Y0\nG3 X0 Y10 I-10 J0 E1\nG2 X10 Y0 R10 E2\n")
+    assert (m["cx"][1], m["cy"][1]) == (0, 0) and m["arc"][1] == 3
+    assert math.hypot(m["cx"][2] - 0, m["cy"][2] - 10) == pytest.approx(10)
+    assert math.hypot(m["cx"][2] - 10, m["cy"][2] - 0) == pytest.approx(10)
+
+
+def test_arc_radius_mismatch_is_an_error():
+    from gcodemag.errors import ParseError
+    with pytest.raises(ParseError, match="not on the arc's circle"):
+        read("G1 X10 Y0\nG2 X0 Y3 I-10 J0 E1\n")
+
+
+FILES = sorted(CORPUS.glob("*.gcode")) + sorted(SAMPLES.glob("*.gcode"))
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.name for p in FILES])
+def test_bulk_reader_equals_careful_reader(path):
+    """The numpy path for plain lines gives exactly what the lexer path gives, on real files."""
+    lines = path.read_text(encoding="utf-8", errors="surrogateescape").splitlines(keepends=True)
+    fast = GcodeReader()
+    slow = GcodeReader()
+    slow.vectorised = False
+    a = np.concatenate([fast.read_chunk(lines[k:k + 5000]).moves for k in range(0, len(lines), 5000)])
+    b = np.concatenate([slow.read_chunk(lines[k:k + 5000]).moves for k in range(0, len(lines), 5000)])
+    assert len(a) == len(b)
+    for name in a.dtype.names:
+        assert np.array_equal(a[name], b[name]), name
+
+
+ORACLE_FILES = [p for p in FILES if "fullcontrol" not in p.name][:6]  # FullControl: E on every move
+
+
+@pytest.mark.parametrize("path", ORACLE_FILES, ids=[p.name for p in ORACLE_FILES])
+def test_lexer_matches_pygcode(path):
+    """pygcode as an independent oracle for the words of motion lines (it knows no E axis)."""
+    pygcode = pytest.importorskip("pygcode")
+    n = 0
+    for raw in path.read_text().splitlines()[:4000]:
+        code = raw.split(";", 1)[0].strip()
+        if not code.startswith(("G0 ", "G1 ", "G2 ", "G3 ")) or "E" in code:
+            continue
+        ours = lex(raw).words
+        line = pygcode.Line(code)
+        theirs = {w.letter: float(w.value) for w in line.block.words if w.letter != "G"}
+        assert {k: float(v) for k, v in ours.items()} == theirs, raw
+        n += 1
+    assert n > 50
