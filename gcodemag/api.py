@@ -77,7 +77,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     -------
     ProcessSummary
     """
-    from .tools import parse_tool_poles
+    from .tools import ToolChangeCleaner, parse_tool_poles
     prof = resolve_profile(profile)
     tool_polarity = parse_tool_poles(poles_from_tools) if poles_from_tools is not None else None
     if pole_map is None and tool_polarity is None:
@@ -110,8 +110,9 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         name = "<stdin>" if input == "-" else input
         if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
-                offset, warnings = part_offset(_cleaned(lines, name, tool_polarity, prof)[0], pmap,
-                                               file=name, firmware=prof.firmware)
+                if tool_polarity is not None:  # the part's place without what the cleaner removes
+                    lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
+                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
             pmap = pmap.translated(offset)
         header = (f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
                   " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
@@ -120,11 +121,14 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                                  tool_polarity=tool_polarity)
         proc = Processor(pmap, prof, options, file=name)
         with open_gcode_lines(input_path) as lines:
-            lines, cleaner = _cleaned(lines, name, tool_polarity, prof)
+            if tool_polarity is not None:  # one nozzle: drop what a second extruder would need
+                cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
+                                            firmware=prof.firmware)
+                lines = cleaner.run(lines)
             atomic_write(output, proc.run(lines))
         summary = proc.summary
         if cleaner is not None:
-            warnings += cleaner.report.warnings + [_cleaner_summary(cleaner.report)]
+            warnings += cleaner.report.warnings + [cleaner.report.summary()]
         summary.warnings[:0] = warnings
     finally:
         if spool is not None:
@@ -136,23 +140,6 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             data["tool_cleanup"] = cleaner.report.to_dict()
         write_json(report, data)
     return summary
-
-
-def _cleaned(lines, name, tool_polarity, prof):
-    """Painted poles: what a second extruder would need goes before the Processor sees the file."""
-    if tool_polarity is None:
-        return lines, None
-    from .tools import ToolChangeCleaner
-    cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity}, firmware=prof.firmware)
-    return cleaner.run(lines), cleaner
-
-
-def _cleaner_summary(report) -> str:
-    counts = ", ".join(f"{n} {what}" for what, n in report.counts().items())
-    return (f"one nozzle: removed {len(report.blocks)} blocks ({counts or 'none'}): "
-            f"{report.lines_removed} lines removed, {report.lines_inserted} inserted, tool changes "
-            f"{report.tool_changes}; the blocks and their lines are in --report "
-            "under tool_cleanup")
 
 
 def _same_file(a: str, b: str) -> bool:

@@ -132,6 +132,13 @@ class CleanReport:
             out[key] = out.get(key, 0) + 1
         return out
 
+    def summary(self) -> str:
+        """One line for the warnings; the blocks themselves go to the JSON report."""
+        counts = ", ".join(f"{n} {what}" for what, n in self.counts().items())
+        return (f"one nozzle: removed {len(self.blocks)} blocks ({counts or 'none'}): "
+                f"{self.lines_removed} lines removed, {self.lines_inserted} inserted, tool changes "
+                f"{self.tool_changes}; the blocks and their lines are in --report under tool_cleanup")
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["counts"] = self.counts()
