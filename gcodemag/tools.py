@@ -9,7 +9,8 @@ The slice also holds what a second physical extruder would need and this printer
 - the tool-change retraction and the prime after it, so that the one filament is where the part expects
   it (the E of the part's extrusions is unchanged; see :meth:`ToolChangeCleaner._balance`);
 - wipe-tower / prime-tower moves (PrusaSlicer ``;TYPE:Wipe tower``, OrcaSlicer/Bambu
-  ``; FEATURE: Prime tower``, Cura ``;TYPE:PRIME-TOWER``) - with a warning naming the setting;
+  ``; FEATURE: Prime tower``, Cura ``;TYPE:PRIME-TOWER``) up to the next feature comment, and the
+  travel to the tower - with a warning naming the setting;
 - temperatures addressed to a tool other than the one printing (``M104 T1 S175`` while T0 prints,
   Cura's standby ``M104 T0 S0`` while T1 prints). The real nozzle is T0 and it always follows the
   *printing* tool: a command addressed to the printing tool T1 is rewritten without the T word;
