@@ -750,6 +750,13 @@ class LinkProtocol:
             self._rewind(self._floor, stale=0)
             self._last_activity_s = now_s
             return
+        if self._send_ptr < self._next_n:
+            # resends are waiting for the window: the first of them, pushed past the window, probes
+            # as well as an M105 would (taken or refused, the answer is definite) and floods nothing
+            self._stale = 0
+            self._force_until = max(self._force_until, self._send_ptr)
+            self._last_activity_s = now_s
+            return
         self._append_poll(now_s)
 
     def _ack_deadline(self) -> float | None:
