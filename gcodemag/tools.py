@@ -202,7 +202,7 @@ class ToolChangeCleaner:
         self._tower_ranges: dict[str, list[int]] = {}  # slicer -> [first, last] line of its towers
         self._e_mode: bool | None = None
         self._rel_xyz = False
-        self._orig_pos: tuple[float, float, float] | None = None
+        self._last_row = None          # (moves, index) or (record, None): the last move read
         self._r_normal_mm = 0.0        # an ordinary retraction's length, learnt from the file
         self._seen_tools: set[int] = set()
         # Desynchronisation of the cleaned stream from the original, caused by removed lines:
@@ -239,10 +239,22 @@ class ToolChangeCleaner:
                                      "slicer's original", file=self.file, line=k + 1, source_line=raw)
         base = self._reader.line_no + 1
         chunk = self._reader.read_chunk(raws)
-        rows = {int(r["idx"]): r for r in chunk.moves}
+        moves = chunk.moves
+        rows = dict(zip(moves["idx"].tolist(), range(len(moves))))
+        kinds = moves["kind"].tolist()
         events = {i: (code, words) for i, code, words in chunk.events}
+        extrude = Kind.EXTRUDE
         for i, raw in enumerate(raws):
-            ln = _Line(raw, base + i, row=rows.get(i))
+            k = rows.get(i)
+            if (k is not None and kinds[k] == extrude and not self._gap and not self._tower
+                    and self._xyz_clean is None and not self._feed_stale
+                    and abs(self._de_mm) <= _EPS_MM):
+                # The common case, one extrusion after another: nothing to decide or put back.
+                self._last_row = (moves, k)
+                self._block = self._block_key = None
+                yield raw
+                continue
+            ln = _Line(raw, base + i, row=moves[k] if k is not None else None)
             ev = events.get(i)
             if ev is not None:
                 ln.code, ln.words = ev
@@ -289,14 +301,15 @@ class ToolChangeCleaner:
                 self._rel_xyz = code == "G91"
                 if self._e_mode is None and not self._reader.g90_sets_e:
                     self._e_mode = False
-            elif code == "G92":
-                ln.pos = self._orig_pos
+            elif code == "G92" and self._last_row is not None:
+                m, k = self._last_row
+                r = m if k is None else m[k]
+                ln.pos = (float(r["x1"]), float(r["y1"]), float(r["z1"]))
         ln.tool = self._tool
         ln.rel_xyz = self._rel_xyz
         ln.rel_e = self._rel_xyz if self._e_mode is None else self._e_mode
         if ln.row is not None:
-            r = ln.row
-            self._orig_pos = (float(r["x1"]), float(r["y1"]), float(r["z1"]))
+            self._last_row = (ln.row, None)
 
     def _start_tower(self, slicer: str, line_no: int) -> None:
         self._tower_by_marker = False
