@@ -71,7 +71,8 @@ def main(argv: list[str]) -> int:
         return 2
     out = src.parent
     pmap = out / "bench-map.toml"
-    pmap.write_text(MAP_TOML)
+    if not pmap.exists() or pmap.read_text() != MAP_TOML:
+        pmap.write_text(MAP_TOML)
     mag = out / (src.stem + ".mag.gcode")
     if not mag.exists() or mag.stat().st_mtime < max(src.stat().st_mtime, pmap.stat().st_mtime):
         t = time.perf_counter()

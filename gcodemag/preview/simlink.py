@@ -12,6 +12,8 @@ geometry); a file with G2/G3 is read a second time so that the arcs are drawn as
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from ..gcode.reader import Kind
@@ -38,17 +40,9 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         return None
     from ..io import open_gcode_lines
     from ..sim import simulate
-    has_arcs = False
-
-    def watch(lines):
-        nonlocal has_arcs
-        for raw in lines:
-            if not has_arcs and raw[:1] == "G" and raw[1:2] in ("2", "3") and raw[2:3] in (" ", "\n", "\r"):
-                has_arcs = True
-            yield raw
-
     with open_gcode_lines(path) as lines:
-        res = simulate(watch(lines), profile, pole_map, file=path, with_stop_baseline=False)
+        res = simulate(lines, profile, pole_map, file=path, with_stop_baseline=False)
+    has_arcs = _has_arcs(path)
     pmap = res.pole_map
     if has_arcs:
         from .data import collect
@@ -86,23 +80,38 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     return tp
 
 
+_ARC_LINE = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?G0?[23](?![0-9.])", re.M | re.I)
+
+
+def _has_arcs(path: str) -> bool:
+    """Whether any line is a G2/G3 (a byte search over the file: much faster than per line)."""
+    import mmap
+    with open(path, "rb") as f:
+        try:
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                return _ARC_LINE.search(mm) is not None
+        except ValueError:  # an empty file cannot be mapped
+            return False
+
+
 def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
     """Segments from the simulator's moves; its exact domain pieces split the crossing moves."""
     m = res.moves
     keep = (m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)
     keep_idx = np.nonzero(keep)[0]
-    mv = m[keep]
-    seg = np.zeros(len(mv), dtype=SEG_DTYPE)
-    seg["line"] = mv["line"]
-    seg["kind"] = np.where(mv["kind"] == Kind.EXTRUDE, 1, 0)
+    seg = np.zeros(len(keep_idx), dtype=SEG_DTYPE)
+    # Field by field: copying the simulator's wide records first would cost more than all of this.
+    seg["line"] = m["line"][keep_idx]
+    kind = m["kind"][keep_idx]
+    seg["kind"] = kind == Kind.EXTRUDE
     for k in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
-        seg[k] = mv[k]
+        seg[k] = m[k][keep_idx]
     seg["f0"], seg["f1"] = 0.0, 1.0
     if res.features:
         from ..process import NON_OBJECT_FEATURES
         part_of = np.array([not any(s in f.lower() for s in NON_OBJECT_FEATURES) for f in res.features]
                            + [False], dtype=bool)
-        seg["part"] = part_of[mv["feature"]]
+        seg["part"] = part_of[m["feature"][keep_idx]]
     else:
         seg["part"] = True
     seg["target"] = -1
@@ -110,8 +119,8 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
         return seg
     from .data import polarity_codes
     tcode = polarity_codes(pmap.polarity_of)
-    ext = seg["kind"] == 1
-    dom = mv["domain"]
+    ext = kind == Kind.EXTRUDE
+    dom = m["domain"][keep_idx]
     seg["target"] = np.where(ext & (dom >= 0), tcode[np.maximum(dom, 0)], -1)
     if not res.splits:
         return seg
