@@ -267,3 +267,12 @@ def test_random_slices_keep_their_extrusions(steps, relative_e):
         np.testing.assert_allclose(got[col], expected[col], atol=1e-6, err_msg=col)
     assert [raw for raw in out if raw[:1] == "T"] == [raw for raw in lines if raw[:1] == "T"]
     assert clean(out, tools=(0, 1, 2))[0] == out
+
+
+def test_crlf_files_stay_crlf():
+    lines = [raw.rstrip("\n") + "\r\n" for raw in sample_lines("cura_bar_2tool")]
+    out, report = clean(lines)
+    assert report.lines_inserted > 0 and all(raw.endswith("\r\n") for raw in out)
+    assert unbalanced_gaps(out) == []
+    rel = [raw + "\r\n" for raw in RELATIVE_E.splitlines()]
+    assert all(raw.endswith("\r\n") for raw in clean(rel)[0])
