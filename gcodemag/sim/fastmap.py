@@ -6,11 +6,10 @@ bounds overlap, so a map of many small regions costs about one pass over the poi
 
 :func:`classify` gives every straight move its domain and the exact pieces of the moves that cross a
 boundary. A move is handed to the exact splitter (:func:`gcodemag.split.line_pieces`) when its start,
-middle and end are not all in one domain, or when it is longer along an axis than the narrowest region
-or stripe is along that axis; other moves keep their middle's domain. For convex regions a move whose
-ends are in the same region is inside it all along, and stripes are monotonic along a segment, so the
-shortcut only matters for a move that cuts through a region it neither starts nor ends in — which the
-length rule catches unless the move cuts a corner of a region wider than the move is long.
+middle and end are not all in one domain, or when its bounding box meets the bounds of a region
+without both its ends being inside that region (in one stripe), or when it is long; the others keep
+their middle's domain. For convex regions (box, cylinder, half-space) a move with both ends inside is
+inside all along, and stripes are monotonic along a segment, so the answer is the exact splitter's.
 """
 
 from __future__ import annotations
@@ -18,11 +17,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..polemap.model import PoleMap
+from ..polemap.shapes import Box, Cylinder, Everywhere, Halfspace
 from ..split import line_pieces
 
 __all__ = ["domain_ids", "classify"]
 
 _GRID = 64
+_CONVEX = (Box, Cylinder, Halfspace, Everywhere)
 
 
 def _first_ids(pmap: PoleMap) -> list[int]:
@@ -76,22 +77,69 @@ def domain_ids(pmap: PoleMap, pts: np.ndarray) -> np.ndarray:
     return out
 
 
-def _narrowest(pmap: PoleMap) -> np.ndarray:
-    """Smallest extent along x, y, z of any region's bounds or stripe (inf where none)."""
-    w = np.full(3, np.inf)
+def _grid(xy: np.ndarray):
+    lo = xy.min(axis=0)
+    hi = xy.max(axis=0)
+    cell = np.maximum((hi - lo) / _GRID, 1e-9)
+    cx = np.clip(((xy[:, 0] - lo[0]) / cell[0]).astype(np.int64), 0, _GRID - 1)
+    cy = np.clip(((xy[:, 1] - lo[1]) / cell[1]).astype(np.int64), 0, _GRID - 1)
+    cid = (cx * _GRID + cy).astype(np.int16)
+    order = np.argsort(cid, kind="stable")
+    starts = np.searchsorted(cid[order], np.arange(_GRID * _GRID + 1))
+    return lo, hi, cell, order, starts
+
+
+def _in_window(grid, wlo, whi) -> np.ndarray | None:
+    lo, hi, cell, order, starts = grid
+    if whi[0] < lo[0] or wlo[0] > hi[0] or whi[1] < lo[1] or wlo[1] > hi[1]:
+        return None
+    x0, x1 = (int(np.floor((v - lo[0]) / cell[0])) for v in (wlo[0], whi[0]))
+    y0, y1 = (int(np.floor((v - lo[1]) / cell[1])) for v in (wlo[1], whi[1]))
+    x0, y0 = max(x0 - 1, 0), max(y0 - 1, 0)
+    x1, y1 = min(x1 + 1, _GRID - 1), min(y1 + 1, _GRID - 1)
+    parts = [order[starts[c * _GRID + y0]:starts[c * _GRID + y1 + 1]] for c in range(x0, x1 + 1)]
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
+def _boundary_candidates(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, half_mm: float = 5.0
+                         ) -> np.ndarray:
+    """Moves that may cross some region's boundary: those whose bounding box meets a region's bounds
+    without both ends being inside that (convex) region, or inside it in different stripes; moves
+    longer than 2 * half_mm in X or Y are always candidates."""
+    m = len(p0)
+    lo_m = np.minimum(p0, p1)
+    hi_m = np.maximum(p0, p1)
+    half = (hi_m - lo_m) * 0.5
+    cand = (half[:, :2] > half_mm).any(axis=1)
+    short = np.nonzero(~cand)[0]
+    if not len(short):
+        return cand
+    grid = _grid(((lo_m + hi_m) * 0.5)[short, :2])
+    tol = 1e-6
     for r in pmap.regions:
         b = r.shape.bounds()
-        if b is not None:
-            ext = np.asarray(b[1], dtype=float) - np.asarray(b[0], dtype=float)
-            w = np.minimum(w, np.where(np.isfinite(ext), ext, np.inf))
+        if b is None or not (np.all(np.isfinite(b[0])) and np.all(np.isfinite(b[1]))):
+            sub = np.arange(m)
+        else:
+            blo, bhi = np.asarray(b[0], dtype=float), np.asarray(b[1], dtype=float)
+            w = _in_window(grid, blo[:2] - half_mm, bhi[:2] + half_mm)
+            if w is None or not len(w):
+                continue
+            sel = short[w]
+            meet = ((hi_m[sel] >= blo - tol) & (lo_m[sel] <= bhi + tol)).all(axis=1)
+            sub = sel[meet]
+        if not len(sub):
+            continue
+        if not isinstance(r.shape, _CONVEX):
+            cand[sub] = True
+            continue
+        both = r.shape.contains(p0[sub]) & r.shape.contains(p1[sub])
         if r.stripes is not None:
-            widths = np.diff(r.stripes.edges)
-            ax = np.abs(np.asarray(r.stripes.axis, dtype=float))
-            if len(widths):
-                # A stripe of width s along a unit axis is at least s wide along each axis it uses.
-                with np.errstate(divide="ignore"):
-                    w = np.minimum(w, np.where(ax > 1e-12, widths.min() / np.maximum(ax, 1e-12), np.inf))
-    return w
+            i0 = r.stripes.index(r.stripes.coordinate(p0[sub]))
+            i1 = r.stripes.index(r.stripes.coordinate(p1[sub]))
+            both &= i0 == i1
+        cand[sub[~both]] = True
+    return cand
 
 
 def classify(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, dict[int, list]]:
@@ -108,9 +156,7 @@ def classify(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray,
     d0 = np.empty(m, dtype=ids.dtype)
     d0[1:] = d1[:-1]
     d0[starts] = ids[2 * m:]
-    ext = np.abs(p1 - p0)
-    long_ = (ext > _narrowest(pmap)[None, :]).any(axis=1)
-    cand = np.nonzero((d0 != mid) | (d1 != mid) | long_)[0]
+    cand = np.nonzero((d0 != mid) | (d1 != mid) | _boundary_candidates(pmap, p0, p1))[0]
     splits: dict[int, list] = {}
     step = 65536
     for a in range(0, len(cand), step):
