@@ -50,6 +50,8 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
     """
     from ..api import resolve_map, resolve_profile
     from ..io import open_gcode_lines
+    if path == "-":
+        raise InputError("preview reads a file, not stdin (it may read the file twice)")
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map) if pole_map is not None else None
     notes: list[str] = []

@@ -60,6 +60,11 @@ def test_missing_input_is_an_input_error(tmp_path):
         preview(str(tmp_path / "missing.gcode"), str(tmp_path / "x.png"))
 
 
+def test_stdin_is_refused(tmp_path):
+    with pytest.raises(InputError, match="not stdin"):
+        preview("-", str(tmp_path / "x.png"))
+
+
 def test_file_without_extrusions(tmp_path):
     src = tmp_path / "empty.gcode"
     src.write_text("G28\nG1 X10 Y10 F3000\n")
