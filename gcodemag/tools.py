@@ -88,11 +88,10 @@ _TOWER_FEATURES = {"wipe tower": "prusaslicer", "prime tower": "orca", "prime-to
                    "prime_tower": "cura"}
 _TOWER_START = ("; CP TOOLCHANGE START", ";WIPE_TOWER_START", "; WIPE_TOWER_START")
 _TOWER_END = ("; CP TOOLCHANGE END", ";WIPE_TOWER_END", "; WIPE_TOWER_END", "; CP EMPTY GRID END")
-# Comments the slicers write at a tool change (PrusaSlicer's default filament start/end G-code, Cura's
-# extruder start/end code markers).
+# Comments written at a tool change: PrusaSlicer's default filament start/end G-code. (CuraEngine
+# writes the extruder start/end G-code as it is, with no marker of its own.)
 _CHANGE_COMMENTS = frozenset({"; Filament-specific end gcode", ";END gcode for filament",
-                              "; Filament gcode", ";Extruder end code", ";Extruder start code",
-                              "; Extruder end code", "; Extruder start code"})
+                              "; Filament gcode"})
 _TEMP_CODES = frozenset({"M104", "M109", "M568", "G10"})
 _MOTION_HEAD = re.compile(r"\s*(?:[Nn]\d+\s*)?[Gg]0*([0-3])(?![0-9])")
 _E_WORD = re.compile(r"([Ee])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
