@@ -224,7 +224,9 @@ def _page(data: dict, summary: dict, side_png: str, temp_svg: str, notes: list[s
                      for k, t in (("N", "N"), ("S", "S"), ("off", "coil off")))
     legend += f'<span class="sw" style="background:{pal["mismatch"]}"></span>not the map\'s polarity '
     legend += '<span class="dot"></span>coil switch'
-    return (_TEMPLATE.replace("%CSP%", CSP).replace("%TITLE%", esc(data["file"]))
+    vx0, vy0, vx1, vy1 = data["view"]
+    map_h = int(min(max(760 * (vy1 - vy0) / max(vx1 - vx0, 1e-9), 260), 760))
+    return (_TEMPLATE.replace("%CSP%", CSP).replace("%MAPH%", str(map_h)).replace("%TITLE%", esc(data["file"]))
             .replace("%ROWS%", rows).replace("%NOTES%", note_html).replace("%TEMP%", temp)
             .replace("%SIDE%", side_png).replace("%LEGEND%", legend).replace("%DATA%", payload)
             .replace("%JS%", _JS))
@@ -254,7 +256,7 @@ canvas{border:1px solid #bbb;background:#fff;touch-action:none} #c3d{cursor:grab
 <span id="layerinfo"></span> <label><input id="showTravel" type="checkbox"> travel</label>
 <label><input id="showMap" type="checkbox" checked> pole map</label></div>
 <div class="ctl">%LEGEND%</div>
-<canvas id="map" width="760" height="560"></canvas>
+<canvas id="map" width="760" height="%MAPH%"></canvas>
 <div class="row"><div><h2>Side view</h2><img id="side" alt="side view" src="%SIDE%"></div>
 <div><h2>3D view</h2><p class="muted">drag to rotate, wheel to zoom</p>
 <canvas id="c3d" width="620" height="520"></canvas></div></div>
