@@ -275,6 +275,8 @@ class ToolChangeCleaner:
                     self._tower = 0
                 elif not self._tower:
                     self._start_tower(slicer, ln.no)
+            elif ln.code == ";LAYER" or text.startswith(";TIME_ELAPSED:"):
+                self._tower = 0  # a tower never outlives its layer (nor eats the end G-code)
             elif text.startswith(_TOWER_START) and not self._tower:
                 self._start_tower("prusaslicer" if text.startswith("; CP") else "orca", ln.no)
                 self._tower_by_marker = True
