@@ -222,3 +222,17 @@ def test_real_prusaslicer_wipe_tower(tmp_path):
         np.testing.assert_allclose(ext[col], keep[col], atol=1e-6)
     a = part_toolpath(done)
     assert set(a[1]) == {"N", "S"}
+
+
+@pytest.mark.parametrize("name, ordinary_mm", [("prusaslicer_bar_2tool", 1.0), ("cura_bar_2tool", 5.0)])
+def test_no_tool_change_prime_left_under_the_coil(tmp_path, name, ordinary_mm):
+    # Where the slicer primed a returning tool (10 / 15 mm of E in place, under the coil, which the
+    # Processor keeps on over travel), the painted output only unretracts what an ordinary retraction
+    # took back.
+    original = (SAMPLES / f"{name}.gcode").read_text().splitlines(keepends=True)
+    painted, _ = run(tmp_path, name, "tools", poles_from_tools="T0=N,T1=S")
+    before, _ = read_moves(original)
+    after, _ = read_moves(painted)
+    primes = lambda m: m["e_mm"][m["kind"] == Kind.UNRETRACT]  # noqa: E731
+    assert primes(before).max() >= 10.0
+    assert primes(after).max() <= ordinary_mm + 1e-9
