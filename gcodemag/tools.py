@@ -609,11 +609,10 @@ class ToolChangeCleaner:
                 v = (target[ax] - clean[ax]) / k
             else:
                 v = (target[ax] - off[ax]) / k
-            words.append(f"{letter}{fmt_number(v, 4 if k != 1.0 else 3)}")
+            words.append(f"{letter}{fmt_number(v, 5)}")
         if words:
             self._insert("G0 " + " ".join(words), "back to where the removed moves ended", out)
         self._xyz_clean = None
-
 
     def _offset_at(self, line_no: int) -> tuple[float, float, float]:
         log = self._reader.offset_log
