@@ -257,6 +257,8 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     total = float((t1[-1] if n else 0.0) + extra[n])
     moves["t0_s"], moves["t1_s"] = t0, t1
     moves["v_in_mm_s"], moves["v_out_mm_s"], moves["v_nom_mm_s"] = v_in, v_out, v_nom
+    del v_in, v_out, v_nom
+    home_s = float(st["fixed_s"].sum()) if n else 0.0
     stops_added = 0.0
     if stop_sync and with_stop_baseline and acc.coil_drain_k:
         other = np.zeros(n + 1, dtype=bool)
@@ -271,6 +273,9 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         b0, b1, *_ = _timeline(st, other[:n], extra, blocks, lim_list[-1].min_segment_time_s)
         base_total = float((b1[-1] if n else 0.0) + extra[n])
         stops_added = total - base_total
+        del b0, b1
+    del st
+    t0, t1 = moves["t0_s"], moves["t1_s"]
 
     # -- coil switches -----------------------------------------------------------------------------
     coil = profile["coil"]
@@ -316,7 +321,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         "extrusion_moves": int(np.count_nonzero(kinds == Kind.EXTRUDE)),
         "total_time_s": total,
         "dwell_s": float(extra.sum()),
-        "home_s": float(st["fixed_s"].sum()) if n else 0.0,
+        "home_s": home_s,
         "planner": {"mode": lim_list[-1].mode, "blocks": blocks, "limit_commands": acc.limit_cmds,
                     "final_limits": _limits_dict(lim_list[-1])},
         "coil_commands": len(acc.req),
@@ -383,11 +388,15 @@ def _classify(moves: np.ndarray, pmap: PoleMap) -> dict[int, list]:
     ext = np.nonzero(moves["kind"] == Kind.EXTRUDE)[0]
     pol_code = np.array([POL_CODE[p] for p in pmap.polarity_of], dtype=np.int8)
     # Arcs are not kept in SIM_DTYPE: their chord stands in for them here.
-    p0 = np.column_stack([moves["x0"][ext], moves["y0"][ext], moves["z0"][ext]])
-    p1 = np.column_stack([moves["x1"][ext], moves["y1"][ext], moves["z1"][ext]])
-    dom, sp = fastmap.classify(pmap, p0, p1)
-    moves["domain"][ext] = dom
-    splits = {int(ext[r]): pieces for r, pieces in sp.items()}
+    splits: dict[int, list] = {}
+    block = 262144  # bounded temporaries whatever the file's size
+    for a in range(0, len(ext), block):
+        rows = ext[a:a + block]
+        p0 = np.column_stack([moves["x0"][rows], moves["y0"][rows], moves["z0"][rows]])
+        p1 = np.column_stack([moves["x1"][rows], moves["y1"][rows], moves["z1"][rows]])
+        dom, sp = fastmap.classify(pmap, p0, p1)
+        moves["domain"][rows] = dom
+        splits.update({int(rows[r]): pieces for r, pieces in sp.items()})
     moves["target"][ext] = pol_code[moves["domain"][ext]]
     for k, pieces in splits.items():
         # "Polarity over most of the move" for the per-move column; the pieces keep the detail.
