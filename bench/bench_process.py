@@ -36,6 +36,10 @@ MAP += ["[[region]]", 'name = "bands"', "box = { min = [40, 40, 10.1], max = [16
 CHILD = r"""
 import resource, sys, time, json
 mode, path, map_path, out = sys.argv[1:5]
+if mode != "split":
+    import gcodemag  # imports are not part of the measurement
+ru = resource.getrusage(resource.RUSAGE_SELF)
+cpu0 = ru.ru_utime + ru.ru_stime
 t = time.perf_counter()
 if mode == "split":
     n = 0
@@ -48,7 +52,9 @@ else:
     s = gcodemag.process(path, map_path, output=out)
     n = s.lines_in
 dt = time.perf_counter() - t
-print(json.dumps({"lines": n, "s": dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"lines": n, "s": dt, "cpu_s": ru.ru_utime + ru.ru_stime - cpu0,
+                  "rss_mb": ru.ru_maxrss / 1024}))
 """
 
 
@@ -81,10 +87,13 @@ def main() -> None:
                     f.write(data)
             proc4 = run("process", big, map_path, out)
         ratio = proc["s"] / base["s"]
+        cpu_ratio = proc["cpu_s"] / base["cpu_s"]
         print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")
         print(f"bare split loop : {base['s']:.2f} s  {base['lines'] / base['s']:,.0f} lines/s")
         print(f"gcodemag process: {proc['s']:.2f} s  {proc['lines'] / proc['s']:,.0f} lines/s  "
               f"ratio {ratio:.2f}x (target <= 8x)")
+        print(f"CPU time        : split {base['cpu_s']:.2f} s, process {proc['cpu_s']:.2f} s, "
+              f"ratio {cpu_ratio:.2f}x (less sensitive to other load on the machine)")
         print(f"peak RSS process: {proc['rss_mb']:.0f} MB (target <= 200 MB); file x4: "
               f"{proc4['rss_mb']:.0f} MB in {proc4['s']:.1f} s")
         ok = ratio <= 8 and proc["rss_mb"] <= 200 and proc4["rss_mb"] <= proc["rss_mb"] * 1.25

@@ -135,9 +135,12 @@ class Processor:
         self._pol_of = np.array(pols, dtype=object)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
         self._actual = "off"
-        self._pending: list[str] | None = None  # lines since the last extrusion
-        self._pending_pauses: set[int] = set()
-        self._pending_travel_mm = 0.0
+        # Output since the last extrusion is held back (the "stretch"): the coil-off after the last
+        # extrusion of the file, or before a long travel, goes at its start. None before any extrusion.
+        self._carry: list[str] | None = None
+        self._carry_offs: list[tuple[int, int]] = []  # (position, lines) of pause coil-offs in it
+        self._carry_travel_mm = 0.0
+        self._stretch_state = "off"
         self._nl = "\n"
         self._last_raw = ""
         self._warned_n = False
@@ -173,7 +176,6 @@ class Processor:
             self._last_raw = lines[-1]
         moves = chunk.moves
         n = len(lines)
-        act = np.zeros(n, dtype=np.int8)           # 0 copy, 1 extrusion, 2 pause, 3 drop, 4 travel
         ext = moves[moves["kind"] == Kind.EXTRUDE]
         doms = np.zeros(len(ext), dtype=np.int32)
         splits: dict[int, list] = {}
@@ -192,26 +194,18 @@ class Processor:
                 doms[ar] = d
                 for r, pieces in sp.items():
                     splits[int(ar[r])] = pieces
-            act[ext["idx"]] = 1
             if self._tool_dom:
                 self._paint(ext, doms, splits)
-        travel_len = {}
-        if self.opt.coil_off_on_travel_mm is not None:
-            tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
-            act[tr["idx"]] = 4
-            lens = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
-                           (tr["z1"] - tr["z0"]) ** 2)
-            travel_len = dict(zip(tr["idx"].tolist(), lens.tolist()))
+        specials: list[tuple[int, int]] = []   # (line index, 2 pause | 3 drop)
         for i, code, _ in chunk.events:
             if code in PAUSE_CODES:
-                act[i] = 2
+                specials.append((i, 2))
             elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
-                act[i] = 3  # one nozzle: the printer must not switch tools
+                specials.append((i, 3))  # one nozzle: the printer must not switch tools
                 self.summary.tool_changes_removed += 1
         self._stats(ext, doms, splits)
         self._merge_same_polarity(doms, splits)
-        self._emit(lines, act.tolist(), ext, doms, splits, travel_len, out)
-        return out
+        return self._emit(lines, moves, ext, doms, splits, specials, out)
 
     def _restore(self, lines: list[str]) -> list[str]:
         """--reprocess: give back the slicer's lines: coil lines and the header dropped, split moves
@@ -368,79 +362,159 @@ class Processor:
             self._actual = polarity
             self.summary.toggles += 1
 
-    def _resolve_pending(self, out: list[str], end: bool) -> None:
-        """Write the lines since the last extrusion, with the coil switched off where needed."""
-        pending = self._pending
-        if pending is None:
-            return
-        limit = self.opt.coil_off_on_travel_mm
-        if self._actual != "off" and (end or (limit is not None and self._pending_travel_mm > limit)):
-            why = "after the last extrusion" if end else f"travel of {self._pending_travel_mm:.1f} mm"
-            out.extend(self._coil_lines("off", why))
-            self._actual = "off"
-            self.summary.toggles += 1
-        if self._pending_pauses:
-            for j, raw in enumerate(pending):
-                if j in self._pending_pauses and self._actual != "off":
-                    out.extend(self._coil_lines("off", "before pause; restored before the next "
-                                                       "extrusion"))
-                    self._actual = "off"
-                    self.summary.toggles += 1
-                out.append(raw)
-        else:
-            out.extend(pending)
-        self._pending = []
-        self._pending_pauses = set()
-        self._pending_travel_mm = 0.0
+    def _off_lines(self, why: str) -> list[str]:
+        self._actual = "off"
+        self.summary.toggles += 1
+        return self._coil_lines("off", why)
 
-    def _emit(self, lines, act, ext, doms, splits, travel_len, out) -> None:
+    def _emit(self, lines, moves, ext, doms, splits, specials, out) -> list[str]:
+        """Write the chunk: unchanged lines are copied in slices; work is done only at the events
+        (a move whose polarity differs from the coil's, a split move, a pause, a dropped line, the
+        start of a long travel). Returns the text to write now; the stretch after the chunk's last
+        extrusion is held back for the next chunk."""
+        n_rows = len(ext)
+        idx = ext["idx"].tolist() if n_rows else []
+        limit = self.opt.coil_off_on_travel_mm
+        travel_off: list[tuple[int, float, int]] = []
+        if limit is not None:  # before the carry is written: it may get an off at its start
+            travel_off = self._long_travels(moves, idx, limit)
+        if self._carry is not None:
+            out.extend(self._carry)
         pol_of = self._pol_of
-        dom_list = doms.tolist()
-        pol_list = pol_of[doms].tolist() if len(doms) else []
+        first_pol = pol_of[doms].tolist() if n_rows else []
+        last_pol = list(first_pol)
+        for r, pieces in splits.items():
+            first_pol[r] = pol_of[pieces[0][2]]
+            last_pol[r] = pol_of[pieces[-1][2]]
+        # Rows that need a look: polarity differs from the previous row's, split rows, rows after
+        # a special line or a long travel (the coil may have been switched off in between).
+        need = set(splits)
+        for k in range(1, n_rows):
+            if first_pol[k] != last_pol[k - 1]:
+                need.add(k)
+        if n_rows:
+            need.add(0)
+        need.update(k for _, _, k in travel_off)
+        events: list[tuple[int, int, int]] = []  # (line, order, what): what 0 travel-off, 1 row, 2/3
+        if specials and n_rows:
+            arr = np.asarray(idx)
+            for i, _ in specials:
+                k = int(np.searchsorted(arr, i))
+                if k < n_rows:
+                    need.add(k)
+        events.extend((i, 1, w) for i, w in specials)
+        events.extend((i, 0, -1 - j) for j, (i, _, _) in enumerate(travel_off))
+        events.extend((idx[k], 2, k) for k in need)
+        events.sort()
         annotate = self.opt.annotate_moves
-        r = -1  # extrusion rows come in line order
-        for i, raw in enumerate(lines):
-            a = act[i]
-            if a == 0:
-                if self._pending is None:
-                    out.append(raw)
+        stretch = -1 if self._carry is None else 0   # position in out where the stretch starts
+        offs = [(p, c) for p, c in self._carry_offs] if self._carry is not None else []
+        state_at_stretch = self._stretch_state
+        prev = 0
+        ann = _annotated
+        for line, order, what in events:
+            if line > prev:
+                if annotate:
+                    self._copy_annotated(lines, prev, line, idx, first_pol, out)
                 else:
-                    self._pending.append(raw)
+                    out.extend(lines[prev:line])
+            if order == 0:   # a long travel starts here
+                if self._actual != "off":
+                    out.extend(self._off_lines(f"travel of {travel_off[-1 - what][1]:.1f} mm"))
+                prev = line
                 continue
-            if a == 3:
-                self.summary.removed_lines += 1
-                continue
-            if a == 2:
-                self.summary.pauses += 1
-                if self._pending is None:
-                    out.append(raw)
+            if order == 1:
+                raw = lines[line]
+                if what == 3:
+                    self.summary.removed_lines += 1
                 else:
-                    self._pending_pauses.add(len(self._pending))
-                    self._pending.append(raw)
-                continue
-            if a == 4:
-                if self._pending is None:
+                    self.summary.pauses += 1
+                    if self._actual != "off":
+                        pos = len(out)
+                        out.extend(self._off_lines("before pause; restored before the next "
+                                                   "extrusion"))
+                        offs.append((pos, len(out) - pos))
                     out.append(raw)
-                else:
-                    self._pending_travel_mm += travel_len.get(i, 0.0)
-                    self._pending.append(raw)
+                prev = line + 1
                 continue
-            r += 1
-            if self._pending:
-                self._resolve_pending(out, end=False)
-            elif self._pending is None:
-                self._pending = []
-            pieces = splits.get(r) if splits else None
+            k = what
+            raw = lines[line]
+            pieces = splits.get(k)
             if pieces is None:
-                pol = pol_list[r]
+                pol = first_pol[k]
                 if pol != self._actual:
-                    self._switch(pol, dom_list[r], out)
-                out.append(_annotated(raw, pol) if annotate else raw)
+                    self._switch(pol, int(doms[k]), out)
+                out.append(ann(raw, pol) if annotate else raw)
+            else:
+                for text, (t0, t1, dom) in zip(self._piece_texts(raw, ext[k], pieces), pieces):
+                    pol = pol_of[dom]
+                    self._switch(pol, dom, out)
+                    out.append(ann(text, pol) if annotate else text)
+            prev = line + 1
+            # the stretch after this row starts here, unless a later row follows without events
+            stretch = len(out)
+            offs = []
+            state_at_stretch = self._actual
+        if prev < len(lines):
+            if annotate:
+                self._copy_annotated(lines, prev, len(lines), idx, first_pol, out)
+            else:
+                out.extend(lines[prev:])
+        if n_rows:
+            # Rows after the last event row were copied in bulk: the stretch starts after the last row.
+            last_line = idx[-1]
+            if not need or max(idx[k] for k in need) < last_line:
+                stretch = self._position_after(out, lines, last_line, prev, idx)
+                offs = [(p, c) for p, c in offs if p >= stretch]
+                state_at_stretch = last_pol[-1]
+        if stretch < 0:
+            return out
+        self._carry = out[stretch:]
+        self._carry_offs = [(p - stretch, c) for p, c in offs if p >= stretch]
+        self._stretch_state = state_at_stretch
+        return out[:stretch]
+
+    def _position_after(self, out, lines, last_line, prev, idx) -> int:
+        # The lines after the chunk's last extrusion were copied verbatim at the end of out.
+        return len(out) - (len(lines) - last_line - 1)
+
+    def _copy_annotated(self, lines, a, b, idx, pols, out) -> None:
+        arr = np.asarray(idx)
+        k0, k1 = np.searchsorted(arr, a), np.searchsorted(arr, b)
+        rows = dict(zip(idx[k0:k1], pols[k0:k1]))
+        for i in range(a, b):
+            pol = rows.get(i)
+            out.append(lines[i] if pol is None else _annotated(lines[i], pol))
+
+    def _long_travels(self, moves, idx, limit) -> list[tuple[int, float, int]]:
+        """(line where the off goes, travel mm, next row) for every gap between extrusions longer
+        than limit."""
+        tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
+        lens = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
+                       (tr["z1"] - tr["z0"]) ** 2)
+        cum = np.concatenate([[0.0], np.cumsum(lens)])
+        tidx = tr["idx"]
+        out = []
+        bounds = [-1] + list(idx)
+        for k in range(len(bounds)):
+            a = bounds[k]
+            b = bounds[k + 1] if k + 1 < len(bounds) else None
+            if b is None:
+                self._carry_travel_mm += float(cum[-1] - cum[np.searchsorted(tidx, a, side="right")])
+                break
+            dist = float(cum[np.searchsorted(tidx, b)] - cum[np.searchsorted(tidx, a, side="right")])
+            if k == 0:
+                dist += self._carry_travel_mm
+                self._carry_travel_mm = 0.0
+                if dist > limit and self._carry is not None and self._stretch_state != "off":
+                    # the travel began in the previous chunk: switch off at the held-back start
+                    self._carry[:0] = self._off_lines(f"travel of {dist:.1f} mm")
+                    self._carry_offs = [(p + len(self._coil["off"]), c) for p, c in self._carry_offs]
+                    self._stretch_state = "off"
                 continue
-            for text, (t0, t1, dom) in zip(self._piece_texts(raw, ext[r], pieces), pieces):
-                pol = pol_of[dom]
-                self._switch(pol, dom, out)
-                out.append(_annotated(text, pol) if annotate else text)
+            if dist > limit:
+                out.append((a + 1, dist, k))
+        return out
 
     def _line_piece_texts(self, raw: str, rec: tuple, pieces) -> list[str] | None:
         """Pieces of a straight move in absolute XYZ, millimetres (the common case), in plain
@@ -494,10 +568,20 @@ class Processor:
 
     def _finish(self) -> list[str]:
         out: list[str] = []
-        if self._pending is not None:
-            if self._pending == [] and self._last_raw and not line_ending(self._last_raw):
+        carry = self._carry
+        if carry is not None:
+            if not carry and self._last_raw and not line_ending(self._last_raw):
                 out.append(self._nl)  # the file's last line had no newline; our off line follows it
-            self._resolve_pending(out, end=True)
+            if self._stretch_state != "off":
+                # Off right after the last extrusion; pause offs later in the stretch are then moot.
+                for p, c in sorted(self._carry_offs, reverse=True):
+                    del carry[p:p + c]
+                    self.summary.toggles -= 1
+                    self.summary.coil_commands -= 1
+                self._actual = self._stretch_state
+                out.extend(self._off_lines("after the last extrusion"))
+            out.extend(carry)
+            self._carry = None
         if self._actual != "off":
             out.extend(self._coil_lines("off", "end of file"))
             self._actual = "off"

@@ -40,20 +40,29 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     out: dict[int, Pieces] = {}
     normals, offsets = pmap.planes
     extra = pmap.segment_crossings(p0, p1)
-    if len(offsets):
-        den = d @ normals.T
-        num = offsets[None, :] - p0 @ normals.T
+    # Only moves that reach across some plane need the (moves x planes) work below; for the
+    # axis-aligned planes (box faces, stripes) that is a sorted search per axis.
+    sub = _maybe_crossing(pmap, p0, p1)
+    if len(offsets) and len(sub):
+        sp0, sd, stol = p0[sub], d[sub], tol_t[sub]
+        nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
+        den = sd[:, 0:1] * nx + sd[:, 1:2] * ny + sd[:, 2:3] * nz
+        num = offsets[None, :] - (sp0[:, 0:1] * nx + sp0[:, 1:2] * ny + sp0[:, 2:3] * nz)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num / den
-        ok = (den != 0.0) & (t > tol_t[:, None]) & (t < 1.0 - tol_t[:, None])
-        count = ok.sum(axis=1)
+        ok = (den != 0.0) & (t > stol[:, None]) & (t < 1.0 - stol[:, None])
+        count = np.zeros(m, dtype=np.int64)
+        count[sub] = ok.sum(axis=1)
         if extra:
             for rows, _ in extra:
                 count[rows] += 2  # curved boundaries: take the general path below
         # The common case, one plane crossed: compare the two halves' domains, all rows at once.
         one = np.nonzero(count == 1)[0]
+        pos = np.full(m, -1)
+        pos[sub] = np.arange(len(sub))
         if len(one):
-            t1 = t[one, np.argmax(ok[one], axis=1)]
+            so = pos[one]
+            t1 = t[so, np.argmax(ok[so], axis=1)]
             ha = p0[one] + (t1 * 0.5)[:, None] * d[one]
             hb = p0[one] + ((1.0 + t1) * 0.5)[:, None] * d[one]
             ids = pmap.domain_ids(np.concatenate([ha, hb]))
@@ -62,10 +71,10 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
                                    da[da != db].tolist(), db[da != db].tolist()):
                 out[r] = [(0.0, tt, a), (tt, 1.0, b)]
         many = np.nonzero(count >= 2)[0]
+        many = many[pos[many] >= 0]
         if len(many):
-            sub = ok[many]
-            rr, cc = np.nonzero(sub)
-            for r, tt in zip(many[rr].tolist(), t[many[rr], cc].tolist()):
+            rr, cc = np.nonzero(ok[pos[many]])
+            for r, tt in zip(many[rr].tolist(), t[pos[many][rr], cc].tolist()):
                 cand.setdefault(r, []).append(tt)
     for rows, ts in extra:
         keep = (ts > tol_t[rows]) & (ts < 1.0 - tol_t[rows])
@@ -97,6 +106,31 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         else:
             mid[r] = pieces[0][2]
     return mid, out
+
+
+def _maybe_crossing(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Rows whose segment reaches across at least one of the map's planes (a superset is fine)."""
+    normals, offsets = pmap.planes
+    m = len(p0)
+    if not len(offsets):
+        return np.zeros(0, dtype=np.int64)
+    hit = np.zeros(m, dtype=bool)
+    general = np.ones(len(offsets), dtype=bool)
+    for axis in range(3):
+        on_axis = np.abs(normals[:, axis]) == 1.0
+        if not on_axis.any():
+            continue
+        general &= ~on_axis
+        c = np.sort(offsets[on_axis] * normals[on_axis, axis])
+        lo = np.minimum(p0[:, axis], p1[:, axis])
+        hi = np.maximum(p0[:, axis], p1[:, axis])
+        hit |= np.searchsorted(c, hi, side="left") > np.searchsorted(c, lo, side="right")
+    if general.any():
+        n, off = normals[general], offsets[general]
+        s0 = p0 @ n.T - off
+        s1 = p1 @ n.T - off
+        hit |= np.any(s0 * s1 < 0.0, axis=1)
+    return np.nonzero(hit)[0]
 
 
 def _dedupe(ts: list[float], tol: float) -> list[float]:

@@ -70,7 +70,8 @@ class Faults:
         Let corruption hit the leading ``N`` too; Marlin then runs the line unchecked, as it would.
     reset_at_line, disconnect_at_line, hang_at_line, error_at_line : int or None
         When this line number is taken: reboot (prints ``start``), drop the link, stop answering, or
-        report ``error_text`` after running it.
+        report ``error_text`` after running it. With Klipper, which has no line numbers, the count
+        of lines received stands in (the host's first line is 0).
     reconnect_after_s : float or None
         After a disconnect, make a new pty at the same ``link_path`` after this long (a USB device
         coming back); None keeps it gone.
@@ -216,6 +217,7 @@ class EmulatorStats:
 class _Cmd:
     n: int | None
     command: str
+    index: int  # the line number (Marlin) or the count of lines received from 0 (Klipper): faults use it
 
 
 class _Link:
@@ -314,6 +316,7 @@ class VirtualPrinter:
         self._feed_mm_min = 1500.0
         self._temps = {"T": [20.0, 0.0], "B": [20.0, 0.0]}
         self._lost_once: set[int] = set()
+        self._klipper_lines = 0
         # logs
         self._accepted: list[Accepted] = []
         self._executed: list[Executed] = []
@@ -641,7 +644,11 @@ class VirtualPrinter:
             if not text:
                 continue
             if self.config.dialect == "klipper":
-                self._accept(None, _strip_number(text))
+                index = self._klipper_lines
+                self._klipper_lines += 1
+                self._accept(None, _strip_number(text), index)
+                if not self._line_faults(index):
+                    break
                 continue
             text = self._maybe_corrupt(text)
             if not self._check_marlin(text):
@@ -663,7 +670,7 @@ class VirtualPrinter:
 
     def _check_marlin(self, text: str) -> bool:
         if not text.startswith("N"):
-            self._accept(None, text.split("*", 1)[0].strip())
+            self._accept(None, text.split("*", 1)[0].strip(), -1)
             return True
         is_m110 = "M110" in text
         npos = 0
@@ -687,15 +694,21 @@ class VirtualPrinter:
         self._last_n = n
         body = re.sub(r"^N-?\d+\s*", "", text[:star]).strip()
         line_n = _leading_n(text)
-        self._accept(line_n, body)
+        self._accept(line_n, body, line_n if line_n is not None else -1)
+        return self._line_faults(line_n)
+
+    def _line_faults(self, index: int | None) -> bool:
+        """Faults tied to taking a line; False when reading must stop."""
         faults = self.config.faults
-        if line_n == faults.reset_at_line:
+        if index is None:
+            return True
+        if index == faults.reset_at_line:
             self._reboot_at = self._now()
             return False
-        if line_n == faults.disconnect_at_line:
+        if index == faults.disconnect_at_line:
             self._drop_link(faults.reconnect_after_s)
             return False
-        if line_n == faults.hang_at_line:
+        if index == faults.hang_at_line:
             self._hung = True
             return False
         return True
@@ -714,8 +727,8 @@ class VirtualPrinter:
             lines.append("ok")
         self._emit(*lines)
 
-    def _accept(self, n: int | None, command: str) -> None:
-        self._ring.append(_Cmd(n, command))
+    def _accept(self, n: int | None, command: str, index: int) -> None:
+        self._ring.append(_Cmd(n, command, index))
         self._accepted.append(Accepted(n, command, self._t()))
         self._stats["lines_accepted"] += 1
         self._cv.notify_all()
@@ -854,7 +867,7 @@ class VirtualPrinter:
         if state is not None and state != self._coil_log[-1].state:
             self._coil_log.append(CoilEvent(self._t(), state, cmd.n, cmd.command))
         faults = self.config.faults
-        if cmd.n is not None and cmd.n == faults.error_at_line:
+        if cmd.index == faults.error_at_line:
             text = faults.error_text
             if self.config.dialect == "klipper":
                 self._emit(text or "!! Move out of range: 0.000 0.000 500.000 [0.000]")
@@ -868,9 +881,9 @@ class VirtualPrinter:
 
     def _ok(self, cmd: _Cmd) -> None:
         faults = self.config.faults
-        lost = cmd.n is not None and cmd.n in faults.lose_ok_lines and cmd.n not in self._lost_once
+        lost = cmd.index in faults.lose_ok_lines and cmd.index not in self._lost_once
         if lost:
-            self._lost_once.add(cmd.n)
+            self._lost_once.add(cmd.index)
         if lost or (faults.lost_ok_rate and self._rng.random() < faults.lost_ok_rate):
             self._stats["oks_lost"] += 1
             return

@@ -66,12 +66,9 @@ _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
-# A letter with no number, or a number with no letter ("G1 X1 2"), is not plain either.
-_BARE_LETTERS = tuple(a + b for a in (b"X", b"Y", b"Z", b"E", b"F", b"G") for b in (b" ", b"\n", b"\r")) + tuple(
-    b" " + bytes([c]) for c in b"0123456789-.")
-_TAGS = (("G", " 7 "), ("X", " 1 "), ("Y", " 2 "), ("Z", " 3 "), ("E", " 4 "), ("F", " 5 "),
-         ("\r", " "), ("\n", " 9 0 "))
-_TAG_VALUES = np.array([1.0, 2.0, 3.0, 4.0, 5.0, 7.0, 9.0])
+_TAGS = (("G", " 7e301 "), ("X", " 1e301 "), ("Y", " 2e301 "), ("Z", " 3e301 "), ("E", " 4e301 "),
+         ("F", " 5e301 "), ("\r", " "), ("\n", " 9e301 0 "))
+
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
 
 
@@ -190,23 +187,26 @@ class GcodeReader:
         text = "".join([lines[i] for i in run])
         if self.inch or not self.vectorised or not text.isascii():
             return None
-        raw = text.encode("ascii")
-        if raw.translate(None, _PLAIN_BYTES) or any(raw.find(b) >= 0 for b in _BARE_LETTERS):
+        if text.encode("ascii").translate(None, _PLAIN_BYTES):
             return None
         if not text.endswith("\n"):
             text += "\n"
         for a, b in _TAGS:
             text = text.replace(a, b)
-        try:
-            flat = np.array(text.split(), dtype=np.float64)
+        try:  # numpy reads the numbers in C; unreadable text raises and takes the careful path
+            flat = np.fromstring(text, dtype=np.float64, sep=" ")
         except ValueError:
             return None
+        # Tags are 1e301..9e301, which no plain number reaches: strict tag/value alternation proves
+        # that every letter has its number and every number its letter.
         if len(flat) % 2:
             return None
         tags = flat[0::2]
         vals = flat[1::2]
-        if not np.all(np.isin(tags, _TAG_VALUES)):
+        if not (np.all(tags >= 1e300) and np.all(np.abs(vals) < 1e300)):
             return None
+        tags = tags * 1e-301
+        tags = np.rint(tags)
         ends = tags == 9.0
         n = int(ends.sum())
         if n != len(run):

@@ -1,8 +1,8 @@
 """The HTML report: one self-contained file (no network, no CDN), readable offline in any browser.
 
 It holds the check's summary (fidelity, toggles, time, coil temperature over time as inline SVG), the
-layer map on a ``<canvas>`` with a layer slider, the side view (a PNG inlined as a data: URI) and a
-rotatable 3D view (canvas 2D projection, mouse drag and wheel). The toolpath is embedded as compact
+layer map on a ``<canvas>`` with a layer slider, the side view on a canvas (the slider's layer marked
+in it) and a rotatable 3D view (canvas 2D projection, mouse drag and wheel). The toolpath is embedded as compact
 JSON: per layer, polylines in 0.01 mm integer steps, delta-encoded. A Content-Security-Policy meta tag
 forbids every fetch, so a stray network access fails loudly in the browser's console.
 
@@ -11,7 +11,6 @@ Big files are merged and simplified (see :mod:`gcodemag.preview.polylines`); the
 
 from __future__ import annotations
 
-import base64
 import html as html_mod
 import json
 from pathlib import Path
@@ -144,17 +143,32 @@ def _fmt_time(s: float | None) -> str:
     return f"{h} h {m:02d} min {sec:02d} s" if h else f"{m} min {sec:02d} s"
 
 
-def _side_png(tp: Toolpath, palette: str | None, axis: str) -> str:
-    import io
-    from . import render
-    fig, _ = render.side_view(tp, axis, palette=palette)
-    buf = io.BytesIO()
-    _, plt = render._mpl()
-    try:
-        fig.savefig(buf, format="png", dpi=110)
-    finally:
-        plt.close(fig)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+def _side_data(tp: Toolpath, axis: str) -> dict:
+    """The side view for the page's canvas: bead rectangles and the map's target grid (RLE rows)."""
+    from .section import side_section, target_grid
+    sec = side_section(tp, axis)
+    h0, h1, z0, z1 = sec.view_mm
+    q = lambda v: np.round(np.asarray(v) / QUANTUM_MM).astype(np.int64)  # noqa: E731
+    code = sec.realised.astype(np.int64) * 2 + sec.mismatch.astype(np.int64)
+    rects = np.column_stack([q(sec.left_mm - h0), q(sec.right_mm - h0), q(sec.bottom_mm - z0),
+                             q(sec.top_mm - z0), code]).ravel().tolist()
+    out = {"axis": sec.axis, "other": sec.other, "at": round(sec.at_mm, 3), "half": round(sec.half_mm, 3),
+           "view": [round(v, 4) for v in sec.view_mm], "rects": rects, "grid": None}
+    grid = target_grid(tp, sec, nh=300, nz=200)
+    if grid is not None:
+        hs, zs, dom, pol = grid
+        rows = []
+        for row in dom.tolist():
+            rle: list[int] = []
+            for v in row:
+                if rle and rle[-2] == v:
+                    rle[-1] += 1
+                else:
+                    rle += [v, 1]
+            rows.append(rle)
+        out["grid"] = {"h0": float(hs[0]), "h1": float(hs[-1]), "z0": float(zs[0]), "z1": float(zs[-1]),
+                       "pol": pol.tolist(), "rows": rows}
+    return out
 
 
 def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, side_axis: str = "x",
@@ -206,13 +220,13 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         "pal": [pal["off"], pal["N"], pal["S"]], "mismatch": pal["mismatch"],
         "boundary": pal["boundary"], "travelColour": pal["travel"],
     }
-    side = _side_png(tp, palette, side_axis)
+    data["side"] = _side_data(tp, side_axis)
     temp_svg = _temp_svg(tp, pal)
     all_notes = list(tp.notes) + notes
-    return _page(data, summary, side, temp_svg, all_notes, pal), notes
+    return _page(data, summary, temp_svg, all_notes, pal), notes
 
 
-def _page(data: dict, summary: dict, side_png: str, temp_svg: str, notes: list[str], pal: dict) -> str:
+def _page(data: dict, summary: dict, temp_svg: str, notes: list[str], pal: dict) -> str:
     esc = html_mod.escape
     rows = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in summary.items())
     note_html = "".join(f"<li>{esc(n)}</li>" for n in notes) or "<li>none: every segment is shown</li>"
@@ -226,9 +240,11 @@ def _page(data: dict, summary: dict, side_png: str, temp_svg: str, notes: list[s
     legend += '<span class="dot"></span>coil switch'
     vx0, vy0, vx1, vy1 = data["view"]
     map_h = int(min(max(760 * (vy1 - vy0) / max(vx1 - vx0, 1e-9), 260), 760))
+    sh0, sh1, sz0, sz1 = data["side"]["view"]
+    side_h = int(min(max(620 * (sz1 - sz0) / max(sh1 - sh0, 1e-9), 200), 700)) + 40
     return (_TEMPLATE.replace("%CSP%", CSP).replace("%MAPH%", str(map_h)).replace("%TITLE%", esc(data["file"]))
             .replace("%ROWS%", rows).replace("%NOTES%", note_html).replace("%TEMP%", temp)
-            .replace("%SIDE%", side_png).replace("%LEGEND%", legend).replace("%DATA%", payload)
+            .replace("%SIDEH%", str(side_h)).replace("%LEGEND%", legend).replace("%DATA%", payload)
             .replace("%JS%", _JS))
 
 
@@ -257,7 +273,8 @@ canvas{border:1px solid #bbb;background:#fff;touch-action:none} #c3d{cursor:grab
 <label><input id="showMap" type="checkbox" checked> pole map</label></div>
 <div class="ctl">%LEGEND%</div>
 <canvas id="map" width="760" height="%MAPH%"></canvas>
-<div class="row"><div><h2>Side view</h2><img id="side" alt="side view" src="%SIDE%"></div>
+<div class="row"><div><h2>Side view</h2><p class="muted" id="sideinfo"></p>
+<canvas id="side" width="620" height="%SIDEH%"></canvas></div>
 <div><h2>3D view</h2><p class="muted">drag to rotate, wheel to zoom</p>
 <canvas id="c3d" width="620" height="520"></canvas></div></div>
 <script id="gcodemag-data" type="application/json">%DATA%</script>
@@ -368,13 +385,87 @@ _JS = r"""
     document.getElementById("layerinfo").textContent =
       "layer " + k + " of " + nL + ", Z " + D.z[k].toFixed(2) + " mm (height " + D.h[k].toFixed(2) + " mm)";
   }
+  // ---- side view ----------------------------------------------------------------------------
+  const S = D.side, sc = document.getElementById("side"), sg = sc.getContext("2d");
+  const sh0 = S.view[0], sh1 = S.view[1], sz0 = S.view[2], sz1 = S.view[3];
+  const sm = 34;
+  const sScale = Math.min((sc.width - 2 * sm) / (sh1 - sh0), (sc.height - 2 * sm) / (sz1 - sz0));
+  const sOffX = (sc.width - sScale * (sh1 - sh0)) / 2, sOffY = (sc.height - sScale * (sz1 - sz0)) / 2;
+  function ux(h) { return sOffX + (h - sh0) * sScale; }
+  function uy(z) { return sc.height - sOffY - (z - sz0) * sScale; }
+  function drawSide(k) {
+    sg.fillStyle = "#fff"; sg.fillRect(0, 0, sc.width, sc.height);
+    const G = S.grid;
+    if (G) {
+      const nz = G.rows.length, dzc = (G.z1 - G.z0) / Math.max(nz - 1, 1);
+      let nh = 0;
+      for (let j = 1; j < G.rows[0].length; j += 2) nh += G.rows[0][j];
+      const dhc = (G.h1 - G.h0) / Math.max(nh - 1, 1);
+      const grid = [];
+      for (let r = 0; r < nz; r++) {
+        const row = new Int32Array(nh), rle = G.rows[r];
+        let c = 0;
+        for (let j = 0; j < rle.length; j += 2) {
+          const v = rle[j], n = rle[j + 1];
+          if (v > 0) {
+            sg.globalAlpha = 0.18; sg.fillStyle = D.pal[G.pol[v]];
+            sg.fillRect(ux(G.h0 + (c - 0.5) * dhc), uy(G.z0 + (r + 0.5) * dzc), n * dhc * sScale + 0.5,
+                        dzc * sScale + 0.5);
+            sg.globalAlpha = 1.0;
+          }
+          row.fill(v, c, c + n); c += n;
+        }
+        grid.push(row);
+      }
+      sg.strokeStyle = D.boundary; sg.lineWidth = 0.8; sg.beginPath();
+      for (let r = 0; r < nz; r++) for (let c = 0; c < nh; c++) {
+        const v = grid[r][c];
+        const hx = G.h0 + (c + 0.5) * dhc, zb = G.z0 + (r - 0.5) * dzc, zt = zb + dzc;
+        if (c + 1 < nh && grid[r][c + 1] !== v) { sg.moveTo(ux(hx), uy(zb)); sg.lineTo(ux(hx), uy(zt)); }
+        if (r + 1 < nz && grid[r + 1][c] !== v) {
+          sg.moveTo(ux(hx - dhc), uy(zt)); sg.lineTo(ux(hx), uy(zt));
+        }
+      }
+      sg.stroke();
+    }
+    const R = S.rects;
+    for (let i = 0; i < R.length; i += 5) {
+      const l = sh0 + R[i] * q, r = sh0 + R[i + 1] * q, b = sz0 + R[i + 2] * q, t = sz0 + R[i + 3] * q;
+      sg.fillStyle = D.pal[R[i + 4] >> 1];
+      sg.fillRect(ux(l), uy(t), Math.max((r - l) * sScale, 0.8), Math.max((t - b) * sScale, 0.8));
+      if (R[i + 4] % 2 === 1) {
+        sg.strokeStyle = D.mismatch; sg.lineWidth = 1.5;
+        sg.strokeRect(ux(l), uy(t), Math.max((r - l) * sScale, 0.8), Math.max((t - b) * sScale, 0.8));
+      }
+    }
+    if (k !== undefined && nL > 0) {
+      sg.setLineDash([5, 3]); sg.strokeStyle = "#000"; sg.lineWidth = 1;
+      sg.strokeRect(ux(sh0) + 1, uy(D.z[k]), (sh1 - sh0) * sScale - 2, Math.max(D.h[k] * sScale, 1));
+      sg.setLineDash([]);
+    }
+    sg.fillStyle = "#000"; sg.font = "11px sans-serif";
+    sg.fillText("Z (mm)", 4, 12);
+    for (let z = 0; z <= sz1; z += Math.max(1, Math.round((sz1 - sz0) / 8))) {
+      sg.fillText(String(z), 4, uy(z) + 4);
+      sg.fillRect(sOffX - 4, uy(z), 4, 1);
+    }
+    sg.fillText(S.axis.toUpperCase() + " (mm): " + sh0.toFixed(1) + " .. " + sh1.toFixed(1), sOffX, sc.height - 6);
+  }
+  document.getElementById("sideinfo").textContent = "section at " + S.other.toUpperCase() + " = " +
+    S.at.toFixed(2) + " mm (slab " + (2 * S.half).toFixed(2) + " mm); shading: the map's target; " +
+    "dashed: the layer shown above";
+  api.sideToScreen = function (h, z) {
+    const r = sc.getBoundingClientRect();
+    return [r.left + window.scrollX + ux(h) * r.width / sc.width,
+            r.top + window.scrollY + uy(z) * r.height / sc.height];
+  };
   const slider = document.getElementById("slider");
   slider.max = String(Math.max(nL - 1, 0));
   slider.value = String(Math.min(D.layer, nL - 1));
-  slider.addEventListener("input", () => drawLayer(+slider.value));
+  slider.addEventListener("input", () => { drawLayer(+slider.value); drawSide(+slider.value); });
   document.getElementById("showTravel").addEventListener("change", () => drawLayer(+slider.value));
   document.getElementById("showMap").addEventListener("change", () => drawLayer(+slider.value));
-  api.setLayer = function (k) { slider.value = String(k); drawLayer(k); };
+  api.setLayer = function (k) { slider.value = String(k); drawLayer(k); drawSide(k); };
   api.toScreen = function (x, y) {
     const r = cv.getBoundingClientRect();
     return [r.left + window.scrollX + sx(x) * r.width / cv.width,
@@ -427,7 +518,7 @@ _JS = r"""
   c3.addEventListener("wheel", (ev) => {
     ev.preventDefault(); zoom *= Math.exp(-ev.deltaY * 0.001); draw3d(80000);
   }, {passive: false});
-  if (nL > 0) { drawLayer(+slider.value); draw3d(250000); }
+  if (nL > 0) { drawLayer(+slider.value); drawSide(+slider.value); draw3d(250000); }
   api.ready = true;
   document.body.setAttribute("data-ready", "1");
 })();

@@ -22,7 +22,7 @@ __all__ = ["Panel", "layer_map", "side_view", "save_figure"]
 _PANEL_IN = 5.0          # width of one panel's axes, inches
 _MAX_PANEL_H_IN = 6.0
 _DPI = 150
-_MARGIN_MM = 2.0
+_MARGIN_MM = 2.0  # around the part in the layer map
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,45 +205,13 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
     part's centre). The pole map's target is shaded behind, with its boundaries, so it is plain which
     layers fall in which stripe. Returns (figure, [Panel]).
     """
-    from ..errors import InputError
+    from .section import side_section, target_grid
+    sec = side_section(tp, axis, at_mm)
     _, plt = _mpl()
     from matplotlib.collections import PolyCollection
-    if axis not in ("x", "y"):
-        raise InputError(f"side axis must be x or y, not {axis!r}")
     pal = get_palette(palette)
-    lo, hi = tp.bounds_mm()
-    h_ax, c_ax = ("x", "y") if axis == "x" else ("y", "x")
-    hi_i, ci = (0, 1) if axis == "x" else (1, 0)
-    at = float((lo[ci] + hi[ci]) / 2.0) if at_mm is None else float(at_mm)
-    ext = tp.extrusions
-    w_typ = float(np.median(ext["width_mm"])) if len(ext) else 0.45
-    half = max(0.5 * w_typ, 0.2)
-    a0, a1 = ext[c_ax + "0"], ext[c_ax + "1"]
-    b0, b1 = ext[h_ax + "0"], ext[h_ax + "1"]
-    smin, smax = np.minimum(a0, a1), np.maximum(a0, a1)
-    hit = (smax >= at - half) & (smin <= at + half)
-    e = ext[hit]
-    a0, a1, b0, b1 = a0[hit], a1[hit], b0[hit], b1[hit]
-    da = a1 - a0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ta = np.where(da != 0, (at - half - a0) / da, 0.0)
-        tb = np.where(da != 0, (at + half - a0) / da, 1.0)
-    t_lo = np.clip(np.minimum(ta, tb), 0, 1)
-    t_hi = np.clip(np.maximum(ta, tb), 0, 1)
-    p_lo = b0 + t_lo * (b1 - b0)
-    p_hi = b0 + t_hi * (b1 - b0)
-    length = np.hypot(b1 - b0, da)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cross = np.where(length > 0, np.abs(da) / length, 1.0)
-    pad = 0.5 * e["width_mm"] * cross
-    left = np.minimum(p_lo, p_hi) - pad
-    right = np.maximum(p_lo, p_hi) + pad
-    top = e["z1"]
-    bot = e["z1"] - e["height_mm"]
-    h0, h1 = lo[hi_i] - _MARGIN_MM, hi[hi_i] + _MARGIN_MM
-    z0, z1 = 0.0 - 0.5, hi[2] + 1.0
-    dx, dz = h1 - h0, z1 - z0
-    pw, ph = _panel_size(dx, dz)
+    h0, h1, z0, z1 = sec.view_mm
+    pw, ph = _panel_size(h1 - h0, z1 - z0)
     top_in, bottom_in, side_in = 0.75, 0.95, 0.55
     fig_w, fig_h = pw + 2 * side_in, ph + top_in + bottom_in
     fig = plt.figure(figsize=(fig_w, fig_h), dpi=_DPI)
@@ -251,50 +219,39 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
     ax.set_xlim(h0, h1)
     ax.set_ylim(z0, z1)
     ax.tick_params(labelsize=7)
-    if tp.pole_map is not None:
-        _side_background(ax, tp, axis, at, (h0, h1, z0, z1), pal)
-    if len(e):
-        verts = np.stack([np.column_stack([left, bot]), np.column_stack([right, bot]),
-                          np.column_stack([right, top]), np.column_stack([left, top])], axis=1)
-        colours = np.array([pal[p] for p in POL_NAMES], dtype=object)[e["realised"]]
-        bad = (e["target"] >= 0) & (e["realised"] != e["target"])
+    grid = target_grid(tp, sec)
+    if grid is not None:
+        _side_background(ax, grid, pal)
+    bad = sec.mismatch
+    if len(sec.left_mm):
+        l, r, b, t = sec.left_mm, sec.right_mm, sec.bottom_mm, sec.top_mm
+        verts = np.stack([np.column_stack([l, b]), np.column_stack([r, b]),
+                          np.column_stack([r, t]), np.column_stack([l, t])], axis=1)
+        colours = np.array([pal[p] for p in POL_NAMES], dtype=object)[sec.realised]
         edge = np.where(bad, pal["mismatch"], "none")
         ax.add_collection(PolyCollection(verts, facecolors=list(colours), edgecolors=list(edge),
                                          linewidths=np.where(bad, 1.2, 0.0), zorder=3))
-    ax.set_xlabel(f"{h_ax.upper()} (mm)", fontsize=8)
+    ax.set_xlabel(f"{sec.axis.upper()} (mm)", fontsize=8)
     ax.set_ylabel("Z (mm)", fontsize=8)
-    ptitle = f"side view: section at {c_ax.upper()} = {at:.2f} mm (slab {2 * half:.2f} mm)"
+    ptitle = (f"side view: section at {sec.other.upper()} = {sec.at_mm:.2f} mm "
+              f"(slab {2 * sec.half_mm:.2f} mm)")
     ax.set_title(ptitle, fontsize=9)
     head = (title or Path(tp.file).name) + "\n" + f"polarity: {tp.source}" + (
         "; shading: pole-map target" if tp.pole_map is not None else "")
     fig.suptitle(head, fontsize=10, y=1 - 0.08 / fig_h)
-    _legend(fig, pal, travel=False, has_map=tp.pole_map is not None,
-            mismatch=bool(len(e)) and bool(np.any((e["target"] >= 0) & (e["realised"] != e["target"]))),
+    _legend(fig, pal, travel=False, has_map=tp.pole_map is not None, mismatch=bool(bad.any()),
             y=0.02 / fig_h)
     return fig, _panels(fig, [(ax, ptitle, None)])
 
 
-def _side_background(ax, tp: Toolpath, axis: str, at: float, ext, pal) -> None:
-    """The map's target in the section plane, sampled on a grid (any shape), with its boundaries."""
+def _side_background(ax, grid, pal) -> None:
+    """The map's target in the section plane (sampled), shaded, with its boundaries."""
     from matplotlib.colors import ListedColormap
-    h0, h1, z0, z1 = ext
-    nh, nz = 400, 240
-    hs = np.linspace(h0, h1, nh)
-    zs = np.linspace(max(z0, 0.0), z1, nz)
-    gh, gz = np.meshgrid(hs, zs)
-    pts = np.zeros((gh.size, 3))
-    if axis == "x":
-        pts[:, 0], pts[:, 1] = gh.ravel(), at
-    else:
-        pts[:, 0], pts[:, 1] = at, gh.ravel()
-    pts[:, 2] = gz.ravel()
-    pmap = tp.pole_map
-    dom = pmap.domain_ids(pts).reshape(gh.shape)
-    pol = np.array([{"off": 0, "N": 1, "S": 2}[p] for p in pmap.polarity_of])[dom]
+    hs, zs, dom, pol = grid
     cmap = ListedColormap([pal["off"], pal["N"], pal["S"]])
-    shown = np.where(dom > 0, pol, -1).astype(float)
+    shown = np.where(dom > 0, pol[dom], -1).astype(float)
     shown[shown < 0] = np.nan
-    ax.imshow(shown, extent=(h0, h1, zs[0], zs[-1]), origin="lower", cmap=cmap, vmin=0, vmax=2,
+    ax.imshow(shown, extent=(hs[0], hs[-1], zs[0], zs[-1]), origin="lower", cmap=cmap, vmin=0, vmax=2,
               alpha=0.18, aspect="auto", interpolation="nearest", zorder=1)
     if dom.max() > 0:
         ax.contour(hs, zs, dom, levels=np.arange(dom.max() + 1) + 0.5, colors=pal["boundary"],

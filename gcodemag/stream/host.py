@@ -643,8 +643,15 @@ class Streamer:
         if kind == "rx":
             if event[1] != self._generation:
                 return
+            first: _Abort | None = None
             for text in event[3]:
-                self._receive(text, event[2])
+                # the rest of the batch still counts (Klipper acks the line it refused with "!!")
+                try:
+                    self._receive(text, event[2])
+                except _Abort as stop:
+                    first = first or stop
+            if first is not None:
+                raise first
         elif kind == "lost":
             if event[1] == self._generation:
                 raise _Abort(f"link lost: {event[2]}", "reconnect", "disconnect")
@@ -773,7 +780,8 @@ class Streamer:
             for line in self.cancel_script:
                 self._coil.feed(line)
                 try:
-                    proto.submit(line, _Sent("cancel", self._coil.state), kind="safety", oob=True)
+                    # only the coil-off jumps the window; the rest may wait for room like any line
+                    proto.submit(line, _Sent("cancel", self._coil.state), kind="safety")
                 except StreamError as err:
                     self._message(f"cancel script line skipped: {err.message}")
 

@@ -73,3 +73,38 @@ def test_stdin_stdout():
                                   "-"], input=text)
     assert r.exit_code == 0
     assert "M3 S255 ; gcodemag: N" in r.stdout
+
+
+def _run(text, pmap, **opts):
+    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.profiles import load_profile
+    it, proc = process_lines(text.splitlines(keepends=True), pmap, load_profile(),
+                             ProcessOptions(header="x", **opts))
+    return "".join(it), proc.summary
+
+
+CHUNK_CASES = [("bar_abs", {}), ("bar_abs", {"annotate_moves": True}),
+               ("bar_abs", {"coil_off_on_travel_mm": 3.0}), ("arc_rel", {}),
+               ("arc_rel", {"coil_off_on_travel_mm": 1.0, "annotate_moves": True})]
+
+
+@pytest.mark.parametrize("case,opts", CHUNK_CASES)
+@pytest.mark.parametrize("size", [1, 2, 3, 5, 8])
+def test_chunk_size_does_not_change_output(case, opts, size):
+    """Streaming in chunks of any size gives the same file (state carried across chunks)."""
+    pmap = gcodemag.load_pole_map(GOLDEN / f"{case}.toml")
+    text = (GOLDEN / f"{case}.gcode").read_text()
+    whole, s1 = _run(text, pmap, **opts)
+    parts, s2 = _run(text, pmap, chunk_lines=size, **opts)
+    assert parts == whole
+    assert (s1.toggles, s1.split_moves, s1.pauses) == (s2.toggles, s2.split_moves, s2.pauses)
+
+
+def test_chunk_size_on_a_real_file():
+    from .oracle import SAMPLES
+    pmap = gcodemag.load_pole_map(SAMPLES / "bar-snns.toml").translated([90, 97.5, 0])
+    text = (SAMPLES / "prusaslicer_bar.gcode").read_text()
+    for opts in ({}, {"coil_off_on_travel_mm": 2.0}):
+        whole, _ = _run(text, pmap, **opts)
+        for size in (7, 64, 333):
+            assert _run(text, pmap, chunk_lines=size, **opts)[0] == whole
