@@ -62,7 +62,7 @@ def test_html_is_self_contained(processed, tmp_path):
     assert "Content-Security-Policy" in text and "default-src 'none'" in text
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", text)
     assert "<link" not in text and "@import" not in text
-    assert re.search(r"""<img[^>]+src="data:image/png;base64,""", text)
+    assert "<img" not in text  # every picture is drawn by the page itself
     from gcodemag.preview.simlink import simulator_available
     if simulator_available():
         assert 'aria-label="coil temperature over time"' in text and "<polyline" in text
@@ -121,7 +121,7 @@ def test_html_report_in_headless_chromium(processed, tmp_path):
     page_url = "file://" + str(out.resolve())
     foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
     assert foreign == [], foreign
-    assert run.values["ready"] is True and run.values["layer"] == 5 and run.values["canvases"] == 2
+    assert run.values["ready"] is True and run.values["layer"] == 5 and run.values["canvases"] == 3
     assert "fidelity" in run.values["summary"] and "Z 1.20 mm" in run.values["layerinfo"]
     img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
     pal = PALETTES["default"]
@@ -145,7 +145,10 @@ def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
     preview(str(processed["capsule"]), str(out), pole_map=str(CAPSULE_MAP), palette="colorblind")
     # Layer 10 (Z 2.2, lower S stripe) then the top layer (N): the slider redraws the canvas.
     js_pt = "window.gcodemag.toScreen(106.25, 100)"
-    run = _open(out, {"a": f"(window.gcodemag.setLayer(5), {js_pt})",
+    stripe = 19.0 / 8
+    side_pts = [(wall, (k + 0.5) * stripe) for wall in (93.75, 106.25) for k in range(8)]
+    side_js = "[" + ",".join(f"window.gcodemag.sideToScreen({h},{z})" for h, z in side_pts) + "]"
+    run = _open(out, {"a": f"(window.gcodemag.setLayer(5), {js_pt})", "side": side_js,
                       "mid3d": "(() => { const c = document.getElementById('c3d');"
                                " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
                                " let n = 0; for (let i = 0; i < d.length; i += 4)"
@@ -157,6 +160,10 @@ def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
     pal = PALETTES["colorblind"]
     names = [classify(img.getpixel((int(cx) + dx, int(cy) + dy)), pal) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
     assert names.count("S") >= 6, names
+    # The side view: lower half S-N-N-S, upper half N-S-S-N from bottom to top, on both walls.
+    got = "".join(classify(img.getpixel((int(round(x)), int(round(y)))), pal)[0]
+                  for x, y in run.values["side"])
+    assert got == "SNNSNSSN" * 2, got
 
 
 @pytest.mark.skipif(chromium_path() is None,
