@@ -614,6 +614,14 @@ class Streamer:
             self._handle(event, during)
         self._progress()
 
+    def _drain_events(self) -> None:
+        while True:
+            try:
+                event = self._events.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(event, "job")
+
     def _wait_raw(self, timeout_s: float) -> list[list[str]]:
         """Wait for received lines without feeding the protocol (boot banner); honours cancel."""
         batches = []
@@ -709,6 +717,10 @@ class Streamer:
             self._last_acked = tag.source
 
     def _flush_due(self) -> None:
+        deadline = self._proto.deadline_s()
+        if deadline is not None and self._now() >= deadline:
+            # lines may have arrived while this thread was busy: read them before calling a timeout
+            self._drain_events()
         try:
             outs = self._proto.due(self._now())
         except ProtocolFault as fault:
