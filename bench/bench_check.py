@@ -4,9 +4,10 @@
     python bench/bench_check.py [FILE]
 
 The file is first processed with the checkerboard map of bench_process.py (cached as
-bench/out/bench.check.mag.gcode), then checked with that map. Prints the seconds and lines/s of the bare
-loop and of the check, their ratio, and the check's peak RSS. Target: check <= 10 s on the 2-core
-machine. Each measurement runs in a fresh subprocess so RSS is its own.
+bench/out/bench.check.mag.gcode), then checked with that map. Prints the seconds and lines/s of the
+bare loop, of the G-code reader alone and of the check, their ratio, and the check's peak RSS.
+Target: check <= 10 s on the 2-core machine. Each measurement runs in a fresh subprocess so RSS is its
+own.
 """
 
 from __future__ import annotations
@@ -33,6 +34,19 @@ if mode == "split":
         for line in f:
             line.split()
             n += 1
+    extra = {}
+elif mode == "read":
+    from itertools import islice
+    from gcodemag.gcode.reader import GcodeReader
+    r = GcodeReader()
+    n = 0
+    with open(path, encoding="utf-8", newline="") as f:
+        while True:
+            chunk = list(islice(f, 16384))
+            r.read_chunk(chunk)
+            n += len(chunk)
+            if len(chunk) < 16384:
+                break
     extra = {}
 else:
     from gcodemag.sim import check
@@ -64,12 +78,16 @@ def main() -> None:
         import gcodemag
         gcodemag.process(str(path), str(map_path), output=str(processed))
     base = run("split", processed, map_path)
+    read = run("read", processed, map_path)
     chk = run("check", processed, map_path)
     print(f"file: {processed} ({base['lines']} lines)")
     print(f"bare read+split: {base['s']:.2f} s ({base['lines'] / base['s'] / 1e6:.2f} M lines/s)")
     print(f"check:           {chk['s']:.2f} s ({chk['lines'] / chk['s'] / 1e6:.2f} M lines/s), "
           f"peak RSS {chk['rss_mb']:.0f} MB")
-    print(f"ratio check / bare: {chk['s'] / base['s']:.1f}x (target: check <= 10 s)")
+    print(f"reader alone:    {read['s']:.2f} s (gcodemag.gcode.reader, the part of check it shares with "
+          f"process)")
+    print(f"ratio check / bare: {chk['s'] / base['s']:.1f}x (target: check <= 10 s); check beyond the "
+          f"reader: {chk['s'] - read['s']:.2f} s")
     print(f"check result: ok={chk['ok']}, moves {chk['moves']}, toggles {chk['toggles']}, "
           f"fidelity {chk['fidelity_r']:.5f}, estimated time {chk['total_time_s'] / 3600:.2f} h")
 
