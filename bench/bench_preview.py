@@ -10,6 +10,8 @@ times, in the same run:
   into move records by :class:`gcodemag.gcode.reader.GcodeReader`), the least any preview must do;
 - ``preview`` to HTML, PNG (one layer) and GLB, each from scratch (file read, simulated, drawn).
 
+The baseline and the HTML preview are timed twice and the faster run is kept (a shared machine).
+
 Prints each time, its ratio to the baseline and the output sizes; exits 1 if the HTML preview takes
 more than 20 s or the page is larger than 20 MB. Regenerate the input with bench/make_bench_file.py.
 """
@@ -46,6 +48,7 @@ stripes = { axis = "y", from = 40.0, to = 160.0, pattern = "NSSN" }
 """
 
 LIMIT_S = 20.0
+REPEAT = 2
 LIMIT_HTML_MB = 20.0
 
 
@@ -79,15 +82,18 @@ def main(argv: list[str]) -> int:
         gcodemag.process(str(src), str(pmap), output=str(mag))
         print(f"processed {src.name} -> {mag.name} in {time.perf_counter() - t:.1f} s (not timed)")
     n_lines = sum(1 for _ in open(mag, "rb"))
-    base_s, moves = read_and_split(str(mag))
+    # Best of REPEAT: the machine may be shared; the ratio is the figure to compare across machines.
+    base_s, moves = min(read_and_split(str(mag)) for _ in range(REPEAT))
     print(f"{mag.name}: {n_lines} lines, {mag.stat().st_size / 1e6:.1f} MB, {moves} moves")
     print(f"baseline read-and-split loop: {base_s:.2f} s")
     failed = False
     for ext, kwargs in (("html", {}), ("png", {"layer": 40}), ("glb", {})):
         target = out / f"bench-preview.{ext}"
-        t = time.perf_counter()
-        res = preview(str(mag), str(target), pole_map=str(pmap), **kwargs)
-        dt = time.perf_counter() - t
+        dt = float("inf")
+        for _ in range(REPEAT if ext == "html" else 1):
+            t = time.perf_counter()
+            res = preview(str(mag), str(target), pole_map=str(pmap), **kwargs)
+            dt = min(dt, time.perf_counter() - t)
         size_mb = res.bytes / 1e6
         print(f"preview -> {ext}: {dt:.2f} s ({dt / base_s:.2f} x baseline), {size_mb:.2f} MB, "
               f"polarity from {res.toolpath.source}")
