@@ -66,8 +66,8 @@ _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
-_TAGS = (("G", " 7e301 "), ("X", " 1e301 "), ("Y", " 2e301 "), ("Z", " 3e301 "), ("E", " 4e301 "),
-         ("F", " 5e301 "), ("\r", " "), ("\n", " 9e301 0 "))
+_NUMBER_BYTES = b"0123456789.- \r"
+_LETTERS_TO_SPACE = bytes.maketrans(b"GXYZEF\n\r", b"        ")
 
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
 
@@ -187,34 +187,29 @@ class GcodeReader:
         text = "".join([lines[i] for i in run])
         if self.inch or not self.vectorised or not text.isascii():
             return None
-        if text.encode("ascii").translate(None, _PLAIN_BYTES):
+        raw = text.encode("ascii")
+        if raw.translate(None, _PLAIN_BYTES):
             return None
-        if not text.endswith("\n"):
-            text += "\n"
-        for a, b in _TAGS:
-            text = text.replace(a, b)
-        try:  # numpy reads the numbers in C; unreadable text raises and takes the careful path
-            flat = np.fromstring(text, dtype=np.float64, sep=" ")
+        if not raw.endswith(b"\n"):
+            raw += b"\n"
+        # Letters and numbers apart, in C: the letters (and line ends) as byte codes, the numbers
+        # parsed by numpy. One number per letter, in order, proves every word is letter + number.
+        codes = np.frombuffer(raw.translate(None, _NUMBER_BYTES), dtype=np.uint8)
+        try:  # unreadable numbers ("1..2", "-") raise and take the careful path
+            vals = np.fromstring(raw.translate(_LETTERS_TO_SPACE), dtype=np.float64, sep=" ")
         except ValueError:
             return None
-        # Tags are 1e301..9e301, which no plain number reaches: strict tag/value alternation proves
-        # that every letter has its number and every number its letter.
-        if len(flat) % 2:
+        ends = codes == 10
+        tags = codes[~ends]
+        if len(vals) != len(tags):
             return None
-        tags = flat[0::2]
-        vals = flat[1::2]
-        if not (np.all(tags >= 1e300) and np.all(np.abs(vals) < 1e300)):
-            return None
-        tags = tags * 1e-301
-        tags = np.rint(tags)
-        ends = tags == 9.0
         n = int(ends.sum())
         if n != len(run):
             return None
-        line_of = np.cumsum(ends) - ends  # index (within the run) of the line each pair belongs to
+        line_of = np.cumsum(ends)[~ends]  # the line (within the run) each word belongs to
         x, y, z, e = self.pos
         cols = {}
-        for tag, start in ((1.0, x), (2.0, y), (3.0, z), (4.0, e), (5.0, np.nan)):
+        for tag, start in ((88, x), (89, y), (90, z), (69, e), (70, np.nan)):  # X Y Z E F
             col = np.full(n, np.nan)
             sel = tags == tag
             col[line_of[sel]] = vals[sel]
@@ -226,11 +221,11 @@ class GcodeReader:
                 return np.cumsum(np.concatenate([[start], np.nan_to_num(col)]))[1:]
             return _ffill(col, start)
 
-        nx = after(cols[1.0], x, rel)
-        ny = after(cols[2.0], y, rel)
-        nz = after(cols[3.0], z, rel)
-        ne = after(cols[4.0], e, rel_e)
-        feed = _ffill(cols[5.0] / 60.0, self.feed_mm_s)
+        nx = after(cols[88], x, rel)
+        ny = after(cols[89], y, rel)
+        nz = after(cols[90], z, rel)
+        ne = after(cols[69], e, rel_e)
+        feed = _ffill(cols[70] / 60.0, self.feed_mm_s)
         px = np.concatenate([[x], nx[:-1]])
         py = np.concatenate([[y], ny[:-1]])
         pz = np.concatenate([[z], nz[:-1]])
