@@ -21,6 +21,7 @@ from ..gcode.reader import GcodeReader, Kind
 from ..polemap.model import PoleMap
 from ..process import NON_OBJECT_FEATURES, PAUSE_CODES
 from ..profiles import Profile
+from ..split import arc_pieces
 from . import fastmap
 from . import planner as pl
 from .sync import Switches, switch_times
@@ -145,6 +146,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     acc = _Acc()
     stop_sync = profile.sync == "stop"
     rows_list: list[np.ndarray] = []
+    arc_list: list[tuple[np.ndarray, np.ndarray]] = []
     st_list: list[np.ndarray] = []
     n_moves = 0
     n_lines = 0
@@ -222,6 +224,10 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
             rows["length_mm"] = st["length_mm"]
             rows["accel_mm_s2"] = st["accel_mm_s2"]
             rows_list.append(rows)
+            arc = np.nonzero(mv["arc"] != 0)[0]
+            if len(arc):
+                # SIM_DTYPE keeps no arc geometry: the few arcs keep their reader records.
+                arc_list.append((base + arc, mv[arc].copy()))
             st_list.append(st)
             n_moves += len(mv)
         n_lines += len(buf)
@@ -300,7 +306,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
             off = _part_offset(moves, reader.features, pmap)
             pmap = pmap.translated(off)
             frame_offset = [float(v) for v in off]
-        splits = _classify(moves, pmap)
+        splits = _classify(moves, pmap, arc_list)
 
     from .placement import placement
     place = placement(moves, splits, sw, pmap, profile, total, filament_d)
@@ -383,11 +389,14 @@ def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap) -> np.nd
     return np.array([centre[0] - mc[0], centre[1] - mc[1], 0.0])
 
 
-def _classify(moves: np.ndarray, pmap: PoleMap) -> dict[int, list]:
+def _classify(moves: np.ndarray, pmap: PoleMap, arc_list) -> dict[int, list]:
     """Fill ``domain`` and ``target`` of the extrusion moves; return the pieces of crossing moves."""
-    ext = np.nonzero(moves["kind"] == Kind.EXTRUDE)[0]
+    is_ext = moves["kind"] == Kind.EXTRUDE
+    arc_idx = np.concatenate([a for a, _ in arc_list]) if arc_list else np.zeros(0, dtype=np.int64)
+    straight = is_ext.copy()
+    straight[arc_idx] = False
+    ext = np.nonzero(straight)[0]
     pol_code = np.array([POL_CODE[p] for p in pmap.polarity_of], dtype=np.int8)
-    # Arcs are not kept in SIM_DTYPE: their chord stands in for them here.
     splits: dict[int, list] = {}
     block = 262144  # bounded temporaries whatever the file's size
     for a in range(0, len(ext), block):
@@ -397,7 +406,16 @@ def _classify(moves: np.ndarray, pmap: PoleMap) -> dict[int, list]:
         dom, sp = fastmap.classify(pmap, p0, p1)
         moves["domain"][rows] = dom
         splits.update({int(rows[r]): pieces for r, pieces in sp.items()})
-    moves["target"][ext] = pol_code[moves["domain"][ext]]
+    if arc_list:
+        recs = np.concatenate([r for _, r in arc_list])
+        keep = is_ext[arc_idx]
+        if keep.any():
+            dom, sp = arc_pieces(pmap, recs[keep])
+            rows = arc_idx[keep]
+            moves["domain"][rows] = dom
+            splits.update({int(rows[r]): pieces for r, pieces in sp.items()})
+    all_ext = np.nonzero(is_ext)[0]
+    moves["target"][all_ext] = pol_code[moves["domain"][all_ext]]
     for k, pieces in splits.items():
         # "Polarity over most of the move" for the per-move column; the pieces keep the detail.
         best = max(pieces, key=lambda p: p[1] - p[0])

@@ -1,5 +1,6 @@
 """Placement on processed files: exact when correct; a removed or late toggle is caught precisely."""
 
+import numpy as np
 import pytest
 
 import gcodemag
@@ -92,3 +93,23 @@ def test_toggle_one_move_late_is_caught_on_that_move(bar_processed):
     assert r.summary["worst_moves"][0]["line"] == c + 1
     # The boundary now lands one move late: the distance is that move's length.
     assert r.summary["boundaries"]["max_mm"] == pytest.approx(move["length_mm"], rel=1e-6)
+
+
+def test_arcs_are_classified_along_the_arc(make_profile):
+    # A half circle from (90, 100) over the top to (110, 100): its chord runs along y = 100, the arc
+    # reaches y = 110. Only the arc's top (y > 105) is in the S box; the chord never is.
+    from gcodemag.polemap import parse_pole_map
+    pmap = parse_pole_map('version = 1\nframe = "bed"\ndefault = "N"\n[[region]]\nname = "top"\n'
+                          'box = { min = [0, 105, 0], max = [200, 200, 10] }\npolarity = "S"\n')
+    lines = ["G21\n", "G90\n", "M83\n", "G1 X90 Y100 Z0.2 F6000\n", "M3 S255\n",
+             "G2 X110 Y100 I10 J0 E1 F1200\n", "M5\n"]
+    r = simulate(lines, load_profile("sandraw-s180"), pmap)
+    k = int(np.nonzero(r.moves["kind"] == Kind.EXTRUDE)[0][0])
+    pieces = r.splits[k]
+    pols = [pmap.polarity_of[p[2]] for p in pieces]
+    assert pols == ["N", "S", "N"]
+    # y > 105 on the circle of radius 10 about (100, 100): from 30 to 150 degrees, 2/3 of the half
+    # circle; the coil is N throughout, so that part is misplaced.
+    assert pieces[1][1] - pieces[1][0] == pytest.approx(2 / 3, abs=1e-6)
+    assert r.moves["length_mm"][k] == pytest.approx(10 * np.pi)
+    assert r.summary["misplaced_mm"] == pytest.approx(r.moves["length_mm"][k] * 2 / 3, rel=1e-6)
