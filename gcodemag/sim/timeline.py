@@ -279,6 +279,8 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         b0, b1, *_ = _timeline(st, other[:n], extra, blocks, lim_list[-1].min_segment_time_s)
         base_total = float((b1[-1] if n else 0.0) + extra[n])
         stops_added = total - base_total
+        if abs(stops_added) < 1e-9:
+            stops_added = 0.0  # rounding of two equal plans
         del b0, b1
     del st
     t0, t1 = moves["t0_s"], moves["t1_s"]
@@ -303,7 +305,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     frame_offset = None
     if pmap is not None:
         if pmap.frame == "part":
-            off = _part_offset(moves, reader.features, pmap)
+            off = _part_offset(moves, reader.features, pmap, file)
             pmap = pmap.translated(off)
             frame_offset = [float(v) for v in off]
         splits = _classify(moves, pmap, arc_list)
@@ -372,7 +374,7 @@ def _timeline(st, drain, extra, blocks, slowdown_s):
     return t0, t1, v_in, v_out, v_nom
 
 
-def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap) -> np.ndarray:
+def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap, file: str) -> np.ndarray:
     """The same placement as :func:`gcodemag.process.part_offset`, from the moves already read."""
     from ..errors import InputError
     m = moves[moves["kind"] == Kind.EXTRUDE]
@@ -380,7 +382,8 @@ def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap) -> np.nd
         bad = [k for k, name in enumerate(features) if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
         m = m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)]
     if not len(m):
-        raise InputError('frame = "part": the file has no extrusion moves to place the map on')
+        raise InputError('frame = "part": the file has no extrusion moves to place the map on',
+                         file=file)
     xs = np.concatenate([m["x0"], m["x1"]])
     ys = np.concatenate([m["y0"], m["y1"]])
     centre = np.array([(xs.min() + xs.max()) / 2.0, (ys.min() + ys.max()) / 2.0])

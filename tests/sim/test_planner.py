@@ -91,3 +91,18 @@ def test_distance_at_inverts_the_trapezoid():
     s = [distance_at(x, L, a, v0, v1, vn) for x in ts]
     assert s[0] == 0 and s[-1] == pytest.approx(L, abs=1e-9)
     assert all(b >= a_ - 1e-12 for a_, b in zip(s, s[1:]))
+
+
+def test_reprapfirmware_and_klipper_limit_commands(make_profile):
+    # RepRapFirmware: M203 in mm/min (X 3000 = 50 mm/s), M566 jerk in mm/min.
+    rrf = make_profile(JD_PLANNER.replace("junction_deviation_mm = 0.05",
+                                          "jerk_mm_s = { x = 8, y = 8, z = 0.4, e = 5 }"),
+                       extends="reprapfirmware")
+    r = _run(["M203 X3000\n", "M566 X600 Y600\n", "G1 X100 F6000\n"], rrf)
+    # 50 mm/s cap, jerk 10 mm/s: ramps 10 -> 50 -> 10 at 1000 mm/s^2.
+    ramp_t, ramp_s = (50 - 10) / 1000, (50 ** 2 - 10 ** 2) / 2000
+    assert r.total_time_s == pytest.approx(2 * ramp_t + (100 - 2 * ramp_s) / 50, rel=1e-9)
+    # Klipper: SET_VELOCITY_LIMIT ACCEL=500 halves the acceleration.
+    kl = make_profile(JD_PLANNER.replace("junction_deviation_mm = 0.05", ""), extends="klipper")
+    r = _run(["SET_VELOCITY_LIMIT ACCEL=500\n", "G1 X100 F6000\n"], kl)
+    assert r.total_time_s == pytest.approx(1.2, rel=1e-9)
