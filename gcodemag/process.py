@@ -14,6 +14,7 @@ next extrusion, and switched off right after the last extrusion.
 from __future__ import annotations
 
 import bisect
+from itertools import islice
 from dataclasses import asdict, dataclass, field
 from typing import Iterable, Iterator
 
@@ -148,17 +149,18 @@ class Processor:
     # -- public ------------------------------------------------------------------------------------
     def run(self, lines: Iterable[str]) -> Iterator[str]:
         """Yield the output text, one string per chunk of input lines."""
-        chunk: list[str] = []
+        it = iter(lines)
         first = True
         size = self.opt.chunk_lines
-        for raw in lines:
-            chunk.append(raw)
-            if len(chunk) >= size:
-                yield "".join(self._chunk(chunk, first))
-                first = False
-                chunk = []
-        if chunk or first:
+        while True:
+            chunk = list(islice(it, size))
+            full = len(chunk) == size
+            if not chunk and not first:
+                break
             yield "".join(self._chunk(chunk, first))
+            first = False
+            if not full:
+                break
         yield "".join(self._finish())
         self._regions_warnings()
 

@@ -63,6 +63,7 @@ MOVE_DTYPE = np.dtype([
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
+_PLAIN_HEADS = ("G1 ", "G0 ")
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
@@ -128,32 +129,38 @@ class GcodeReader:
         segments: list[np.ndarray] = []
         rows: list[tuple] = []           # records of the careful path, in order
         events: list[tuple[int, str, dict[str, str]]] = []
-        run: list[int] = []              # indices of plain "G0/G1 X.. Y.. E.." lines not yet read
-        feature_at: list[tuple[int, int]] = []  # (index, feature) changes inside the current run
-        # The plain motion line is the bulk of every file: such lines are gathered into runs and
-        # parsed together with numpy (_read_run); every other line goes through the lexer.
+        # Plain motion lines ("G1 X.. Y.. E..", no comment) are the bulk of every file: they are read
+        # in runs, in bulk (_read_run). Only the other lines are visited one by one.
+        heads = _PLAIN_HEADS
+        others = [i for i, raw in enumerate(lines) if not (raw.startswith(heads) and ";" not in raw)]
+        others.append(len(lines))
+        ranges: list[tuple[int, int]] = []   # the current run: ranges of plain lines
+        feature_at: list[tuple[int, int]] = []
         run_feature = self.feature
-        for i, raw in enumerate(lines):
-            c = raw[:1]
-            if c == "G" and (raw[1:3] == "1 " or raw[1:3] == "0 ") and ";" not in raw:
-                if not run:
+        prev = -1
+        for i in others:
+            if i > prev + 1:
+                if not ranges:
                     run_feature = self.feature
-                run.append(i)
-                continue
-            if c == ";":
+                ranges.append((prev + 1, i))
+            prev = i
+            if i == len(lines):
+                break
+            raw = lines[i]
+            if raw[:1] == ";":
                 if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
                     self._comment(i, raw, events)
-                    if run:
+                    if ranges:
                         feature_at.append((i, self.feature))
                 continue
             if not raw.strip():
                 continue
-            if run:
-                self._flush_run(lines, run, feature_at, run_feature, first, rows, segments)
-                run, feature_at = [], []
+            if ranges:
+                self._flush_run(lines, ranges, feature_at, run_feature, first, rows, segments)
+                ranges, feature_at = [], []
             self._line(i, first + i, raw, rows, events)
-        if run:
-            self._flush_run(lines, run, feature_at, run_feature, first, rows, segments)
+        if ranges:
+            self._flush_run(lines, ranges, feature_at, run_feature, first, rows, segments)
         if rows:
             segments.append(np.array(rows, dtype=MOVE_DTYPE))
         self.line_no += len(lines)
@@ -163,18 +170,22 @@ class GcodeReader:
             moves = segments[0] if len(segments) == 1 else np.concatenate(segments)
         return Chunk(lines, first, moves, events)
 
-    def _flush_run(self, lines, run, feature_at, start_feature, first, rows, segments) -> None:
-        """Read a run of plain motion lines; ``feature_at`` are the (index, feature) changes made by
-        comment lines inside the run, ``start_feature`` the feature in force at its start."""
+    def _flush_run(self, lines, ranges, feature_at, start_feature, first, rows, segments) -> None:
+        """Read a run of plain motion lines (``ranges`` of line indices); ``feature_at`` are the
+        (index, feature) changes made by comment lines inside it, ``start_feature`` the feature in
+        force at its start."""
         if rows:
             segments.append(np.array(rows, dtype=MOVE_DTYPE))
             rows.clear()
-        block = self._read_run(lines, run, feature_at, start_feature, first)
+        run = np.concatenate([np.arange(a, b) for a, b in ranges]) if len(ranges) > 1 else \
+            np.arange(*ranges[0])
+        text = "".join(["".join(lines[a:b]) for a, b in ranges])
+        block = self._read_run(text, lines, run, feature_at, start_feature, first)
         if block is None:  # not all plain after all: read them one by one (errors come from there)
             final = self.feature
             changes = list(feature_at)
             self.feature = start_feature
-            for i in run:
+            for i in run.tolist():
                 while changes and changes[0][0] < i:
                     self.feature = changes.pop(0)[1]
                 self._line(i, first + i, lines[i], rows, [])
@@ -182,9 +193,8 @@ class GcodeReader:
         elif len(block):
             segments.append(block)
 
-    def _read_run(self, lines, run, feature_at, start_feature, first):
+    def _read_run(self, text, lines, run, feature_at, start_feature, first):
         """Parse plain G0/G1 lines at once. Returns records, or None if a line is not plain."""
-        text = "".join([lines[i] for i in run])
         if self.inch or not self.vectorised or not text.isascii():
             return None
         raw = text.encode("ascii")
@@ -238,7 +248,7 @@ class GcodeReader:
         self.feed_mm_s = float(feed[-1])
         self.motion = 1 if lines[run[-1]][1] == "1" else 0
         keep = kind >= 0
-        idx = np.asarray(run)
+        idx = run
         out = np.zeros(int(keep.sum()), dtype=MOVE_DTYPE)
         ox, oy, oz = self.offset
         out["idx"] = idx[keep]
