@@ -106,3 +106,16 @@ def test_reprapfirmware_and_klipper_limit_commands(make_profile):
     kl = make_profile(JD_PLANNER.replace("junction_deviation_mm = 0.05", ""), extends="klipper")
     r = _run(["SET_VELOCITY_LIMIT ACCEL=500\n", "G1 X100 F6000\n"], kl)
     assert r.total_time_s == pytest.approx(1.2, rel=1e-9)
+
+
+def test_min_segment_time_slows_the_blocks_queued_after_a_drain(make_profile):
+    # Marlin SLOWDOWN: with q blocks queued (1 < q < blocks / 2) a block shorter than
+    # MIN_SEGMENT_TIME gets t = t_seg + 2 (min - t_seg) / q. 1 mm at 100 mm/s: t_seg = 0.01 s.
+    prof = make_profile(JD_PLANNER.replace("min_segment_time_s = 0", "min_segment_time_s = 0.02"))
+    lines = ["M400\n"] + [f"G1 X{k + 1} F6000\n" for k in range(12)]
+    r = _run(lines, prof)
+    v = r.moves["v_nom_mm_s"]
+    assert v[0] == v[1] == pytest.approx(100.0)            # q = 0, 1: not slowed
+    for q in range(2, 8):
+        assert v[q] == pytest.approx(1.0 / (0.01 + 2 * 0.01 / q), rel=1e-6)
+    assert v[8] == pytest.approx(100.0)                     # q >= blocks / 2: buffer full enough
