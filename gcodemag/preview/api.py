@@ -140,7 +140,7 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
         The side view's horizontal axis (its section is through the part's centre).
     palette : "default" or "colorblind"
     travel : bool
-        Draw travel moves as thin dashed lines (layer maps).
+        Draw travel moves as thin dashed lines (layer maps; in the report, the check box starts on).
     toolpath : Toolpath, optional
         Already loaded (:func:`load_toolpath`); ``path``, ``pole_map`` and ``profile`` are then only names.
 
@@ -191,7 +191,8 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
         result.view = "glb"
     else:
         from .html import report_html
-        text, notes = report_html(tp, palette=palette, layer=chosen[0], side_axis=side_axis or "x")
+        text, notes = report_html(tp, palette=palette, layer=chosen[0], side_axis=side_axis or "x",
+                                  travel=travel)
         result.notes.extend(notes)
         _write_via_tmp(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
         result.view = "html"

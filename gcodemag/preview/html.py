@@ -2,8 +2,8 @@
 
 It holds the check's summary (fidelity, toggles, time, coil temperature over time as inline SVG), the
 layer map on a ``<canvas>`` with a layer slider, the side view on a canvas (the slider's layer marked
-in it) and a rotatable 3D view (canvas 2D projection, mouse drag and wheel). The toolpath is embedded as compact
-JSON: per layer, polylines in 0.01 mm integer steps, delta-encoded. A Content-Security-Policy meta tag
+in it) and a rotatable 3D view (canvas 2D projection, mouse drag and wheel). The toolpath is embedded
+as compact JSON: per layer, polylines in 0.01 mm integer steps, delta-encoded. A Content-Security-Policy meta tag
 forbids every fetch, so a stray network access fails loudly in the browser's console.
 
 Big files are merged and simplified (see :mod:`gcodemag.preview.polylines`); the page says so.
@@ -172,8 +172,11 @@ def _side_data(tp: Toolpath, axis: str) -> dict:
 
 
 def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, side_axis: str = "x",
-                max_segments: int = MAX_HTML_SEGMENTS) -> tuple[str, list[str]]:
-    """The report as one HTML string. Returns (text, notes)."""
+                travel: bool = False, max_segments: int = MAX_HTML_SEGMENTS) -> tuple[str, list[str]]:
+    """The report as one HTML string (``travel``: the travel check box starts ticked).
+
+    Returns (text, notes on what was thinned).
+    """
     pal = get_palette(palette)
     n = len(tp.layers_z_mm)
     lo, hi = tp.bounds_mm()
@@ -215,7 +218,8 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         "view": [round(v, 4) for v in view], "zmax": float(hi[2]),
         "z": [round(float(z), 4) for z in tp.layers_z_mm],
         "h": [round(float(h), 4) for h in tp.layer_height_mm],
-        "ext": ext_layers, "travel": travel_layers, "sw": _switch_points(tp, origin, n),
+        "ext": ext_layers, "travel": travel_layers, "travelOn": bool(travel),
+        "sw": _switch_points(tp, origin, n),
         "maps": sections, "mapIndex": map_index, "layer": int(layer), "hasMap": tp.pole_map is not None,
         "pal": [pal["off"], pal["N"], pal["S"]], "mismatch": pal["mismatch"],
         "boundary": pal["boundary"], "travelColour": pal["travel"],
@@ -242,7 +246,8 @@ def _page(data: dict, summary: dict, temp_svg: str, notes: list[str], pal: dict)
     map_h = int(min(max(760 * (vy1 - vy0) / max(vx1 - vx0, 1e-9), 260), 760))
     sh0, sh1, sz0, sz1 = data["side"]["view"]
     side_h = int(min(max(620 * (sz1 - sz0) / max(sh1 - sh0, 1e-9), 200), 700)) + 40
-    return (_TEMPLATE.replace("%CSP%", CSP).replace("%MAPH%", str(map_h)).replace("%TITLE%", esc(data["file"]))
+    return (_TEMPLATE.replace("%CSP%", CSP).replace("%MAPH%", str(map_h))
+            .replace("%TITLE%", esc(data["file"]))
             .replace("%ROWS%", rows).replace("%NOTES%", note_html).replace("%TEMP%", temp)
             .replace("%SIDEH%", str(side_h)).replace("%LEGEND%", legend).replace("%DATA%", payload)
             .replace("%JS%", _JS))
@@ -379,7 +384,8 @@ _JS = r"""
     let bar = 10 * p10;
     for (const m of [1, 2, 5, 10]) { if (m * p10 >= raw) { bar = m * p10; break; } }
     ctx.strokeStyle = "#000"; ctx.lineWidth = 3; ctx.lineCap = "butt";
-    ctx.beginPath(); ctx.moveTo(12, cv.height - 14); ctx.lineTo(12 + bar * scale, cv.height - 14); ctx.stroke();
+    ctx.beginPath(); ctx.moveTo(12, cv.height - 14); ctx.lineTo(12 + bar * scale, cv.height - 14);
+    ctx.stroke();
     ctx.fillStyle = "#000"; ctx.font = "12px sans-serif";
     ctx.fillText(bar + " mm", 14, cv.height - 20);
     document.getElementById("layerinfo").textContent =
@@ -449,7 +455,8 @@ _JS = r"""
       sg.fillText(String(z), 4, uy(z) + 4);
       sg.fillRect(sOffX - 4, uy(z), 4, 1);
     }
-    sg.fillText(S.axis.toUpperCase() + " (mm): " + sh0.toFixed(1) + " .. " + sh1.toFixed(1), sOffX, sc.height - 6);
+    sg.fillText(S.axis.toUpperCase() + " (mm): " + sh0.toFixed(1) + " .. " + sh1.toFixed(1), sOffX,
+                sc.height - 6);
   }
   document.getElementById("sideinfo").textContent = "section at " + S.other.toUpperCase() + " = " +
     S.at.toFixed(2) + " mm (slab " + (2 * S.half).toFixed(2) + " mm); shading: the map's target; " +
@@ -460,6 +467,7 @@ _JS = r"""
             r.top + window.scrollY + uy(z) * r.height / sc.height];
   };
   const slider = document.getElementById("slider");
+  document.getElementById("showTravel").checked = D.travelOn;
   slider.max = String(Math.max(nL - 1, 0));
   slider.value = String(Math.min(D.layer, nL - 1));
   slider.addEventListener("input", () => { drawLayer(+slider.value); drawSide(+slider.value); });

@@ -67,11 +67,13 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     tp.coil_temp_c = np.asarray(res.coil.get("temp_c")) if res.coil.get("temp_c") is not None else None
     extra = {}
     if "coil_peak_c" in s:
-        extra["coil peak temperature"] = f"{s['coil_peak_c']:.1f} C at {s.get('coil_peak_t_s', 0) / 60:.1f} min"
+        at_min = s.get("coil_peak_t_s", 0) / 60
+        extra["coil peak temperature"] = f"{s['coil_peak_c']:.1f} C at {at_min:.1f} min"
     if s.get("coil_above_limit_s"):
         extra["coil above its limit"] = f"{s['coil_above_limit_s']:.0f} s"
     if "duty_r" in s and s["duty_r"] is not None:
-        extra["coil duty"] = f"{s['duty_r'] * 100:.1f} % overall, worst window {s.get('duty_worst_r', 0) * 100:.1f} %"
+        worst = s.get("duty_worst_r", 0) * 100
+        extra["coil duty"] = f"{s['duty_r'] * 100:.1f} % overall, worst window {worst:.1f} %"
     if s.get("misplaced_mm") is not None and pmap is not None:
         extra["misplaced bead (simulated)"] = f"{s['misplaced_mm']:.1f} mm"
     if s.get("undefined_mm") is not None:

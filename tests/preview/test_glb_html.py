@@ -79,7 +79,8 @@ def _open(path, expressions, before=None):
 
 _CANVAS_HASH = ("(() => { const c = document.getElementById('c3d');"
                 " const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;"
-                " let h = 0; for (let i = 0; i < d.length; i += 4) h = (h * 31 + d[i] + 7 * d[i + 2]) % 1000000007;"
+                " let h = 0; for (let i = 0; i < d.length; i += 4)"
+                " h = (h * 31 + d[i] + 7 * d[i + 2]) % 1000000007;"
                 " return h; })()")
 
 
@@ -93,7 +94,8 @@ def test_html_3d_view_turns_when_dragged(processed, tmp_path):
     def drag(b):
         before = b.evaluate(_CANVAS_HASH)
         r = b.evaluate("(() => { const c = document.getElementById('c3d'); c.scrollIntoView();"
-                       " const r = c.getBoundingClientRect(); return [r.left, r.top, r.width, r.height]; })()")
+                       " const r = c.getBoundingClientRect();"
+                       " return [r.left, r.top, r.width, r.height]; })()")
         x, y = r[0] + r[2] / 2, r[1] + r[3] / 2
         b.drag(x, y, x + 120, y + 40)
         return {"before": before}
@@ -108,21 +110,24 @@ def test_html_3d_view_turns_when_dragged(processed, tmp_path):
 def test_html_report_in_headless_chromium(processed, tmp_path):
     pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
     out = tmp_path / "bar.html"
-    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=5)
+    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=5, travel=True)
     q = (BAR_X1 - BAR_X0) / 4
-    xs = [float(x) for k in range(4) for x in np.linspace(BAR_X0 + k * q + 0.6, BAR_X0 + (k + 1) * q - 0.6, 21)]
+    xs = [float(x) for k in range(4)
+          for x in np.linspace(BAR_X0 + k * q + 0.6, BAR_X0 + (k + 1) * q - 0.6, 21)]
     dys = (-0.8, -0.4, 0.0, 0.4, 0.8)
     pts_js = "[" + ",".join(f"window.gcodemag.toScreen({x},{BAR_YC + dy})" for x in xs for dy in dys) + "]"
     run = _open(out, {"ready": "window.gcodemag.ready", "layer": "window.gcodemag.layer",
                       "pts": pts_js, "canvases": "document.querySelectorAll('canvas').length",
                       "summary": "document.getElementById('summary').innerText",
-                      "layerinfo": "document.getElementById('layerinfo').textContent"})
+                      "layerinfo": "document.getElementById('layerinfo').textContent",
+                      "travel": "document.getElementById('showTravel').checked"})
     assert run.console_errors == [] and run.console_warnings == []
     page_url = "file://" + str(out.resolve())
     foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
     assert foreign == [], foreign
     assert run.values["ready"] is True and run.values["layer"] == 5 and run.values["canvases"] == 3
     assert "fidelity" in run.values["summary"] and "Z 1.20 mm" in run.values["layerinfo"]
+    assert run.values["travel"] is True
     img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
     pal = PALETTES["default"]
     votes = []
@@ -158,7 +163,8 @@ def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
     img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
     cx, cy = run.values["a"]
     pal = PALETTES["colorblind"]
-    names = [classify(img.getpixel((int(cx) + dx, int(cy) + dy)), pal) for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
+    names = [classify(img.getpixel((int(cx) + dx, int(cy) + dy)), pal)
+             for dx in (-1, 0, 1) for dy in (-1, 0, 1)]
     assert names.count("S") >= 6, names
     # The side view: lower half S-N-N-S, upper half N-S-S-N from bottom to top, on both walls.
     got = "".join(classify(img.getpixel((int(round(x)), int(round(y)))), pal)[0]
