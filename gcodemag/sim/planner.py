@@ -248,18 +248,28 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     feed = moves["feed_mm_s"].copy()
     # Per-move limits from the few distinct Limits objects in the chunk.
     L = limits
-    max_feed = np.array([L[k].max_feed_mm_s for k in range(len(L))])[lim_ids]
-    max_acc = np.array([L[k].max_accel_mm_s2 for k in range(len(L))])[lim_ids]
-    acc_p = np.array([L[k].print_accel_mm_s2 for k in range(len(L))])[lim_ids]
-    acc_r = np.array([L[k].retract_accel_mm_s2 for k in range(len(L))])[lim_ids]
-    acc_t = np.array([L[k].travel_accel_mm_s2 for k in range(len(L))])[lim_ids]
-    min_f = np.array([L[k].min_feed_mm_s for k in range(len(L))])[lim_ids]
-    min_tf = np.array([L[k].min_travel_feed_mm_s for k in range(len(L))])[lim_ids]
+    k0 = int(lim_ids[0])
+    uniform = bool((lim_ids == k0).all())
+
+    def col(attr: str) -> np.ndarray:
+        # One Limits for the whole chunk (the usual case): a broadcast view, no per-move copy.
+        if uniform:
+            v = np.asarray(getattr(L[k0], attr), dtype=np.float64)
+            return np.broadcast_to(v, (n,) + v.shape)
+        return np.array([getattr(L[k], attr) for k in range(len(L))], dtype=np.float64)[lim_ids]
+
+    max_feed = col("max_feed_mm_s")
+    max_acc = col("max_accel_mm_s2")
+    acc_p = col("print_accel_mm_s2")
+    acc_r = col("retract_accel_mm_s2")
+    acc_t = col("travel_accel_mm_s2")
+    min_f = col("min_feed_mm_s")
+    min_tf = col("min_travel_feed_mm_s")
     # Firmware retraction: an E-only move of the configured length and speed.
     fw = (kind == Kind.FW_RETRACT) | (kind == Kind.FW_UNRETRACT)
     if fw.any():
-        rl = np.array([L[k].retract_length_mm for k in range(len(L))])[lim_ids]
-        rs = np.array([L[k].retract_speed_mm_s for k in range(len(L))])[lim_ids]
+        rl = col("retract_length_mm")
+        rs = col("retract_speed_mm_s")
         d[fw, 3] = np.where(kind[fw] == Kind.FW_RETRACT, -rl[fw], rl[fw])
         feed[fw] = rs[fw]
     xyz = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
@@ -301,7 +311,7 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     acc = np.where(acc > 0, acc, 1.0)
     # G28 takes the profile's home_time_s; with home_time_s = 0 it is timed as a plain move to the
     # origin at the current feedrate, which is what PrusaSlicer's estimator does.
-    home_t = np.array([L[k].home_time_s for k in range(len(L))])[lim_ids]
+    home_t = col("home_time_s")
     home = (kind == Kind.HOME) & (home_t > 0)
     zero = (length <= _TINY) | home
     out["length_mm"] = np.where(zero, 0.0, length)
@@ -318,15 +328,15 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     v_ax_in[e_only, :3] = v_ax_out[e_only, :3] = 0.0
     mode = L[0].mode
     if mode == "jerk":
-        jerk = np.array([L[k].jerk_mm_s for k in range(len(L))])[lim_ids]
+        jerk = col("jerk_mm_s")
         safe = _safe_speed(v_ax_in, v_nom, jerk)
         junction = _jerk_junction(v_ax_in, v_ax_out, v_nom, safe, jerk, prev)
     else:
         safe = np.zeros(n)
         if mode == "jd":
-            jd = np.array([L[k].junction_deviation_mm for k in range(len(L))])[lim_ids]
+            jd = col("junction_deviation_mm")
         else:
-            scv = np.array([L[k].square_corner_velocity_mm_s for k in range(len(L))])[lim_ids]
+            scv = col("square_corner_velocity_mm_s")
             # Klipper: junction_deviation = scv^2 * (sqrt(2) - 1) / max_accel.
             jd = scv ** 2 * (math.sqrt(2.0) - 1.0) / acc
         junction = _jd_junction(u_in, u_out, v_nom, acc, jd, e_only, prev)

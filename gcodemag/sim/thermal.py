@@ -115,7 +115,12 @@ def integrate(p: CoilParams, segments: list[Segment], limit_c: float, *, t0_c: f
             ts.extend((seg.t0_s + inner).tolist())
             temps.extend(vals.tolist())
             ons.extend([seg.duty_r > 0] * len(inner))
-        end = float(step_response_c(p, seg.duty_r, r_th, temp, dur))
+        # The same closed form as step_response_c, in scalar math (this loop runs per toggle).
+        if abs(b) < 1e-15:
+            end = temp + a * dur
+        else:
+            t_inf = -a / b
+            end = t_inf + (temp - t_inf) * math.exp(b * dur)
         # Time above the limit within the segment (monotonic, so one crossing at most).
         if temp > limit_c or end > limit_c:
             if temp > limit_c and end > limit_c:

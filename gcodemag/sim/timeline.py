@@ -48,6 +48,7 @@ SIM_DTYPE = np.dtype([
 _DRAIN_CODES = frozenset({"M400", "M109", "M190", "M116", "M191"}) | PAUSE_CODES
 _FAN_CODES = frozenset({"M106", "M107"})
 CHUNK_LINES = 16384
+_MISS = object()
 
 
 @dataclass
@@ -138,6 +139,8 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     """
     reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
     matcher = CoilMatcher(profile)
+    single_line = all(len(profile["coil"][key]) == 1 for key in ("n", "s", "off"))
+    feed_cache: dict[str, object] = {}
     lim = pl.limits_from_profile(profile)
     lim_index: dict[pl.Limits, int] = {lim: 0}
     lim_list = [lim]
@@ -184,7 +187,13 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
             semi = raw.find(";")
             text = raw if semi < 0 else raw[:semi]
             if matcher.is_candidate(text):
-                ev = matcher.feed(text)
+                if single_line:
+                    # One-line commands: the result depends on the text alone, so it is cached.
+                    ev = feed_cache.get(text, _MISS)
+                    if ev is _MISS:
+                        ev = feed_cache[text] = matcher.feed(text)
+                else:
+                    ev = matcher.feed(text)
                 if code == "M400":
                     acc.drain_k.append(k)
                     acc.coil_drain_k.append(k)
@@ -235,12 +244,13 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     it = iter(lines)
     while True:
         chunk = list(islice(it, CHUNK_LINES))
-        for raw in chunk:
-            if raw[:3] == "; f" and raw.startswith("; filament_diameter = "):
-                try:
-                    filament_d = float(raw.split("=", 1)[1].split(",")[0])
-                except ValueError:
-                    pass
+        if "; filament_diameter = " in "".join(chunk):  # one C-level search per chunk
+            for raw in chunk:
+                if raw.startswith("; filament_diameter = "):
+                    try:
+                        filament_d = float(raw.split("=", 1)[1].split(",")[0])
+                    except ValueError:
+                        pass
         run_chunk(chunk)
         if len(chunk) < CHUNK_LINES:
             break
