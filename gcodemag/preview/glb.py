@@ -1,7 +1,8 @@
 """The toolpath in 3D: every bead a thin box (bead width x layer height), coloured by polarity.
 
-One mesh per realised polarity ("N", "S", "off") in a trimesh Scene, with vertex colours and a
-material of the same colour, so any glTF viewer shows it. Big files are merged and simplified first
+One mesh per realised polarity ("N", "S", "off") in a trimesh Scene, with vertex colours (glTF
+COLOR_0 over the default white material, so any glTF viewer shows them; no normals: viewers shade
+the boxes flat). Big files are merged and simplified first
 (:mod:`gcodemag.preview.polylines`).
 """
 
@@ -77,7 +78,6 @@ def toolpath_scene(tp: Toolpath, *, palette: str | None = None, max_segments: in
         mesh = trimesh.Trimesh(verts, faces, process=False,
                                vertex_colors=np.tile(rgba, (len(verts), 1)))
         scene.add_geometry(mesh, geom_name=name, node_name=name)
-    scene.metadata["gcodemag"] = {"file": tp.file, "polarity": tp.source, "notes": notes}
     return scene, notes
 
 
