@@ -334,10 +334,25 @@ class Processor:
             for k in np.nonzero(counts)[0].tolist():
                 self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]),
                           int(last[k]))
-        for r, pieces in splits.items():
-            for t0, t1, k in pieces:
-                f = t1 - t0
-                self._add(k, 1, float(length[r] * f), float(e[r] * f), int(lines_no[r]), int(lines_no[r]))
+        if splits:
+            rs, ks, fs = [], [], []
+            for r, pieces in splits.items():
+                for t0, t1, k in pieces:
+                    rs.append(r)
+                    ks.append(k)
+                    fs.append(t1 - t0)
+            rs, ks, fs = np.asarray(rs), np.asarray(ks), np.asarray(fs)
+            K = len(s.domains)
+            counts = np.bincount(ks, minlength=K)
+            lsum = np.bincount(ks, weights=length[rs] * fs, minlength=K)
+            esum = np.bincount(ks, weights=e[rs] * fs, minlength=K)
+            first = np.full(K, np.iinfo(np.int64).max)
+            last = np.full(K, -1)
+            np.minimum.at(first, ks, lines_no[rs])
+            np.maximum.at(last, ks, lines_no[rs])
+            for k in np.nonzero(counts)[0].tolist():
+                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]),
+                          int(last[k]))
 
     def _add(self, k, moves, length, e, first, last) -> None:
         d = self.summary.domains[k]
@@ -409,6 +424,7 @@ class Processor:
         events.extend((idx[k], 2, k) for k in need)
         events.sort()
         annotate = self.opt.annotate_moves
+        ready = self._batch_piece_texts(lines, ext, splits) if splits else {}
         stretch = -1 if self._carry is None else 0   # position in out where the stretch starts
         offs = [(p, c) for p, c in self._carry_offs] if self._carry is not None else []
         state_at_stretch = self._stretch_state
@@ -448,7 +464,8 @@ class Processor:
                     self._switch(pol, int(doms[k]), out)
                 out.append(ann(raw, pol) if annotate else raw)
             else:
-                for text, (t0, t1, dom) in zip(self._piece_texts(raw, ext[k], pieces), pieces):
+                texts = ready.get(k) or self._piece_texts(raw, ext[k], pieces)
+                for text, (t0, t1, dom) in zip(texts, pieces):
                     pol = pol_of[dom]
                     self._switch(pol, dom, out)
                     out.append(ann(text, pol) if annotate else text)
@@ -516,6 +533,86 @@ class Processor:
                 continue
             if dist > limit:
                 out.append((a + 1, dist, k))
+        return out
+
+    def _batch_piece_texts(self, lines, ext, splits) -> dict[int, list[str]]:
+        """Piece lines of every simple split move of a chunk at once (straight, absolute XYZ, mm,
+        words X Y Z E F only): the new numbers are computed with numpy and formatted in bulk."""
+        if len(self.reader.offset_log) > 1:
+            return {}  # G92 shifts in the file: the general writer handles offsets
+        rows = [r for r in splits if ext["arc"][r] == 0 and not ext["flags"][r] & (FLAG_INCH | FLAG_REL_XYZ)]
+        if not rows:
+            return {}
+        parsed = []
+        for r in rows:
+            raw = lines[ext["idx"][r]]
+            nl = line_ending(raw)
+            body = raw[: len(raw) - len(nl)] if nl else raw
+            if ";" in body:
+                continue
+            parts = body.split()
+            if parts[0] not in ("G0", "G1"):
+                continue
+            words = {}
+            for w in parts[1:]:
+                if w[:1] not in ("X", "Y", "Z", "E", "F") or len(w) < 2:
+                    break
+                words[w[:1]] = w[1:]
+            else:
+                if "E" in words:
+                    parsed.append((r, parts[0], body, nl, words))
+        if not parsed:
+            return {}
+        sel = np.array([p[0] for p in parsed])
+        sub = ext[sel]
+        ts = [[pc[1] for pc in splits[r][:-1]] for r, *_ in parsed]
+        owner = np.repeat(np.arange(len(parsed)), [len(t) for t in ts])
+        tt = np.concatenate([np.asarray(t) for t in ts])
+        values = {}
+        for letter, a, b in (("X", "x0", "x1"), ("Y", "y0", "y1"), ("Z", "z0", "z1")):
+            v0, v1 = sub[a][owner], sub[b][owner]
+            values[letter] = (v0 + (v1 - v0) * tt).tolist()
+        e0 = sub["e0"][owner]
+        e1 = np.array([float(p[4]["E"]) for p in parsed])[owner]
+        values["E"] = (e0 + (e1 - e0) * tt).tolist()
+        rel_e = (sub["flags"] & FLAG_REL_E) != 0
+        out: dict[int, list[str]] = {}
+        k = 0
+        mark = SPLIT_MARK
+        for j, (r, head, body, nl, words) in enumerate(parsed):
+            n = len(splits[r])
+            m = n - 1
+            cols = []
+            for letter in ("X", "Y", "Z"):
+                text = words.get(letter)
+                if text is None:
+                    continue
+                dot = text.find(".")
+                dec = 3 if dot < 0 else max(len(text) - dot - 1, 3)
+                vals = values[letter][k:k + m]
+                cols.append([letter + _fmt(v, dec) for v in vals] + [letter + text])
+            etext = words["E"]
+            if rel_e[j]:
+                es = split_e_relative(etext, [p[1] - p[0] for p in splits[r]], min_decimals=4)
+            else:
+                dot = etext.find(".")
+                dec = 4 if dot < 0 else max(len(etext) - dot - 1, 4)
+                es = [_fmt(v, dec) for v in values["E"][k:k + m]] + [etext]
+            k += m
+            end = nl or self._nl
+            texts = []
+            for q in range(n):
+                text = " ".join([head] + [c[q] for c in cols]) + " E" + es[q]
+                if q == 0:
+                    if "F" in words:
+                        text += " F" + words["F"]
+                    text += f" {mark}1/{n} of: {body}{end}"
+                else:
+                    text += f" {mark}{q + 1}/{n}{end}"
+                texts.append(text)
+            if not nl:
+                texts[-1] = texts[-1][: -len(end)]
+            out[r] = texts
         return out
 
     def _line_piece_texts(self, raw: str, rec: tuple, pieces) -> list[str] | None:
@@ -685,6 +782,11 @@ class Processor:
 
 
 _NAMES = MOVE_DTYPE.names
+
+
+def _fmt(value: float, decimals: int) -> str:
+    text = f"{value:.{decimals}f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 def _decimals(text: str, least: int) -> int:
