@@ -6,7 +6,6 @@ failed (``check``), 2 bad input (a clear message, never a traceback), 130 interr
 
 from __future__ import annotations
 
-import json
 import sys
 
 import click
@@ -101,9 +100,15 @@ def profiles(name):
         click.echo(f"{n:16s} sync={p.sync:9s} {p['profile']['description']}")
 
 
-def _json(data) -> str:
-    return json.dumps(data, indent=2)
+def _register() -> None:
+    # Each feature package defines its own thin click wrappers; they are all registered here.
+    from .preview.commands import add_commands as preview_commands
+    from .sim.commands import add_commands as sim_commands
+    sim_commands(main)
+    preview_commands(main)
 
+
+_register()
 
 if __name__ == "__main__":  # pragma: no cover
     main()
