@@ -48,7 +48,12 @@ class Panel:
 
 
 def _mpl():
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        from ..errors import GcodemagError
+        raise GcodemagError("PNG and SVG previews need matplotlib (pip install matplotlib); "
+                            "the .html and .glb previews do not") from None
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
     return matplotlib, plt

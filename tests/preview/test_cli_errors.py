@@ -99,3 +99,15 @@ def test_command_is_a_click_command():
     params = {p.name for p in group.commands["preview"].params}
     assert {"file", "pole_map", "profile", "output", "layer", "z_mm", "layers", "side_axis", "palette",
             "travel"} <= params
+
+
+def test_without_matplotlib_png_says_what_to_install_and_html_still_works(processed, tmp_path,
+                                                                          monkeypatch):
+    import sys
+    for name in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    with pytest.raises(GcodemagError, match="pip install matplotlib"):
+        preview(str(processed["bar"]), str(tmp_path / "x.png"))
+    res = preview(str(processed["bar"]), str(tmp_path / "x.html"), pole_map=str(BAR_MAP))
+    assert res.bytes > 10_000
