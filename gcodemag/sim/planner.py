@@ -37,6 +37,7 @@ _AX = "XYZE"
 #: Commands that change the planner limits (Marlin, RepRapFirmware, Klipper).
 LIMIT_CODES = frozenset({"M201", "M203", "M204", "M205", "M566", "SET_VELOCITY_LIMIT"})
 _TINY = 1e-9
+MIN_PLANNER_SPEED_MM_S = 0.05  # Marlin's MINIMUM_PLANNER_SPEED
 
 
 @dataclass(frozen=True, slots=True)
@@ -473,7 +474,7 @@ def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: floa
     ----------
     st : (n,) STATIC_DTYPE
     drain_before : (n,) bool, True where the firmware empties the planner before the move
-        (the block before ends at its safe speed, this one starts from its safe speed)
+        (the block before slows to a stop, this one starts from its safe speed)
     blocks : planner buffer length (look-ahead horizon)
     slowdown_s : Marlin's MIN_SEGMENT_TIME; applied to the blocks queued while the buffer refills
         after a drain (2 .. blocks/2 - 1 blocks in the queue), where Marlin's SLOWDOWN acts
@@ -519,10 +520,12 @@ def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: floa
     seg_last = np.append(seg_start[1:] - 1, n - 1)
     last = np.zeros(n, dtype=bool)
     last[seg_last] = True
-    end_v2 = np.where(last, safe ** 2, np.inf)  # exit cap at a drain
-    # Look-ahead horizon: block i must be able to slow to the last buffered block's safe speed.
+    # Exit cap at a drain: Marlin plans the last block in the buffer down to MINIMUM_PLANNER_SPEED,
+    # i.e. the head stops, while the block after a drain may start at its (jerk) safe speed.
+    end_v2 = np.where(last, MIN_PLANNER_SPEED_MM_S ** 2, np.inf)
+    # Look-ahead horizon: block i must be able to stop by the end of the last buffered block.
     j_end = np.minimum(np.arange(n) + blocks - 1, seg_last[seg])
-    horizon = safe[j_end] ** 2 + (P_glob[j_end + 1] - P_glob[:-1])
+    horizon = MIN_PLANNER_SPEED_MM_S ** 2 + (P_glob[j_end + 1] - P_glob[:-1])
     J = np.minimum(J, horizon)
     Jp = np.where(last, np.minimum(J, end_v2 + dd), J)
     B = _seg_cummin(Jp + P, seg, reverse=True) - P      # reverse pass: entry^2

@@ -47,17 +47,21 @@ def test_immediate_after_a_drain_is_exact(make_profile):
 
 
 def test_stop_is_exact_and_reports_the_time_the_stops_add(make_profile):
-    # Classic jerk 8 mm/s: at each stop the head slows from 100 to 8 mm/s and back up, costing
-    # 2 * ((100 - 8) / a - (100^2 - 8^2) / (2 a) / 100) = 0.08464 s per stop.
+    # Classic jerk 8 mm/s: at a stop the head slows from 100 mm/s to a standstill (Marlin's
+    # MINIMUM_PLANNER_SPEED, 0.05 mm/s) and starts again at the 8 mm/s safe speed; each ramp costs
+    # its time minus the time the same distance takes at 100 mm/s.
     body = JD_PLANNER.replace("junction_deviation_mm = 0.05", "jerk_mm_s = { x = 8, y = 8, z = 0.4, e = 5 }")
     prof = make_profile(body)
     lines = _file(line_moves(20), {0: ["M3 S255\n"], 10: ["M4 S255\n"], 20: ["M5\n"]})
     r = simulate(lines, prof)
     assert r.moves["realised"].tolist() == [1] * 10 + [2] * 10
     assert r.summary["stops"] == 3
-    per_stop = 2 * ((100 - 8) / 1000 - (100 ** 2 - 8 ** 2) / 2000 / 100)
+
+    def ramp(v0):
+        return (100 - v0) / 1000 - (100 ** 2 - v0 ** 2) / 2000 / 100
+
     # The first (at rest) and last (at the end) stops cost nothing; the middle one does.
-    assert r.summary["stops_time_added_s"] == pytest.approx(per_stop, rel=1e-6)
+    assert r.summary["stops_time_added_s"] == pytest.approx(ramp(0.05) + ramp(8.0), rel=1e-6)
 
 
 def test_inline_exact_without_stops(make_profile):
