@@ -129,9 +129,15 @@ def fit_coil(data: dict[str, np.ndarray], profile: Profile) -> CoilFit:
             r20_fit = float((r * g).sum() / (g * g).sum())
         src = "voltage x current"
     elif "current_a" in data:
-        rr = data["resistance_ohm"] if "resistance_ohm" in data else r20 * (1 + alpha * (temp - 20.0))
+        if "resistance_ohm" in data:
+            rr = data["resistance_ohm"]
+            g = 1.0 + alpha * (temp - 20.0)
+            r20_fit = float((rr * g).sum() / (g * g).sum())
+            src = "current^2 x measured resistance"
+        else:
+            rr = r20 * (1 + alpha * (temp - 20.0))
+            src = "current^2 R(T)"
         power = data["current_a"] ** 2 * rr
-        src = "current^2 R(T)"
     else:
         i0 = float(coil["current_a"])
         power = i0 ** 2 * r20 * (1 + alpha * (temp - 20.0))
