@@ -283,8 +283,17 @@ class Processor:
     def _paint(self, ext, doms, splits) -> None:
         """Where no map region applies (domain 0), take the polarity of the move's tool."""
         tools = np.where(ext["tool"] < 0, 0, ext["tool"])  # firmware starts on T0
+        # Skirt, brim, purge and the start G-code are printed with some tool but are not the part:
+        # they stay at the map's default (the coil need not heat for them).
+        features = self.reader.features
+        if features:
+            skip = [k for k, name in enumerate(features)
+                    if any(w in name.lower() for w in NON_OBJECT_FEATURES)]
+            not_part = np.isin(ext["feature"], skip) | (ext["feature"] < 0)
+        else:
+            not_part = np.zeros(len(ext), dtype=bool)
         known = np.isin(tools, list(self._tool_dom))
-        need = (doms == 0) | np.isin(np.arange(len(ext)), list(splits))
+        need = ((doms == 0) & ~not_part) | np.isin(np.arange(len(ext)), list(splits))
         bad = np.nonzero(need & ~known)[0]
         if len(bad):
             r = ext[bad[0]]
@@ -294,9 +303,11 @@ class Processor:
         lut = np.zeros(max(self._tool_dom) + 1, dtype=np.int32)
         for tool, dom in self._tool_dom.items():
             lut[tool] = dom
-        zero = np.nonzero(doms == 0)[0]
+        zero = np.nonzero((doms == 0) & ~not_part)[0]
         doms[zero] = lut[tools[zero]]
         for r, pieces in list(splits.items()):
+            if not_part[r]:
+                continue
             painted = [(t0, t1, dom if dom else int(lut[tools[r]])) for t0, t1, dom in pieces]
             merged = [painted[0]]
             for t0, t1, dom in painted[1:]:
