@@ -448,7 +448,6 @@ def _seg_cummin(values: np.ndarray, seg: np.ndarray, reverse: bool) -> np.ndarra
         return values.copy()
     finite = values[np.isfinite(values)]
     span = (float(finite.max() - finite.min()) if len(finite) else 0.0) * 2.0 + 1.0
-    nseg = int(seg[-1] - seg[0]) + 1
     group = max(1, int(1e12 / span))  # offsets up to ~1e12 keep ~1e-4 absolute precision
     out = np.empty(n)
     starts = np.searchsorted(seg, np.arange(seg[0], seg[-1] + 1, group))
@@ -462,7 +461,6 @@ def _seg_cummin(values: np.ndarray, seg: np.ndarray, reverse: bool) -> np.ndarra
         else:
             off = (s[-1] - s) * span
             out[a:b] = np.minimum.accumulate(v + off) - off
-    del nseg
     return out
 
 

@@ -99,7 +99,8 @@ class _Acc:
     drain_k: list[int] = field(default_factory=list)
     coil_drain_k: list[int] = field(default_factory=list)
     dwell: list[tuple[int, float]] = field(default_factory=list)
-    req: list[tuple[int, float, int, int, float, int]] = field(default_factory=list)  # k off drain pol duty line
+    #: coil requests: (move index k, dwell offset s, last drain k, polarity, duty, line)
+    req: list[tuple[int, float, int, int, float, int]] = field(default_factory=list)
     fan: list[tuple[int, float, bool]] = field(default_factory=list)
     layer: list[tuple[int, int]] = field(default_factory=list)   # (k, line)
     pauses: list[int] = field(default_factory=list)
