@@ -128,28 +128,25 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
         return seg
     row_of = np.full(len(m), -1, dtype=np.int64)
     row_of[keep_idx] = np.arange(len(keep_idx))
-    drop = np.zeros(len(seg), dtype=bool)
-    pieces = []
-    for k, plist in res.splits.items():
-        r = int(row_of[k])
-        if r < 0:
-            continue
-        drop[r] = True
-        row = seg[r]
-        a = np.array([row["x0"], row["y0"], row["z0"]])
-        b = np.array([row["x1"], row["y1"], row["z1"]])
-        for t0, t1, d in plist:
-            p = row.copy()
-            p["x0"], p["y0"], p["z0"] = a + t0 * (b - a)
-            p["x1"], p["y1"], p["z1"] = a + t1 * (b - a)
-            p["e_mm"] = row["e_mm"] * (t1 - t0)
-            p["f0"], p["f1"] = t0, t1
-            p["target"] = tcode[d]
-            pieces.append(p)
-    if not pieces:
+    flat = [(row_of[k], t0, t1, d) for k, plist in res.splits.items() for t0, t1, d in plist]
+    if not flat:
         return seg
-    out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])
-    return out[np.argsort(out["line"], kind="stable")]
+    arr = np.array(flat, dtype=np.float64)
+    arr = arr[arr[:, 0] >= 0]
+    rows = arr[:, 0].astype(np.int64)
+    t0, t1 = arr[:, 1], arr[:, 2]
+    pieces = seg[rows].copy()
+    for a in ("x", "y", "z"):
+        p0, p1 = seg[a + "0"][rows], seg[a + "1"][rows]
+        pieces[a + "0"] = p0 + t0 * (p1 - p0)
+        pieces[a + "1"] = p0 + t1 * (p1 - p0)
+    pieces["e_mm"] = seg["e_mm"][rows] * (t1 - t0)
+    pieces["f0"], pieces["f1"] = t0, t1
+    pieces["target"] = tcode[arr[:, 3].astype(np.int64)]
+    drop = np.zeros(len(seg), dtype=bool)
+    drop[rows] = True
+    out = np.concatenate([seg[~drop], pieces])
+    return out[np.lexsort((out["f0"], out["line"]))]
 
 
 def _realise(seg: np.ndarray, res) -> np.ndarray:
