@@ -119,7 +119,7 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
     pw, ph = _panel_size(dx, dy)
     if ncol > 1:
         pw, ph = pw * 0.7, ph * 0.7
-    gap_w, gap_h, top_in, bottom_in, side_in = 0.75, 0.55, 0.75, 0.95, 0.7
+    gap_w, gap_h, top_in, bottom_in, side_in = 0.75, 0.85, 0.75, 0.95, 0.7
     fig_w = side_in * 2 + ncol * pw + (ncol - 1) * gap_w
     fig_h = top_in + bottom_in + nrow * ph + (nrow - 1) * gap_h
     fig = plt.figure(figsize=(fig_w, fig_h), dpi=_DPI)
