@@ -388,15 +388,17 @@ def _timeline(st, drain, extra, blocks, slowdown_s):
 def _part_offset(moves: np.ndarray, features: list[str], pmap: PoleMap, file: str) -> np.ndarray:
     """The same placement as :func:`gcodemag.process.part_offset`, from the moves already read."""
     from ..errors import InputError
-    m = moves[moves["kind"] == Kind.EXTRUDE]
+    keep = moves["kind"] == Kind.EXTRUDE
     if features:
         bad = [k for k, name in enumerate(features) if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
-        m = m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)]
-    if not len(m):
+        feat = moves["feature"]
+        keep &= ~np.isin(feat, bad) & (feat >= 0)
+    idx = np.nonzero(keep)[0]   # field by field: no copy of the wide records
+    if not len(idx):
         raise InputError('frame = "part": the file has no extrusion moves to place the map on',
                          file=file)
-    xs = np.concatenate([m["x0"], m["x1"]])
-    ys = np.concatenate([m["y0"], m["y1"]])
+    xs = np.concatenate([moves["x0"][idx], moves["x1"][idx]])
+    ys = np.concatenate([moves["y0"][idx], moves["y1"][idx]])
     centre = np.array([(xs.min() + xs.max()) / 2.0, (ys.min() + ys.max()) / 2.0])
     lo, hi = pmap.extent
     mc = (np.asarray(lo)[:2] + np.asarray(hi)[:2]) / 2.0
@@ -501,11 +503,15 @@ def _layers(moves: np.ndarray, layer_events: list[tuple[int, int]], n_lines: int
             for k in ext[new].tolist():
                 starts.append((k, int(moves["line"][k])))
     out = []
+    ext_all = np.nonzero(moves["kind"] == Kind.EXTRUDE)[0]
+    z1 = moves["z1"]
     for j, (k, line) in enumerate(starts):
         k_next, line_next = (starts[j + 1] if j + 1 < len(starts) else (n, n_lines + 1))
-        seg = moves[k:k_next]
-        ext = seg[seg["kind"] == Kind.EXTRUDE]
-        z = float(ext["z1"][0]) if len(ext) else (float(seg["z1"][0]) if len(seg) else 0.0)
+        q = int(np.searchsorted(ext_all, k))
+        if q < len(ext_all) and ext_all[q] < k_next:
+            z = float(z1[ext_all[q]])        # the layer's first extrusion
+        else:
+            z = float(z1[k]) if k < n else 0.0
         t_a = float(moves["t0_s"][k]) if k < n else total
         t_b = float(moves["t0_s"][k_next]) if k_next < n else total
         out.append((z, int(line), int(line_next - 1), t_a, t_b))
