@@ -185,3 +185,15 @@ def test_the_browser_check_catches_a_network_access(processed, tmp_path):
     run = _open(bad, {"ready": "window.gcodemag.ready"})
     assert run.values["ready"] is True
     assert any("127.0.0.1:9" in m for m in run.console_errors + run.requests)
+
+
+def test_html_says_on_the_page_what_was_thinned(capsule_toolpath):
+    from gcodemag.preview.html import report_html
+    text, notes = report_html(capsule_toolpath, max_segments=20_000)
+    assert notes and any("simplified" in n for n in notes)
+    shown = text[text.index('<ul id="notes">'):text.index("</ul>", text.index('<ul id="notes">'))]
+    for n in notes:
+        assert n.split(" (")[0] in shown
+    full, full_notes = report_html(capsule_toolpath)
+    assert full_notes == [] and "every segment is shown" in full
+    assert len(text) < len(full)
