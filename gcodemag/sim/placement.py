@@ -48,14 +48,23 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
     e = moves["e_mm"]
     target = moves["target"]
     have_map = pmap is not None
-    special = set(splits) | set(inside)
-    pieces_t: dict[int, list[tuple[float, float, int]]] = {}
-    pieces_r: dict[int, list[tuple[float, float, int]]] = {}
     pol_code = None
     if have_map:
         pol_code = np.array([{"off": 0, "N": 1, "S": 2}[p] for p in pmap.polarity_of], dtype=np.int8)
     mis = np.where(is_ext & (target >= 0) & (real != target), L, 0.0)
-    for k in special:
+    # Target pieces of the moves that cross a boundary, flat: (move, t_start, t_end, polarity).
+    tgt_flat = _flatten(splits, pol_code) if (splits and have_map) else None
+    if tgt_flat is not None:
+        fk, fa, fb, fp = tgt_flat
+        plain = ~np.isin(fk, np.fromiter(inside.keys(), dtype=np.int64, count=len(inside)))
+        # Coil constant over the move: the wrong share is the pieces of another polarity.
+        wrong = np.where(plain & (fp != real[fk]), fb - fa, 0.0)
+        sums = np.bincount(fk, weights=wrong, minlength=n)
+        moves_plain = np.unique(fk[plain])
+        mis[moves_plain] = np.where(is_ext[moves_plain], sums[moves_plain] * L[moves_plain], 0.0)
+    pieces_r: dict[int, list[tuple[float, float, int]]] = {}
+    for k in inside:
+        # A switch inside the move: realised pieces along it from the trapezoid (few moves).
         row = moves[k]
         if k in splits and have_map:
             tp = [(a, b, int(pol_code[d])) for a, b, d in splits[k]]
@@ -63,26 +72,27 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
             tp = [(0.0, 1.0, int(target[k]))]
         rp = []
         u, cur = 0.0, int(real[k])
-        for t_sw, p in inside.get(k, []):
-            s = distance_at(t_sw - row["t0_s"], float(row["length_mm"]), float(row["accel_mm_s2"]),
-                            float(row["v_in_mm_s"]), float(row["v_out_mm_s"]), float(row["v_nom_mm_s"]))
-            v = min(max(s / max(float(row["length_mm"]), 1e-12), u), 1.0)
+        for t_sw, p in inside[k]:
+            dist = distance_at(t_sw - row["t0_s"], float(row["length_mm"]), float(row["accel_mm_s2"]),
+                               float(row["v_in_mm_s"]), float(row["v_out_mm_s"]),
+                               float(row["v_nom_mm_s"]))
+            v = min(max(dist / max(float(row["length_mm"]), 1e-12), u), 1.0)
             if v > u:
                 rp.append((u, v, cur))
             u, cur = v, p
         rp.append((u, 1.0, cur))
-        pieces_t[k], pieces_r[k] = tp, rp
+        pieces_r[k] = rp
         # Realised over most of the move.
         best = max(rp, key=lambda q: q[1] - q[0])
         moves["realised"][k] = best[2]
         if is_ext[k] and have_map:
-            wrong = 0.0
+            wrong_u = 0.0
             for a, b, p in tp:
                 for c, d, q in rp:
                     lo, hi = max(a, c), min(b, d)
                     if hi > lo and p != q:
-                        wrong += hi - lo
-            mis[k] = wrong * float(row["length_mm"])
+                        wrong_u += hi - lo
+            mis[k] = wrong_u * float(row["length_mm"])
     moves["mismatch_mm"] = mis
     real = moves["realised"]
 
@@ -123,8 +133,9 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
                              "worst": []}
         out["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
         return out
-    tgt_s, tgt_p, tgt_k = _sequence(ext, s_start_all, L, target, pieces_t)
-    rl_s, rl_p, rl_k = _sequence(ext, s_start_all, L, real, pieces_r)
+    tgt_s, tgt_p, tgt_k = _sequence(ext, s_start_all, L, target, tgt_flat)
+    rl_s, rl_p, rl_k = _sequence(ext, s_start_all, L, real,
+                                 _flatten(pieces_r, None) if pieces_r else None)
     tb = np.nonzero(tgt_p[1:] != tgt_p[:-1])[0] + 1
     rb = np.nonzero(rl_p[1:] != rl_p[:-1])[0] + 1
     b_s, b_p, b_k = tgt_s[tb], tgt_p[tb], tgt_k[tb]
@@ -201,26 +212,30 @@ def placement(moves: np.ndarray, splits: dict[int, list], sw: Switches, pmap, pr
     return out
 
 
-def _sequence(ext, s_start, L, pol, pieces):
+def _flatten(pieces: dict[int, list], pol_code):
+    """{move: [(t0, t1, id), ...]} -> flat arrays (move, t0, t1, polarity); ids are mapped through
+    ``pol_code`` (domain ids) unless it is None (already polarities)."""
+    counts = np.fromiter((len(v) for v in pieces.values()), dtype=np.int64, count=len(pieces))
+    k = np.repeat(np.fromiter(pieces.keys(), dtype=np.int64, count=len(pieces)), counts)
+    flat = np.array([q for v in pieces.values() for q in v], dtype=np.float64).reshape(-1, 3)
+    ids = flat[:, 2].astype(np.int64)
+    pol = (pol_code[ids] if pol_code is not None else ids).astype(np.int8)
+    return k, flat[:, 0], flat[:, 1], pol
+
+
+def _sequence(ext, s_start, L, pol, flat):
     """Piece starts along the bead: (s (p,), polarity (p,), move index (p,)), in path order."""
-    s = s_start[ext].copy()
-    p = pol[ext].astype(np.int8).copy()
-    k = ext.copy()
-    if pieces:
-        ks, ss, ps = [], [], []
-        keep = np.ones(len(ext), dtype=bool)
-        pos = np.searchsorted(ext, np.fromiter(pieces.keys(), dtype=np.int64))
-        for kk, j in zip(pieces.keys(), pos.tolist()):
-            if j >= len(ext) or ext[j] != kk:
-                continue  # not an extrusion move
-            keep[j] = False
-            for a, _b, q in pieces[kk]:
-                ks.append(kk)
-                ss.append(s_start[kk] + a * L[kk])
-                ps.append(q)
-        s = np.concatenate([s[keep], np.asarray(ss, dtype=float)])
-        p = np.concatenate([p[keep], np.asarray(ps, dtype=np.int8)])
-        k = np.concatenate([k[keep], np.asarray(ks, dtype=np.int64)])
+    s = s_start[ext]
+    p = pol[ext].astype(np.int8)
+    k = ext
+    if flat is not None:
+        fk, fa, _fb, fp = flat
+        isx = np.isin(fk, ext)
+        fk, fa, fp = fk[isx], fa[isx], fp[isx]
+        keep = ~np.isin(ext, fk)
+        s = np.concatenate([s[keep], s_start[fk] + fa * L[fk]])
+        p = np.concatenate([p[keep], fp])
+        k = np.concatenate([k[keep], fk])
         order = np.lexsort((s, k))
         s, p, k = s[order], p[order], k[order]
     return s, p, k
