@@ -178,7 +178,7 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     with open_gcode_lines(name) as lines:
         res = simulate(lines, prof, pmap, file=name)
     limits = evaluate_limits(res.summary, prof, min_fidelity=min_fidelity)
-    warnings = []
+    warnings = list(res.summary.get("warnings", []))
     if res.summary["coil_commands"] == 0 and pmap is not None:
         warnings.append("no coil commands of this profile found: the coil stays off (is the file "
                         "processed, and with this profile?)")

@@ -314,11 +314,15 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     moves["target"] = -1
     moves["domain"] = -1
     frame_offset = None
+    warnings: list[str] = []
     if pmap is not None:
         if pmap.frame == "part":
             off = _part_offset(moves, reader.features, pmap, file)
             pmap = pmap.translated(off)
             frame_offset = [float(v) for v in off]
+            if not reader.features:
+                warnings.append(f"{file}: no feature comments (;TYPE:); skirt and brim could not be "
+                                "left out of the part's centre (frame = \"part\")")
         splits = _classify(moves, pmap, arc_list)
 
     from .placement import placement
@@ -354,6 +358,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         "too_close": [{"line_a": a, "line_b": b, "dt_s": dt} for a, b, dt in sw.too_close[:20]],
         "too_close_count": len(sw.too_close),
         "frame_offset_mm": frame_offset,
+        "warnings": warnings,
         **place,
         **duty,
         **therm["summary"],
