@@ -525,10 +525,17 @@ def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: floa
     j_end = np.minimum(np.arange(n) + blocks - 1, seg_last[seg])
     horizon = MIN_PLANNER_SPEED_MM_S ** 2 + (P_glob[j_end + 1] - P_glob[:-1])
     J = np.minimum(J, horizon)
+    del horizon, j_end, junction, start_v
     Jp = np.where(last, np.minimum(J, end_v2 + dd), J)
-    B = _seg_cummin(Jp + P, seg, reverse=True) - P      # reverse pass: entry^2
-    F = _seg_cummin(B - P, seg, reverse=False) + P      # forward pass: entry^2
-    F = np.maximum(F, 0.0)
+    del J
+    Jp += P
+    B = _seg_cummin(Jp, seg, reverse=True)             # reverse pass: entry^2 (+ P)
+    del Jp
+    B -= 2.0 * P
+    F = _seg_cummin(B, seg, reverse=False)              # forward pass: entry^2 (- P)
+    del B
+    F += P
+    np.maximum(F, 0.0, out=F)
     v_in = np.sqrt(F)
     exit2 = np.empty(n)
     exit2[:-1] = F[1:]

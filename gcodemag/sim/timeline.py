@@ -256,9 +256,8 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         if len(chunk) < CHUNK_LINES:
             break
 
-    moves = np.concatenate(rows_list) if rows_list else np.zeros(0, dtype=SIM_DTYPE)
-    st = np.concatenate(st_list) if st_list else np.zeros(0, dtype=pl.STATIC_DTYPE)
-    del rows_list, st_list
+    moves = _join(rows_list, SIM_DTYPE)
+    st = _join(st_list, pl.STATIC_DTYPE)
     n = len(moves)
     blocks = lim_list[0].planner_blocks
 
@@ -367,6 +366,18 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
                    "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
     return SimResult(moves, total, layers, coil_arrays, summary, sw, list(reader.features), n_lines,
                      filament_d, splits, pmap, therm["segments"])
+
+
+def _join(parts: list[np.ndarray], dtype) -> np.ndarray:
+    """Concatenate chunk arrays, freeing each as it is copied (peak: the result plus one chunk)."""
+    out = np.empty(sum(len(p) for p in parts), dtype=dtype)
+    pos = 0
+    parts.reverse()
+    while parts:
+        p = parts.pop()
+        out[pos:pos + len(p)] = p
+        pos += len(p)
+    return out
 
 
 def _limits_dict(lim: pl.Limits) -> dict:
