@@ -30,11 +30,10 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     Returns (domain (m,) int for every move's middle, {row: pieces} for the moves that must be split).
     """
     m = len(p0)
+    if m == 0:
+        return np.zeros(0, dtype=np.int32), {}
     d = p1 - p0
     length = np.sqrt(np.einsum("ij,ij->i", d, d))
-    mid = pmap.domain_ids((p0 + p1) * 0.5)
-    if m == 0:
-        return mid, {}
     tol_t = TOL_MM / np.maximum(length, 1e-12)
     cand: dict[int, list[float]] = {}
     out: dict[int, Pieces] = {}
@@ -43,6 +42,7 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     # Only moves that reach across some plane need the (moves x planes) work below; for the
     # axis-aligned planes (box faces, stripes) that is a sorted search per axis.
     sub = _maybe_crossing(pmap, p0, p1)
+    mid = _middle_domains(pmap, p0, p1, sub)
     if len(offsets) and len(sub):
         sp0, sd, stol = p0[sub], d[sub], tol_t[sub]
         nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
@@ -106,6 +106,46 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         else:
             mid[r] = pieces[0][2]
     return mid, out
+
+
+def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarray) -> np.ndarray:
+    """Domain at the middle of every move.
+
+    When every boundary of the map lies on its planes, a move that crosses no plane lies in one
+    cell of the planes' arrangement, so a move that continues one like it (same start as the
+    previous end, not starting on a plane) is in the same domain: only the other moves (after a
+    travel, after a crossing, starting on a plane) are looked up, and the rest inherit.
+    """
+    m = len(p0)
+    mids = (p0 + p1) * 0.5
+    if not pmap.planar or m < 2:
+        return pmap.domain_ids(mids)
+    crossing = np.zeros(m, dtype=bool)
+    crossing[sub] = True
+    anchor = crossing.copy()
+    anchor[0] = True
+    anchor[1:] |= crossing[:-1] | ~np.all(p0[1:] == p1[:-1], axis=1)
+    anchor |= _starts_on_plane(pmap, p0)
+    rows = np.nonzero(anchor)[0]
+    out = np.empty(m, dtype=np.int32)
+    out[rows] = pmap.domain_ids(mids[rows])
+    last = np.where(anchor, np.arange(m), 0)
+    np.maximum.accumulate(last, out=last)
+    return out[last]
+
+
+def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
+    normals, offsets = pmap.planes
+    on = np.zeros(len(p0), dtype=bool)
+    general = np.ones(len(offsets), dtype=bool)
+    for axis in range(3):
+        on_axis = np.abs(normals[:, axis]) == 1.0
+        if on_axis.any():
+            general &= ~on_axis
+            on |= np.isin(p0[:, axis], offsets[on_axis] * normals[on_axis, axis])
+    if general.any():
+        on |= np.any(p0 @ normals[general].T == offsets[general], axis=1)
+    return on
 
 
 def _maybe_crossing(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:

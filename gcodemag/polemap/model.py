@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .shapes import Shape
+from .shapes import Box, Everywhere, Halfspace, Prism, Shape
 
 __all__ = ["POLARITIES", "Stripes", "Region", "Domain", "PoleMap"]
 
@@ -99,6 +99,9 @@ class PoleMap:
                 self.domains.extend(Domain(p, r.name, i, k) for i, p in enumerate(r.stripes.pattern))
         self.polarity_of = np.array([d.polarity for d in self.domains], dtype=object)
         self._bounds = [r.shape.bounds() for r in self.regions]
+        #: Every boundary lies on the map's planes (no cylinder walls, no meshes).
+        self.planar = all(isinstance(r.shape, (Box, Halfspace, Prism, Everywhere))
+                          for r in self.regions)
         self._planes = self._collect_planes()
 
     # -- evaluation ---------------------------------------------------------------------------------

@@ -397,10 +397,10 @@ class ProtocolConfig:
         After a resend request is ignored as an echo of lines already in flight, how long to wait for
         the line's ``ok`` before polling.
     ok_after_resend : bool or None
-        Whether the firmware sends ``ok`` after ``Resend:`` (Marlin 1.1 does, 2.x does not). None
-        decides per request: an ``ok`` is taken for the resend's own only when nothing else can explain
-        it; a numbered ``M105`` after each resend corrects the count if that guess was wrong. Only
-        matters without ADVANCED_OK.
+        Whether the firmware sends ``ok`` after ``Resend:`` (Marlin 1.1 does, 2.x does not). None (or
+        True) takes the next bare ``ok`` after a resend request for that one; a numbered ``M105``
+        after each resend corrects the count when the guess was wrong. Only matters without
+        ADVANCED_OK.
     handshake_timeout_s : float
         Wait for the ``ok`` to ``M110 N0`` before sending it again.
     handshake_attempts : int
@@ -525,7 +525,8 @@ class LinkProtocol:
         self._next_n = 1
         self._send_ptr = 1
         self._high_water = 1  # first number never transmitted
-        self._force_until = 0  # entries up to here ignore the window (safety lines, polls)
+        self._force_until = 0  # entries up to here ignore the window (safety lines, a fresh poll)
+        self._safety_ns: set[int] = set()  # out-of-band lines: they keep jumping the window after a rewind
         self._hold_from: int | None = None  # resync: entries from here wait for the barrier
         self._resync_n: int | None = None  # the M110 line of a resync
         self._floor = 1  # lowest number a resend may go back to
@@ -543,7 +544,10 @@ class LinkProtocol:
         self._last_activity_s = 0.0
         self._timeouts_in_row = 0
         self._handshake_sent_s = 0.0
+        self._handshake_rx_s = 0.0
         self._handshake_tries = 0
+        self._handshake_failed = False
+        self._handshake_b: int | None = None
         self._raw_queue: deque[_Entry] = deque()
         # counters
         self.resend_requests = 0
@@ -597,28 +601,63 @@ class LinkProtocol:
     # -- handshake ---------------------------------------------------------------------------------
 
     def begin(self, now_s: float) -> list[Outgoing]:
-        """Start the handshake: ``N0 M110 N0`` (Marlin) or ``M110 N0`` (Klipper)."""
+        """Start the handshake: ``N0 M110 N0`` (Marlin) or ``M110 N0`` (Klipper), then ``M105``.
+
+        The handshake ends on the ``ok T:`` of the unnumbered M105: it proves the M110 has run, so
+        no numbered line can be read before Marlin sets the line number a second time (it does so
+        when it executes M110), and it cannot be mistaken for the ``ok`` some firmware sends after
+        a resend request. An attempt that draws an error is repeated once the link is quiet, so
+        late answers to it cannot finish the next one.
+        """
         self.state = "handshake"
         self._handshake_tries = 0
-        return [self._handshake_tx(now_s)]
+        return self._handshake_tx(now_s)
 
-    def _handshake_tx(self, now_s: float) -> Outgoing:
+    def _handshake_tx(self, now_s: float) -> list[Outgoing]:
         self._handshake_tries += 1
         self._handshake_sent_s = now_s
-        entry = _Entry(HANDSHAKE_COMMAND, "handshake", None, False, False)
+        self._handshake_failed = False
+        self._handshake_b = None
         self._inflight.clear()
-        self._inflight.append(_Tx(0 if self.numbered else None, entry, self._epoch, now_s))
         data = format_numbered(0, HANDSHAKE_COMMAND) if self.numbered else format_plain(HANDSHAKE_COMMAND)
-        return Outgoing(data, 0 if self.numbered else None, HANDSHAKE_COMMAND, "handshake",
-                        retransmission=self._handshake_tries > 1)
+        again = self._handshake_tries > 1
+        return [Outgoing(data, 0 if self.numbered else None, HANDSHAKE_COMMAND, "handshake", again),
+                Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "handshake", again)]
 
-    def _finish_handshake(self, ok: Ok, now_s: float) -> None:
-        self.state = "ready"
-        self._inflight.clear()
-        if self.numbered and ok.line is not None and ok.buffer_free is not None:
-            self.advanced_ok = True
-            self.capacity = ok.buffer_free + 1
-        self._last_activity_s = now_s
+    def _handshake_receive(self, response: Response, now_s: float) -> Received:
+        self._handshake_rx_s = now_s
+        if isinstance(response, Ok):
+            if response.line == 0 and response.buffer_free is not None:
+                self._handshake_b = response.buffer_free
+            if response.temperatures and not self._handshake_failed:
+                self.state = "ready"
+                self._inflight.clear()
+                if self.numbered and self._handshake_b is not None:
+                    self.advanced_ok = True
+                    self.capacity = self._handshake_b + 1
+                self._last_activity_s = now_s
+                return Received(response, note="handshake complete")
+            return Received(response)
+        if isinstance(response, (Resend, CommError, Start)):
+            self._handshake_failed = True
+            return Received(response, note="handshake attempt failed; retrying when the link is quiet")
+        if isinstance(response, (PrinterError, KlipperError)):
+            raise ProtocolFault("handshake", f"the printer reported an error: {response.text}")
+        return Received(response)
+
+    def _handshake_due(self, now_s: float) -> list[Outgoing]:
+        # compared as sums, exactly as deadline_s computes them, so a wake-up at the deadline acts
+        quiet = self._handshake_failed and now_s >= self._handshake_rx_s + self._handshake_quiet_s
+        if not quiet and now_s < self._handshake_sent_s + self.config.handshake_timeout_s:
+            return []
+        if self._handshake_tries >= self.config.handshake_attempts:
+            raise ProtocolFault("handshake", f"no answer to {HANDSHAKE_COMMAND} after "
+                                f"{self._handshake_tries} attempts")
+        return self._handshake_tx(now_s)
+
+    @property
+    def _handshake_quiet_s(self) -> float:
+        return min(0.2, self.config.handshake_timeout_s / 4)
 
     # -- sending -----------------------------------------------------------------------------------
 
@@ -647,6 +686,8 @@ class LinkProtocol:
         self._next_n = n + 1
         if oob:
             self._force_until = n
+            if kind != "poll":
+                self._safety_ns.add(n)
         return n
 
     def due(self, now_s: float) -> list[Outgoing]:
@@ -659,12 +700,7 @@ class LinkProtocol:
         """
         out: list[Outgoing] = []
         if self.state == "handshake":
-            if now_s - self._handshake_sent_s >= self.config.handshake_timeout_s:
-                if self._handshake_tries >= self.config.handshake_attempts:
-                    raise ProtocolFault("handshake", f"no answer to {HANDSHAKE_COMMAND} after "
-                                        f"{self._handshake_tries} attempts")
-                out.append(self._handshake_tx(now_s))
-            return out
+            return self._handshake_due(now_s)
         if self.state == "raw":
             while self._raw_queue:
                 entry = self._raw_queue.popleft()
@@ -675,19 +711,18 @@ class LinkProtocol:
         deadline = self.deadline_s()
         if deadline is not None and now_s >= deadline:
             self._on_timeout(now_s)
-        if self._barrier_after_resend and self._send_ptr >= self._next_n:
-            # plain oks carry no line number: after a resend episode a numbered M105 settles the count
-            self._barrier_after_resend = False
-            self.submit(POLL_COMMAND, None, kind="poll", oob=True)
-        while self._send_ptr < self._next_n:
-            n = self._send_ptr
-            if self._hold_from is not None and n >= self._hold_from:
-                break
-            if n > self._force_until and len(self._inflight) >= self.window:
-                break
-            out.extend(self._transmit(n, now_s))
-        if out and self._resend_ok == "clear":
-            self._resend_ok = "ambiguous"
+        for _ in range(2):
+            if self._barrier_after_resend and self._send_ptr >= self._next_n:
+                # plain oks carry no line number: after a resend a numbered M105 settles the count
+                self._barrier_after_resend = False
+                self.submit(POLL_COMMAND, None, kind="poll", oob=True)
+            while self._send_ptr < self._next_n:
+                n = self._send_ptr
+                if self._hold_from is not None and n >= self._hold_from:
+                    break
+                if n > self._force_until and len(self._inflight) >= self.window:
+                    break
+                out.extend(self._transmit(n, now_s))
         return out
 
     def _transmit(self, n: int, now_s: float) -> list[Outgoing]:
@@ -722,7 +757,10 @@ class LinkProtocol:
     def deadline_s(self) -> float | None:
         """When :meth:`due` must be called next even if nothing arrives (None: no deadline)."""
         if self.state == "handshake":
-            return self._handshake_sent_s + self.config.handshake_timeout_s
+            retry = self._handshake_sent_s + self.config.handshake_timeout_s
+            if self._handshake_failed:
+                retry = min(retry, self._handshake_rx_s + self._handshake_quiet_s)
+            return retry
         if self.state != "ready" or not self._inflight:
             return self._settle_at_s
         if any(tx.entry.is_long for tx in self._inflight):
@@ -787,9 +825,16 @@ class LinkProtocol:
             On a printer reset, a printer error, a resend loop or a request for a line never sent.
         """
         response = parse_response(text)
+        if self.state == "handshake":
+            return self._handshake_receive(response, now_s)
         resend_ok, self._resend_ok = self._resend_ok, None
         if isinstance(response, Ok):
+            if response.line is not None or response.temperatures:
+                self._resend_ok = resend_ok  # not a bare ok: the resend's own may still come
+                return self._on_ok(response, now_s, None)
             return self._on_ok(response, now_s, resend_ok)
+        if resend_ok is not None and not isinstance(response, Resend):
+            self._resend_ok = resend_ok  # keep waiting for the next bare ok
         if isinstance(response, Resend):
             return self._on_resend(response, now_s)
         if isinstance(response, CommError):
@@ -804,19 +849,15 @@ class LinkProtocol:
             self.last_temperatures = response.temperatures
             return Received(response)
         if isinstance(response, Start):
-            if self.state == "handshake":
-                # the board rebooted under the handshake: whatever was sent is gone, try again
-                self._handshake_sent_s = now_s - self.config.handshake_timeout_s
-                return Received(response, note="printer booted during the handshake")
             if self.state == "ready":
                 raise ProtocolFault("reset", "the printer reset (it printed 'start') in the middle of the job")
             return Received(response)
         if isinstance(response, PrinterError):
-            if self.state in ("ready", "handshake"):
+            if self.state == "ready":
                 raise ProtocolFault("printer_error", f"the printer reported an error: {response.text}")
             return Received(response)
         if isinstance(response, KlipperError):
-            if self.state in ("ready", "handshake"):
+            if self.state == "ready":
                 raise ProtocolFault("printer_error", f"Klipper reported an error: !! {response.text}")
             return Received(response)
         if isinstance(response, Idle) and self._inflight and self.state == "ready":
@@ -828,9 +869,6 @@ class LinkProtocol:
     def _on_ok(self, ok: Ok, now_s: float, resend_ok: str | None) -> Received:
         if ok.temperatures:
             self.last_temperatures = ok.temperatures
-        if self.state == "handshake":
-            self._finish_handshake(ok, now_s)
-            return Received(ok, note="handshake complete")
         if self.state == "new":
             return Received(ok)
         if self.state == "raw":
@@ -856,15 +894,13 @@ class LinkProtocol:
         return Received(ok, self._pop_head(now_s))
 
     def _swallow_resend_ok(self, resend_ok: str) -> bool:
-        # "clear": nothing was sent since the Resend and no other ok is due, so this ok can only be
-        # the one some firmware sends after a resend request. Otherwise, with one line in flight it
-        # is counted; with a wider window it is not, because counting too few only holds the window
-        # shut until the barrier that follows every resend in plain mode, while counting too many
-        # would over-fill the firmware's buffer.
+        # Marlin 1.1 sends an ok after "Resend:", 2.x does not, and a host cannot tell the two apart
+        # for certain. Without a setting the next bare ok is taken for the resend's own: if that was
+        # wrong, one ok too few was counted, which only holds the window shut until the numbered
+        # M105 that follows every resend in plain mode answers; counting one too many would let
+        # more lines out than the firmware has room for.
         cfg = self.config.ok_after_resend
-        if cfg is None:
-            return resend_ok == "clear" or self.config.window > 1
-        return cfg
+        return True if cfg is None else cfg
 
     def _pop_head(self, now_s: float) -> tuple[Ack, ...]:
         if not self._inflight:
@@ -923,9 +959,6 @@ class LinkProtocol:
         error, self._pending_error = self._pending_error, None
         self.resend_requests += 1
         self._last_activity_s = now_s
-        if self.state == "handshake":
-            self._handshake_sent_s = now_s - self.config.handshake_timeout_s  # retry at once
-            return Received(resend, note="resend during the handshake")
         if self.state != "ready" or not self.numbered:
             return Received(resend, note="resend request ignored (unnumbered link)")
         # below the floor (after a resync) the firmware still counts in the old numbering, and the
@@ -946,6 +979,7 @@ class LinkProtocol:
             # it wants exactly the next line we would send: a duplicate or an echo was rejected
             self._send_ptr = max(self._send_ptr, r)
             self._resend_ok = "clear" if not self._inflight else "ambiguous"
+            self._want_barrier(r)
             return Received(resend, note=f"resend of line {r} needs no action")
         kind = error.kind if error is not None else "other"
         copy_in_flight = any(tx.n == r and tx.epoch == self._epoch for tx in self._inflight)
@@ -960,8 +994,7 @@ class LinkProtocol:
         self._check_loop(r, now_s)
         self._rewind(r, stale=max(0, len(ahead) - 1))
         self._resend_ok = "clear" if nothing_due else "ambiguous"
-        if not self.advanced_ok and self._resync_n is None:
-            self._barrier_after_resend = True
+        self._want_barrier(r)
         return Received(resend, note=f"resending from line {r}")
 
     def _rewind(self, r: int, stale: int) -> None:
@@ -974,6 +1007,17 @@ class LinkProtocol:
         self._rewind_n = r
         self._send_ptr = r
         self._settle_at_s = None
+        # resent polls wait their turn in the window like any line; only safety lines jump it
+        self._force_until = max((k for k in self._safety_ns if k >= r), default=0)
+
+    def _want_barrier(self, r: int) -> None:
+        # plain oks carry no line number, so after a resend the count may be off by one either
+        # way; a numbered M105 behind the resent lines settles it (one already there will do)
+        if self.advanced_ok or self._resync_n is not None:
+            return
+        if any(self._history[k].kind == "poll" for k in range(r, self._next_n) if k in self._history):
+            return
+        self._barrier_after_resend = True
 
     def _check_loop(self, r: int, now_s: float) -> None:
         log = self._resend_log
