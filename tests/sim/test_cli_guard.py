@@ -133,3 +133,31 @@ def test_thermal_guard_lowers_the_duty_with_pwm(bar_mag, make_profile):
     duties = {raw.split()[1] for raw in out if raw.startswith(("M3 ", "M4 "))}
     assert "S255" not in duties
     assert check is not None  # the file-level API is importable from gcodemag.sim
+
+
+def test_klipper_file_fails_the_toggle_interval_limit(tmp_path):
+    out = tmp_path / "bar.klipper.gcode"
+    gcodemag.process(str(BAR), str(BAR_MAP), profile="klipper", output=str(out))
+    rep = check(str(out), str(BAR_MAP), "klipper")
+    lim = {x.name: x for x in rep.limits}
+    assert rep.summary["too_close_count"] > 0 and not lim["min_toggle_interval_s"].ok
+    assert rep.summary["delayed_switches"] > 0 and rep.summary["fidelity_r"] < 1.0
+    res = CliRunner().invoke(_group(), ["check", str(out), "--pole-map", str(BAR_MAP), "--profile",
+                                        "klipper"])
+    assert res.exit_code == 1 and "[FAIL] " in res.output and "toggles closer than 0.1 s" in res.output
+
+
+def test_thermal_guard_on_an_inline_profile(tmp_path, make_profile):
+    prof = make_profile(HOT.replace("max_duty_r = 1.0", "max_duty_r = 1.0\nmin_toggle_interval_s = 0"),
+                        extends="reprapfirmware")
+    out = tmp_path / "bar.rrf.gcode"
+    # The RepRapFirmware-flavoured slice: its M203 is in mm/min, as RepRapFirmware reads it.
+    gcodemag.process(str(SAMPLES / "prusaslicer_bar_reprap.gcode"), str(BAR_MAP), profile=prof,
+                     output=str(out))
+    lines = read_text_lines(str(out))
+    pmap = load_pole_map(BAR_MAP)
+    guarded, rep = apply_thermal_guard(lines, prof, pmap)
+    assert rep.changed and rep.ok_after
+    after = simulate(guarded, prof, pmap)
+    assert after.summary["coil_peak_c"] <= 70 and after.summary["fidelity_r"] == pytest.approx(1.0)
+    assert any(raw.startswith("M42 P1 S0 ; gcodemag: thermal guard") for raw in guarded)

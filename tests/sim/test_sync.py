@@ -108,3 +108,11 @@ def test_klipper_gate_drops_a_replaced_request(make_profile):
     assert (real[20:] == 1).all()          # never S
     assert r.moves["target"][21] == 2 and r.moves["mismatch_mm"][21] == pytest.approx(1.0)
     assert s["boundaries"]["missing"] >= 1
+
+
+@pytest.mark.parametrize("blocks", [4, 8])
+def test_immediate_lands_planner_blocks_moves_early(make_profile, blocks):
+    prof = make_profile(IMMEDIATE + JD_PLANNER + f"planner_blocks = {blocks}\n")
+    lines = _file(line_moves(30), {0: ["M42 P5 S255\n", "M42 P4 S255\n"], 20: ["M42 P5 S0\n", "M42 P4 S255\n"]})
+    real = simulate(lines, prof).moves["realised"].tolist()
+    assert real.index(2) == 20 - blocks
