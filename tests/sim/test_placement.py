@@ -113,3 +113,11 @@ def test_arcs_are_classified_along_the_arc(make_profile):
     assert pieces[1][1] - pieces[1][0] == pytest.approx(2 / 3, abs=1e-6)
     assert r.moves["length_mm"][k] == pytest.approx(10 * np.pi)
     assert r.summary["misplaced_mm"] == pytest.approx(r.moves["length_mm"][k] * 2 / 3, rel=1e-6)
+
+
+def test_crlf_file_gives_the_same_answer(bar_processed):
+    prof, pmap = load_profile("sandraw-s180"), load_pole_map(BAR_MAP)
+    a = simulate(bar_processed, prof, pmap).summary
+    b = simulate([raw.replace("\n", "\r\n") for raw in bar_processed], prof, pmap).summary
+    for key in ("total_time_s", "fidelity_r", "toggles", "stops", "coil_peak_c", "misplaced_mm"):
+        assert a[key] == b[key]
