@@ -98,6 +98,7 @@ class _Acc:
 
     drain_k: list[int] = field(default_factory=list)
     coil_drain_k: list[int] = field(default_factory=list)
+    m400_k: list[int] = field(default_factory=list)   # M400 that may open a coil command
     dwell: list[tuple[int, float]] = field(default_factory=list)
     #: coil requests: (move index k, dwell offset s, last drain k, polarity, duty, line)
     req: list[tuple[int, float, int, int, float, int]] = field(default_factory=list)
@@ -197,7 +198,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
                     ev = matcher.feed(text)
                 if code == "M400":
                     acc.drain_k.append(k)
-                    acc.coil_drain_k.append(k)
+                    acc.m400_k.append(k)
                     acc.last_drain = k
                 if ev is not None:
                     if stop_sync and code != "M400":
@@ -256,6 +257,10 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         if len(chunk) < CHUNK_LINES:
             break
 
+    # An M400 is part of a coil command (a coil stop) when a coil command follows at the same move
+    # boundary; any other M400 is the file's own drain, kept in the plan without coil stops too.
+    req_k = {r[0] for r in acc.req}
+    acc.coil_drain_k.extend(k for k in acc.m400_k if k in req_k)
     moves = _join(rows_list, SIM_DTYPE)
     st = _join(st_list, pl.STATIC_DTYPE)
     n = len(moves)

@@ -116,3 +116,21 @@ def test_immediate_lands_planner_blocks_moves_early(make_profile, blocks):
     lines = _file(line_moves(30), {0: ["M42 P5 S255\n", "M42 P4 S255\n"], 20: ["M42 P5 S0\n", "M42 P4 S255\n"]})
     real = simulate(lines, prof).moves["realised"].tolist()
     assert real.index(2) == 20 - blocks
+
+
+def test_m400_m42_stops_and_the_files_own_m400(make_profile):
+    # marlin-m42: M400 + M42 is a coil stop; an M400 with no coil command after it is the file's own
+    # drain and stays in the plan without coil stops, so only the coil's stop is counted as added.
+    body = JD_PLANNER.replace("junction_deviation_mm = 0.05", "jerk_mm_s = { x = 8, y = 8, z = 0.4, e = 5 }")
+    prof = make_profile(body, extends="marlin-m42")
+    n_cmd = ["M400\n", "M42 P5 S255\n", "M42 P4 S255\n"]
+    s_cmd = ["M400\n", "M42 P5 S0\n", "M42 P4 S255\n"]
+    lines = _file(line_moves(30), {0: n_cmd, 10: s_cmd, 20: ["M400\n"]})
+    r = simulate(lines, prof)
+    assert r.moves["realised"].tolist() == [1] * 10 + [2] * 20
+    assert r.summary["stops"] == 2
+
+    def ramp(v0):
+        return (100 - v0) / 1000 - (100 ** 2 - v0 ** 2) / 2000 / 100
+
+    assert r.summary["stops_time_added_s"] == pytest.approx(ramp(0.05) + ramp(8.0), rel=1e-6)
