@@ -41,41 +41,53 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     extra = pmap.segment_crossings(p0, p1)
     # Only moves that reach across some plane need the (moves x planes) work below; for the
     # axis-aligned planes (box faces, stripes) that is a sorted search per axis.
-    sub = _maybe_crossing(pmap, p0, p1)
+    count, single = _crossings(pmap, p0, p1)
+    sub = np.nonzero(count > 0)[0]
     mid = _middle_domains(pmap, p0, p1, sub)
-    if len(offsets) and len(sub):
-        sp0, sd, stol = p0[sub], d[sub], tol_t[sub]
+    if extra:
+        for rows, _ in extra:
+            count[rows] += 2  # curved boundaries: the general path below
+    # One axis-aligned plane crossed (the common case): its t is known already.
+    one = np.nonzero((count == 1) & ~np.isnan(single))[0]
+    t1 = single[one]
+    keep = (t1 > tol_t[one]) & (t1 < 1.0 - tol_t[one])
+    one, t1 = one[keep], t1[keep]
+    # Several planes, or a tilted one: every plane's t for those rows only.
+    rest = np.nonzero((count >= 2) | ((count == 1) & np.isnan(single)))[0]
+    if len(rest) and len(offsets):
+        sp0, sd, stol = p0[rest], d[rest], tol_t[rest]
         nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
         den = sd[:, 0:1] * nx + sd[:, 1:2] * ny + sd[:, 2:3] * nz
         num = offsets[None, :] - (sp0[:, 0:1] * nx + sp0[:, 1:2] * ny + sp0[:, 2:3] * nz)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num / den
         ok = (den != 0.0) & (t > stol[:, None]) & (t < 1.0 - stol[:, None])
-        count = np.zeros(m, dtype=np.int64)
-        count[sub] = ok.sum(axis=1)
-        if extra:
-            for rows, _ in extra:
-                count[rows] += 2  # curved boundaries: take the general path below
-        # The common case, one plane crossed: compare the two halves' domains, all rows at once.
-        one = np.nonzero(count == 1)[0]
-        pos = np.full(m, -1)
-        pos[sub] = np.arange(len(sub))
-        if len(one):
-            so = pos[one]
-            t1 = t[so, np.argmax(ok[so], axis=1)]
-            ha = p0[one] + (t1 * 0.5)[:, None] * d[one]
-            hb = p0[one] + ((1.0 + t1) * 0.5)[:, None] * d[one]
-            ids = pmap.domain_ids(np.concatenate([ha, hb]))
-            da, db = ids[:len(one)], ids[len(one):]
-            for r, tt, a, b in zip(one[da != db].tolist(), t1[da != db].tolist(),
-                                   da[da != db].tolist(), db[da != db].tolist()):
-                out[r] = [(0.0, tt, a), (tt, 1.0, b)]
-        many = np.nonzero(count >= 2)[0]
-        many = many[pos[many] >= 0]
-        if len(many):
-            rr, cc = np.nonzero(ok[pos[many]])
-            for r, tt in zip(many[rr].tolist(), t[pos[many][rr], cc].tolist()):
+        n_ok = ok.sum(axis=1)
+        curved = np.zeros(m, dtype=bool)
+        for rows, _ in extra:
+            curved[rows] = True
+        single_ok = (n_ok == 1) & ~curved[rest]
+        if single_ok.any():
+            sel = np.nonzero(single_ok)[0]
+            one = np.concatenate([one, rest[sel]])
+            t1 = np.concatenate([t1, t[sel, np.argmax(ok[sel], axis=1)]])
+        multi = np.nonzero(~single_ok & (n_ok >= 1))[0]
+        if len(multi):
+            rr, cc = np.nonzero(ok[multi])
+            for r, tt in zip(rest[multi][rr].tolist(), t[multi[rr], cc].tolist()):
                 cand.setdefault(r, []).append(tt)
+    if len(one):
+        # compare the two halves' domains, all rows at once
+        ha = p0[one] + (t1 * 0.5)[:, None] * d[one]
+        hb = p0[one] + ((1.0 + t1) * 0.5)[:, None] * d[one]
+        ids = pmap.domain_ids(np.concatenate([ha, hb]))
+        da, db = ids[:len(one)], ids[len(one):]
+        diff = da != db
+        for r, tt, a_, b_ in zip(one[diff].tolist(), t1[diff].tolist(), da[diff].tolist(),
+                                 db[diff].tolist()):
+            out[r] = [(0.0, tt, a_), (tt, 1.0, b_)]
+        same = one[~diff]
+        mid[same] = da[~diff]
     for rows, ts in extra:
         keep = (ts > tol_t[rows]) & (ts < 1.0 - tol_t[rows])
         for r, tt in zip(rows[keep].tolist(), ts[keep].tolist()):
@@ -148,29 +160,36 @@ def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
     return on
 
 
-def _maybe_crossing(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-    """Rows whose segment reaches across at least one of the map's planes (a superset is fine)."""
+def _crossings(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planes strictly crossed by each move: (count (m,), t of the crossing where the only one is an
+    axis-aligned plane, else NaN). Axis-aligned planes (box faces, stripes) are counted with a sorted
+    search per axis; tilted planes by the sign of both ends."""
     normals, offsets = pmap.planes
     m = len(p0)
+    count = np.zeros(m, dtype=np.int64)
+    single = np.full(m, np.nan)
     if not len(offsets):
-        return np.zeros(0, dtype=np.int64)
-    hit = np.zeros(m, dtype=bool)
+        return count, single
     general = np.ones(len(offsets), dtype=bool)
     for axis in range(3):
         on_axis = np.abs(normals[:, axis]) == 1.0
         if not on_axis.any():
             continue
         general &= ~on_axis
-        c = np.sort(offsets[on_axis] * normals[on_axis, axis])
-        lo = np.minimum(p0[:, axis], p1[:, axis])
-        hi = np.maximum(p0[:, axis], p1[:, axis])
-        hit |= np.searchsorted(c, hi, side="left") > np.searchsorted(c, lo, side="right")
+        c = np.unique(offsets[on_axis] * normals[on_axis, axis])
+        a, b = p0[:, axis], p1[:, axis]
+        i0 = np.searchsorted(c, np.minimum(a, b), side="right")
+        n_ax = np.searchsorted(c, np.maximum(a, b), side="left") - i0
+        count += n_ax
+        one = np.nonzero(n_ax == 1)[0]
+        single[one] = (c[i0[one]] - a[one]) / (b[one] - a[one])
     if general.any():
         n, off = normals[general], offsets[general]
-        s0 = p0 @ n.T - off
-        s1 = p1 @ n.T - off
-        hit |= np.any(s0 * s1 < 0.0, axis=1)
-    return np.nonzero(hit)[0]
+        crossed = ((p0 @ n.T - off) * (p1 @ n.T - off) < 0.0).sum(axis=1)
+        count += crossed
+        single[crossed > 0] = np.nan
+    single[count != 1] = np.nan
+    return count, single
 
 
 def _dedupe(ts: list[float], tol: float) -> list[float]:
