@@ -140,8 +140,11 @@ def evaluate_limits(summary: dict, profile: Profile, *, min_fidelity: float | No
     out.append(LimitResult("max_duty_r", d, d_max, d <= d_max + 1e-12,
                            f"worst {summary['duty_window_s']:.0f} s duty {d:.3f} <= {d_max:g}"))
     gap = float(lim["min_toggle_interval_s"])
-    close = summary["too_close_count"]
     if gap > 0:
+        # Requests closer than the firmware's interval (before its gating) and applied changes
+        # closer than the limit both count: either wears the relay or loses a domain.
+        close = max(summary["too_close_count"] if summary["min_interval_s"] >= gap else 0,
+                    summary["toggle_gaps"]["count"])
         ok = close == 0
         out.append(LimitResult("min_toggle_interval_s", close, gap, ok,
                                f"{close} toggles closer than {gap:g} s (0 allowed)"))

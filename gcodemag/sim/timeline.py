@@ -337,6 +337,16 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
 
     layers = _layers(moves, acc.layer, n_lines, total)
     toggles = int(np.count_nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)) if len(sw.pol) else 0
+    # The relay/driver limit: applied changes of state closer than limits.min_toggle_interval_s.
+    gap_lim = float(profile["limits"]["min_toggle_interval_s"])
+    changed = np.nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)[0] if len(sw.pol) else []
+    t_change = sw.t_s[changed] if len(changed) else np.zeros(0)
+    gaps = np.diff(t_change)
+    close_idx = np.nonzero(gaps < gap_lim)[0] if gap_lim > 0 else np.zeros(0, dtype=np.int64)
+    toggle_gaps = {"limit_s": gap_lim, "count": int(len(close_idx)),
+                   "shortest_s": float(gaps.min()) if len(gaps) else None,
+                   "worst": [{"line_a": int(sw.line[changed[i]]), "line_b": int(sw.line[changed[i + 1]]),
+                              "dt_s": float(gaps[i])} for i in close_idx[np.argsort(gaps[close_idx])][:10]]}
     kinds = moves["kind"]
     summary = {
         "file": file,
@@ -361,6 +371,7 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
         "dropped_switches": len(sw.dropped),
         "too_close": [{"line_a": a, "line_b": b, "dt_s": dt} for a, b, dt in sw.too_close[:20]],
         "too_close_count": len(sw.too_close),
+        "toggle_gaps": toggle_gaps,
         "frame_offset_mm": frame_offset,
         "warnings": warnings,
         **place,

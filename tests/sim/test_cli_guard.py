@@ -161,3 +161,13 @@ def test_thermal_guard_on_an_inline_profile(tmp_path, make_profile):
     after = simulate(guarded, prof, pmap)
     assert after.summary["coil_peak_c"] <= 70 and after.summary["fidelity_r"] == pytest.approx(1.0)
     assert any(raw.startswith("M42 P1 S0 ; gcodemag: thermal guard") for raw in guarded)
+
+
+def test_toggle_interval_limit_uses_the_limits_section(bar_mag, make_profile):
+    # A relay limit of 2 s between switches, with a firmware that does not gate (stop sync).
+    prof = make_profile("[limits]\nmin_toggle_interval_s = 2.0\n")
+    rep = check(str(bar_mag), str(BAR_MAP), prof)
+    lim = {x.name: x for x in rep.limits}
+    gaps = rep.summary["toggle_gaps"]
+    assert gaps["count"] > 0 and gaps["shortest_s"] < 2.0 and not lim["min_toggle_interval_s"].ok
+    assert all(w["dt_s"] < 2.0 and w["line_a"] < w["line_b"] for w in gaps["worst"])
