@@ -18,12 +18,26 @@ CHECKER = "\n".join(['version = 1', 'frame = "bed"', 'default = "off"'] + [
     'stripes = { axis = "z", from = 10.1, to = 20.1, pattern = "NSNSNSNSNS" }']) + "\n"
 
 
+OTHER = """version = 1
+frame = "bed"
+default = "off"
+[[region]]
+name = "half"
+halfspace = { point = [70, 70, 5], normal = [0.3, 1, 0.2] }
+polarity = "N"
+[[region]]
+name = "ell"
+polygon = { points = [[50, 50], [90, 50], [90, 60], [60, 60], [60, 90], [50, 90]], z = [0, 12] }
+stripes = { axis = "x", from = 50, to = 90, pattern = "SNS" }
+"""
+
+
 def _maps():
     cap = load_pole_map(SAMPLES / "capsule-nssn-snns.toml").translated([70, 70, 0])
-    return [parse_pole_map(CHECKER), cap]
+    return [parse_pole_map(CHECKER), cap, parse_pole_map(OTHER)]
 
 
-@pytest.mark.parametrize("k", [0, 1])
+@pytest.mark.parametrize("k", [0, 1, 2])
 def test_same_as_the_exact_lookups(k):
     pmap = _maps()[k]
     rng = np.random.default_rng(7 + k)
