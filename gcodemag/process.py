@@ -601,14 +601,16 @@ class Processor:
                 dot = text.find(".")
                 dec = 3 if dot < 0 else max(len(text) - dot - 1, 3)
                 vals = values[letter][k:k + m]
-                cols.append([letter + _fmt(v, dec) for v in vals] + [letter + text])
+                cols.append([letter + (f"{v:.{dec}f}".rstrip("0").rstrip(".") or "0")
+                             for v in vals] + [letter + text])
             etext = words["E"]
             if rel_e[j]:
                 es = split_e_relative(etext, [p[1] - p[0] for p in splits[r]], min_decimals=4)
             else:
                 dot = etext.find(".")
                 dec = 4 if dot < 0 else max(len(etext) - dot - 1, 4)
-                es = [_fmt(v, dec) for v in values["E"][k:k + m]] + [etext]
+                es = [f"{v:.{dec}f}".rstrip("0").rstrip(".") or "0"
+                      for v in values["E"][k:k + m]] + [etext]
             k += m
             end = nl or self._nl
             texts = []

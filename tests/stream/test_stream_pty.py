@@ -23,6 +23,25 @@ def coil_states(printer) -> list[str]:
     return [event.state for event in printer.coil_log()]
 
 
+def _max_unacked_after_handshake(wire: str) -> int:
+    """Most lines sent and not yet answered with an ok, from the end of the handshake on."""
+    outstanding, worst, started = 0, 0, False
+    for line in wire.splitlines():
+        fields = re.match(r"^\S+\s+\S+ (.) (.*)$", line)
+        if fields is None:
+            continue
+        arrow, text = fields.groups()
+        if not started:
+            started = arrow == "<" and text.startswith("ok T:")
+            continue
+        if arrow == ">":
+            outstanding += 1
+            worst = max(worst, outstanding)
+        elif arrow == "<" and text.startswith("ok"):
+            outstanding -= 1
+    return worst
+
+
 # -- delivery --------------------------------------------------------------------------------------
 
 
@@ -33,7 +52,8 @@ def test_ping_pong_delivers_every_line_once_in_order(make_printer):
     assert run.result.completed and run.result.aborted is None
     assert delivered(printer) == commands(lines)
     assert run.result.lines_acked == len(commands(lines))
-    assert printer.stats().max_in_flight == 1
+    assert _max_unacked_after_handshake(run.wire) == 1
+    assert printer.stats().max_in_flight <= 2  # the handshake sends M110 and its M105 together
     assert printer.coil_state == "off"
     assert {"N", "S"} <= set(coil_states(printer)) and coil_states(printer)[-1] == "off"
 
@@ -314,7 +334,7 @@ def test_printer_reset_mid_print_aborts_the_job(make_printer):
     assert printer.stats().boots == 2  # once for the open, once mid-print
     assert printer.coil_log()[-1].state == "off"
     # after the reboot the coil-off and cancel script go out unnumbered
-    raw = [a.command for a in printer.accepted() if a.n is None]
+    raw = [a.command for a in printer.accepted() if a.n is None and a.command != "M105"]
     assert raw[: len(SAFETY_TAIL)] == SAFETY_TAIL
     assert run.result.coil_off_confirmed
     assert run.result.last_acked_line is not None and run.result.last_acked_line < 80
