@@ -68,6 +68,9 @@ _PLAIN_HEADS = ("G1 ", "G0 ")
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
 _NUMBER_BYTES = b"0123456789.- \r"
+_COLUMN_OF = np.full(256, 5, dtype=np.int64)  # table column of each word letter (G: column 5)
+for _k, _c in enumerate(b"XYZEF"):
+    _COLUMN_OF[_c] = _k
 _LETTERS_TO_SPACE = bytes.maketrans(b"GXYZEF\n\r", b"        ")
 
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
@@ -218,28 +221,26 @@ class GcodeReader:
             return None
         line_of = np.cumsum(ends)[~ends]  # the line (within the run) each word belongs to
         x, y, z, e = self.pos
-        cols = {}
-        for tag, start in ((88, x), (89, y), (90, z), (69, e), (70, np.nan)):  # X Y Z E F
-            col = np.full(n, np.nan)
-            sel = tags == tag
-            col[line_of[sel]] = vals[sel]
-            cols[tag] = col
         rel, rel_e = self.rel_xyz, self.rel_e
-
-        def after(col, start, relative):
-            if relative:  # summed in order from the start, exactly as one move after another would
-                return np.cumsum(np.concatenate([[start], np.nan_to_num(col)]))[1:]
-            return _ffill(col, start)
-
-        nx = after(cols[88], x, rel)
-        ny = after(cols[89], y, rel)
-        nz = after(cols[90], z, rel)
-        ne = after(cols[69], e, rel_e)
-        feed = _ffill(cols[70] / 60.0, self.feed_mm_s)
-        px = np.concatenate([[x], nx[:-1]])
-        py = np.concatenate([[y], ny[:-1]])
-        pz = np.concatenate([[z], nz[:-1]])
-        pe = np.concatenate([[e], ne[:-1]])
+        # One table, a row per line (row 0: the state before the run), a column per letter;
+        # words scattered in with one assignment, absent words NaN.
+        table = np.full((n + 1, 6), np.nan)
+        table[0] = (x, y, z, e, np.nan, 0.0)
+        table[line_of + 1, _COLUMN_OF[tags]] = vals
+        relative = [rel, rel, rel, rel_e]
+        absolute = [k for k in range(5) if k == 4 or not relative[k]]
+        if absolute:  # modal words: the last value given holds (forward fill down the rows)
+            sub = table[:, absolute]
+            last = np.where(np.isnan(sub), 0, np.arange(n + 1)[:, None])
+            np.maximum.accumulate(last, axis=0, out=last)
+            table[:, absolute] = np.take_along_axis(sub, last, axis=0)
+        for k in range(4):
+            if relative[k]:  # summed in order from the start, exactly as move after move would
+                table[:, k] = np.cumsum(np.nan_to_num(table[:, k]))
+        nx, ny, nz, ne = table[1:, 0], table[1:, 1], table[1:, 2], table[1:, 3]
+        px, py, pz, pe = table[:-1, 0], table[:-1, 1], table[:-1, 2], table[:-1, 3]
+        fcol = table[1:, 4]
+        feed = np.where(np.isnan(fcol), self.feed_mm_s, fcol / 60.0)
         de = ne - pe
         moved = (nx != px) | (ny != py) | (nz != pz)
         kind = np.where(moved, np.where(de > 0, Kind.EXTRUDE, np.where(de < 0, Kind.WIPE, Kind.TRAVEL)),
@@ -423,15 +424,6 @@ class GcodeReader:
             raise ParseError("arc end point is not on the arc's circle (radius mismatch > 0.05 mm)",
                              file=self.file, line=line_no, col=col, source_line=raw)
         self._emit(i, line_no, rows, nx, ny, nz, ne, motion, cx, cy, turns)
-
-
-def _ffill(col: np.ndarray, start: float) -> np.ndarray:
-    """Forward-fill NaNs (absent words keep the modal value), starting from ``start``."""
-    ok = ~np.isnan(col)
-    pos = np.where(ok, np.arange(len(col)), -1)
-    np.maximum.accumulate(pos, out=pos)
-    filled = np.where(pos >= 0, col[np.maximum(pos, 0)], start)
-    return filled
 
 
 def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file) -> tuple[float, float]:

@@ -42,6 +42,22 @@ def _max_unacked_after_handshake(wire: str) -> int:
     return worst
 
 
+def _max_unacked_advanced(wire: str) -> int:
+    """From an ADVANCED_OK wire log: most numbered lines sent beyond the last ``ok N``."""
+    sent, acked, worst = 0, 0, 0
+    for line in wire.splitlines():
+        fields = re.match(r"^\S+\s+\S+ (.) (.*)$", line)
+        if fields is None:
+            continue
+        arrow, text = fields.groups()
+        if arrow == ">" and text.startswith("N"):
+            sent = max(sent, int(text[1:].split(" ", 1)[0]))
+            worst = max(worst, sent - acked)
+        elif arrow == "<" and text.startswith("ok N"):
+            acked = max(acked, int(text[4:].split(" ", 1)[0]))
+    return worst
+
+
 # -- delivery --------------------------------------------------------------------------------------
 
 
@@ -99,8 +115,8 @@ def test_advanced_ok_window_is_sized_from_b_and_honoured(make_printer, bufsize, 
     assert run.result.completed and run.result.advanced_ok
     assert run.result.window == bufsize
     seen = printer.stats().max_in_flight
-    assert seen <= bufsize, f"{seen} lines in flight, B allows {bufsize}"
-    assert seen > min(bufsize - 1, 4) or seen == bufsize, f"the window was not used ({seen})"
+    assert seen <= bufsize, f"the printer held {seen} lines, B allows {bufsize}"
+    assert _max_unacked_advanced(run.wire) == bufsize, "the window was not filled"
     assert printer.stats().rx_overflow_bytes == 0
     assert delivered(printer) == commands(lines)
 
