@@ -551,12 +551,15 @@ class Processor:
         words X Y Z E F only): the new numbers are computed with numpy and formatted in bulk."""
         if len(self.reader.offset_log) > 1:
             return {}  # G92 shifts in the file: the general writer handles offsets
-        rows = [r for r in splits if ext["arc"][r] == 0 and not ext["flags"][r] & (FLAG_INCH | FLAG_REL_XYZ)]
-        if not rows:
+        keys = np.fromiter(splits, dtype=np.int64, count=len(splits))
+        simple = (ext["arc"][keys] == 0) & ((ext["flags"][keys] & (FLAG_INCH | FLAG_REL_XYZ)) == 0)
+        keys = keys[simple]
+        if not len(keys):
             return {}
+        line_idx = ext["idx"][keys].tolist()
         parsed = []
-        for r in rows:
-            raw = lines[ext["idx"][r]]
+        for r, i in zip(keys.tolist(), line_idx):
+            raw = lines[i]
             nl = line_ending(raw)
             body = raw[: len(raw) - len(nl)] if nl else raw
             if ";" in body:
@@ -566,7 +569,7 @@ class Processor:
                 continue
             words = {}
             for w in parts[1:]:
-                if w[:1] not in ("X", "Y", "Z", "E", "F") or len(w) < 2:
+                if w[:1] not in _PLAIN_LETTERS or len(w) < 2:
                     break
                 words[w[:1]] = w[1:]
             else:
@@ -577,8 +580,9 @@ class Processor:
         sel = np.array([p[0] for p in parsed])
         sub = ext[sel]
         ts = [[pc[1] for pc in splits[r][:-1]] for r, *_ in parsed]
-        owner = np.repeat(np.arange(len(parsed)), [len(t) for t in ts])
-        tt = np.concatenate([np.asarray(t) for t in ts])
+        counts = [len(t) for t in ts]
+        owner = np.repeat(np.arange(len(parsed)), counts)
+        tt = np.fromiter((t for row in ts for t in row), dtype=np.float64, count=sum(counts))
         values = {}
         for letter, a, b in (("X", "x0", "x1"), ("Y", "y0", "y1"), ("Z", "z0", "z1")):
             v0, v1 = sub[a][owner], sub[b][owner]
@@ -586,43 +590,43 @@ class Processor:
         e0 = sub["e0"][owner]
         e1 = np.array([float(p[4]["E"]) for p in parsed])[owner]
         values["E"] = (e0 + (e1 - e0) * tt).tolist()
-        rel_e = (sub["flags"] & FLAG_REL_E) != 0
+        rel_e = ((sub["flags"] & FLAG_REL_E) != 0).tolist()
         out: dict[int, list[str]] = {}
         k = 0
         mark = SPLIT_MARK
+        default_end = self._nl
         for j, (r, head, body, nl, words) in enumerate(parsed):
-            n = len(splits[r])
-            m = n - 1
+            m = counts[j]
+            n = m + 1
             cols = []
             for letter in ("X", "Y", "Z"):
                 text = words.get(letter)
                 if text is None:
                     continue
                 dot = text.find(".")
-                dec = 3 if dot < 0 else max(len(text) - dot - 1, 3)
-                vals = values[letter][k:k + m]
-                cols.append([letter + (f"{v:.{dec}f}".rstrip("0").rstrip(".") or "0")
-                             for v in vals] + [letter + text])
+                fmt = _FMT[3 if dot < 0 else max(len(text) - dot - 1, 3)]
+                cols.append([letter + ((fmt % v).rstrip("0").rstrip(".") or "0")
+                             for v in values[letter][k:k + m]] + [letter + text])
             etext = words["E"]
             if rel_e[j]:
                 es = split_e_relative(etext, [p[1] - p[0] for p in splits[r]], min_decimals=4)
             else:
                 dot = etext.find(".")
-                dec = 4 if dot < 0 else max(len(etext) - dot - 1, 4)
-                es = [f"{v:.{dec}f}".rstrip("0").rstrip(".") or "0"
-                      for v in values["E"][k:k + m]] + [etext]
+                fmt = _FMT[4 if dot < 0 else max(len(etext) - dot - 1, 4)]
+                es = [(fmt % v).rstrip("0").rstrip(".") or "0" for v in values["E"][k:k + m]]
+                es.append(etext)
             k += m
-            end = nl or self._nl
-            texts = []
-            for q in range(n):
-                text = " ".join([head] + [c[q] for c in cols]) + " E" + es[q]
-                if q == 0:
-                    if "F" in words:
-                        text += " F" + words["F"]
-                    text += f" {mark}1/{n} of: {body}{end}"
-                else:
-                    text += f" {mark}{q + 1}/{n}{end}"
-                texts.append(text)
+            end = nl or default_end
+            f_word = " F" + words["F"] if "F" in words else ""
+            if len(cols) == 2:  # X and Y, the usual move
+                cx, cy = cols
+                texts = [f"{head} {cx[q]} {cy[q]} E{es[q]} {mark}{q + 1}/{n}{end}" for q in range(n)]
+            else:
+                texts = [" ".join([head] + [c[q] for c in cols]) + f" E{es[q]} {mark}{q + 1}/{n}{end}"
+                         for q in range(n)]
+            first = texts[0]
+            cut = first.rfind(f" {mark}1/")
+            texts[0] = f"{first[:cut]}{f_word} {mark}1/{n} of: {body}{end}"
             if not nl:
                 texts[-1] = texts[-1][: -len(end)]
             out[r] = texts
@@ -795,6 +799,10 @@ class Processor:
 
 
 _NAMES = MOVE_DTYPE.names
+
+
+_PLAIN_LETTERS = frozenset("XYZEF")
+_FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
 
 
 def _fmt(value: float, decimals: int) -> str:
