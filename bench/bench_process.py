@@ -3,7 +3,7 @@
     python bench/make_bench_file.py          # once: ~1.15 M lines from PrusaSlicer
     python bench/bench_process.py [FILE] [--quick]
 
-Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
+Each figure is the best of three fresh runs. Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
 and the peak RSS on the file repeated 4 times end to end (memory must not grow with file size).
 Each measurement runs in a fresh subprocess so RSS is its own.
 """
@@ -58,10 +58,16 @@ print(json.dumps({"lines": n, "s": dt, "cpu_s": ru.ru_utime + ru.ru_stime - cpu0
 """
 
 
-def run(mode, path, map_path, out):
-    r = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(map_path), str(out)],
-                       check=True, capture_output=True, text=True)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+def run(mode, path, map_path, out, repeat=3):
+    """Best of `repeat` fresh runs: the machine is shared, the minimum is the least disturbed."""
+    best = None
+    for _ in range(repeat):
+        r = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(map_path), str(out)],
+                           check=True, capture_output=True, text=True)
+        res = json.loads(r.stdout.strip().splitlines()[-1])
+        if best is None or res["s"] < best["s"]:
+            best = res
+    return best
 
 
 def main() -> None:
@@ -85,7 +91,7 @@ def main() -> None:
                 data = path.read_bytes()
                 for _ in range(4):
                     f.write(data)
-            proc4 = run("process", big, map_path, out)
+            proc4 = run("process", big, map_path, out, repeat=1)
         ratio = proc["s"] / base["s"]
         cpu_ratio = proc["cpu_s"] / base["cpu_s"]
         print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")

@@ -134,6 +134,7 @@ class Processor:
             self._labels.append(f"{pol}, painted with tool T{tool}")
             self.summary.domains.append(DomainStats(pol, f"tool T{tool}", None, None, self._labels[-1]))
         self._pol_of = np.array(pols, dtype=object)
+        self._pol_list = list(pols)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
         self._actual = "off"
         # Output since the last extrusion is held back (the "stretch"): the coil-off after the last
@@ -237,8 +238,12 @@ class Processor:
 
     def _merge_same_polarity(self, doms, splits) -> None:
         """Split only where the polarity changes; a move whose pieces agree stays one line."""
-        pol_of = self._pol_of
+        pol_of = self._pol_list
         for r, pieces in list(splits.items()):
+            if len(pieces) == 2 and pol_of[pieces[0][2]] != pol_of[pieces[1][2]]:
+                self.summary.split_moves += 1
+                self.summary.pieces_added += 1
+                continue
             merged = [pieces[0]]
             for t0, t1, dom in pieces[1:]:
                 if pol_of[dom] == pol_of[merged[-1][2]]:
@@ -417,9 +422,11 @@ class Processor:
         # Rows that need a look: polarity differs from the previous row's, split rows, rows after
         # a special line or a long travel (the coil may have been switched off in between).
         need = set(splits)
-        for k in range(1, n_rows):
-            if first_pol[k] != last_pol[k - 1]:
-                need.add(k)
+        if n_rows > 1:
+            code = {"N": 1, "S": 2, "off": 0}
+            fa = np.fromiter((code[p] for p in first_pol), dtype=np.int8, count=n_rows)
+            la = np.fromiter((code[p] for p in last_pol), dtype=np.int8, count=n_rows)
+            need.update((np.nonzero(fa[1:] != la[:-1])[0] + 1).tolist())
         if n_rows:
             need.add(0)
         need.update(k for _, _, k in travel_off)
