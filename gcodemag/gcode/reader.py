@@ -64,6 +64,7 @@ MOVE_DTYPE = np.dtype([
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _PLAIN_HEADS = ("G1 ", "G0 ")
+_E_MODE = ("M82", "M83")
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
@@ -137,7 +138,9 @@ class GcodeReader:
         heads = _PLAIN_HEADS
         others = [i for i, raw in enumerate(lines) if not (raw.startswith(heads) and ";" not in raw)]
         others.append(len(lines))
-        ranges: list[tuple[int, int]] = []   # the current run: ranges of plain lines
+        # The current run: (start, end, text) ranges of plain lines; text is None for lines taken as
+        # they are, or a motion line's code without its comment.
+        ranges: list[tuple[int, int, str | None]] = []
         feature_at: list[tuple[int, int]] = []
         run_feature = self.feature
         prev = -1
@@ -145,18 +148,29 @@ class GcodeReader:
             if i > prev + 1:
                 if not ranges:
                     run_feature = self.feature
-                ranges.append((prev + 1, i))
+                ranges.append((prev + 1, i, None))
             prev = i
             if i == len(lines):
                 break
             raw = lines[i]
-            if raw[:1] == ";":
+            c = raw[:1]
+            if c == ";":
                 if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
                     self._comment(i, raw, events)
                     if ranges:
                         feature_at.append((i, self.feature))
                 continue
             if not raw.strip():
+                continue
+            if raw.startswith(heads):  # a motion line with a comment: the run reads its code
+                if not ranges:
+                    run_feature = self.feature
+                ranges.append((i, i + 1, raw[:raw.find(";")] + "\n"))
+                continue
+            if (c == "M" and not raw.startswith(_E_MODE)) or (c.isalpha() and "_" in raw.split(None, 1)[0]):
+                # M codes (but M82/M83) and extended commands change no motion state: they are
+                # events, and the run of moves around them goes on.
+                self._line(i, first + i, raw, rows, events)
                 continue
             if ranges:
                 self._flush_run(lines, ranges, feature_at, run_feature, first, rows, segments)
@@ -180,9 +194,9 @@ class GcodeReader:
         if rows:
             segments.append(np.array(rows, dtype=MOVE_DTYPE))
             rows.clear()
-        run = np.concatenate([np.arange(a, b) for a, b in ranges]) if len(ranges) > 1 else \
-            np.arange(*ranges[0])
-        text = "".join(["".join(lines[a:b]) for a, b in ranges])
+        run = np.concatenate([np.arange(a, b) for a, b, _ in ranges]) if len(ranges) > 1 else \
+            np.arange(ranges[0][0], ranges[0][1])
+        text = "".join(["".join(lines[a:b]) if t is None else t for a, b, t in ranges])
         block = self._read_run(text, lines, run, feature_at, start_feature, first)
         if block is None:  # not all plain after all: read them one by one (errors come from there)
             final = self.feature

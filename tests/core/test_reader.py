@@ -110,3 +110,21 @@ def test_lexer_matches_pygcode(path):
         assert {k: float(v) for k, v in ours.items()} == theirs, raw
         n += 1
     assert n > 50
+
+
+@pytest.mark.parametrize("name,map_name", [("prusaslicer_bar.gcode", "bar-snns.toml"),
+                                           ("cura_capsule.gcode", "capsule-nssnnssn.toml"),
+                                           ("prusaslicer_capsule_relE.gcode", "capsule-nssn-snns.toml")])
+def test_bulk_reader_on_processed_files(tmp_path, name, map_name):
+    """Processed files interleave coil commands and commented split pieces with the moves."""
+    import gcodemag
+    out = tmp_path / "o.gcode"
+    gcodemag.process(str(SAMPLES / name), str(SAMPLES / map_name), output=str(out),
+                     annotate_moves=True)
+    lines = out.read_text().splitlines(keepends=True)
+    fast, slow = GcodeReader(), GcodeReader()
+    slow.vectorised = False
+    ca, cb = fast.read_chunk(lines), slow.read_chunk(lines)
+    for name_ in ca.moves.dtype.names:
+        assert np.array_equal(ca.moves[name_], cb.moves[name_]), name_
+    assert [e[:2] for e in ca.events] == [e[:2] for e in cb.events]
