@@ -164,6 +164,8 @@ class StreamResult:
         Every line was acknowledged.
     aborted : str or None
         Why the job stopped early (None when completed).
+    cancelled : bool
+        It stopped because it was asked to (cancel call, signal, key), not because of a fault.
     lines_sent, lines_acked : int
         File commands sent at least once, and acknowledged by the printer.
     resends : int
@@ -192,6 +194,7 @@ class StreamResult:
 
     completed: bool
     aborted: str | None
+    cancelled: bool
     lines_sent: int
     lines_acked: int
     resends: int
@@ -378,6 +381,7 @@ class Streamer:
         self._source_done = False
         self._ran = False
         self._coil_lost = False
+        self._cancelled = False
         self._acked_roles: dict[str, int] = {}
 
     # -- requests (any thread, or a signal handler) -----------------------------------------------
@@ -421,6 +425,7 @@ class Streamer:
             except _Abort as stop:
                 # nothing was sent yet: there is nothing to make safe
                 aborted = stop.reason
+                self._cancelled = stop.kind == "cancel"
                 self._message(f"stopped before the job started: {stop.reason}")
                 return self._result(aborted, None)
             self._state = "streaming"
@@ -428,9 +433,11 @@ class Streamer:
                 self._stream(source)
             except _Abort as stop:
                 aborted = stop.reason
+                self._cancelled = stop.kind == "cancel"
                 confirmed = self._make_safe(stop)
             except KeyboardInterrupt:
                 aborted = "interrupted (KeyboardInterrupt)"
+                self._cancelled = True
                 confirmed = self._make_safe(_Abort(aborted, "inband", "cancel"))
             except Exception as err:
                 # a bug or a failing callback must still leave the coil off before it propagates
@@ -918,7 +925,7 @@ class Streamer:
         if aborted is not None and not confirmed and self._coil_lost:
             coil = "unknown"
         return StreamResult(
-            completed=aborted is None, aborted=aborted, lines_sent=self._lines_sent,
+            completed=aborted is None, aborted=aborted, cancelled=self._cancelled, lines_sent=self._lines_sent,
             lines_acked=self._lines_acked, resends=self._proto.retransmissions,
             resend_requests=self._proto.resend_requests, timeouts=self._proto.timeouts,
             duration_s=self._now() - self._t0, coil_state=coil, coil_off_confirmed=confirmed,

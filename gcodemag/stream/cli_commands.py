@@ -1,0 +1,241 @@
+"""The ``gcodemag stream`` and ``gcodemag emulate`` commands, as thin click wrappers.
+
+``cli.py`` calls :func:`add_commands` with its group; everything else lives in the Python API
+(:mod:`gcodemag.stream.host`, :mod:`gcodemag.emulate`). Exit codes: 0 the job completed, 2 it stopped
+on an error (the message says why and where), 130 it was cancelled (Ctrl-C, SIGTERM, key).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import click
+
+from gcodemag.errors import StreamError
+from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS
+from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS
+
+__all__ = ["StreamProfile", "add_commands", "stream_profile_from", "DEFAULT_STREAM_PROFILE"]
+
+
+@dataclass(frozen=True, slots=True)
+class StreamProfile:
+    """What streaming needs from a printer profile, as plain values."""
+
+    coil_commands: Mapping[str, Sequence[str]]
+    cancel_script: tuple[str, ...]
+    dialect: str = "marlin"
+    command_buffer: int = 4
+    max_line_bytes: int = 96
+    long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
+
+
+DEFAULT_STREAM_PROFILE = StreamProfile(DEFAULT_COIL_COMMANDS, ("M104 S0", "M140 S0", "M107", "M84"))
+
+
+def stream_profile_from(profile) -> StreamProfile:
+    """Adapt a :class:`gcodemag.profiles.Profile` (anything with ``coil_commands(state)`` and a
+    ``["stream"]`` section holding cancel, dialect, command_buffer, max_line_bytes)."""
+    section = profile["stream"]
+    return StreamProfile(
+        coil_commands={state: tuple(profile.coil_commands(state)) for state in ("N", "S", "off")},
+        cancel_script=tuple(section["cancel"]), dialect=section["dialect"],
+        command_buffer=int(section["command_buffer"]), max_line_bytes=int(section["max_line_bytes"]))
+
+
+def _default_resolve_profile(name: str | None) -> StreamProfile:
+    try:
+        from gcodemag.profiles import load_profile
+    except ImportError:
+        if name is not None:
+            raise StreamError("profiles are not available in this installation") from None
+        return DEFAULT_STREAM_PROFILE
+    return stream_profile_from(load_profile(name))
+
+
+def add_commands(group: click.Group, *,
+                 resolve_profile: Callable[[str | None], StreamProfile] | None = None,
+                 process_input: Callable[[str, str, str | None], Iterable[str]] | None = None,
+                 estimate_time: Callable[[str, str | None], Callable[[int], float] | None] | None = None) -> None:
+    """Add ``stream`` and ``emulate`` to ``group``.
+
+    Parameters
+    ----------
+    group : click.Group
+    resolve_profile : callable, optional
+        ``resolve_profile(name_or_path_or_None) -> StreamProfile``; default: load it with
+        :func:`gcodemag.profiles.load_profile` and :func:`stream_profile_from`.
+    process_input : callable, optional
+        ``process_input(input_path, pole_map_path, profile_name) -> iterable of lines``: the
+        ``process`` pipeline as a generator, for ``stream INPUT --pole-map MAP``.
+    estimate_time : callable, optional
+        ``estimate_time(input_path, profile_name) -> time_remaining_s or None`` where
+        ``time_remaining_s(line_index) -> float`` gives the simulated time after a 0-based input line.
+    """
+    resolve = resolve_profile or _default_resolve_profile
+
+    @group.command("stream")
+    @click.argument("input", metavar="INPUT")
+    @click.option("--port", required=True, metavar="PORT",
+                  help="Device path or pyserial URL (socket://host:port, rfc2217://host:port, loop://).")
+    @click.option("--baud", type=int, default=115200, show_default=True, help="Baud rate.")
+    @click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile.")
+    @click.option("--pole-map", "pole_map", default=None, metavar="MAP",
+                  help="Process INPUT on the fly with this pole map, as `process` does.")
+    @click.option("--dialect", type=click.Choice(["marlin", "klipper"]), default=None,
+                  help="Host protocol [from the profile].")
+    @click.option("--window", type=click.IntRange(min=1), default=1, show_default=True,
+                  help="Lines in flight when the firmware reports no ADVANCED_OK (1 = ping-pong).")
+    @click.option("--no-advanced-ok", is_flag=True, help="Do not size the window from ADVANCED_OK's B.")
+    @click.option("--ack-timeout", "ack_timeout_s", type=click.FloatRange(min=0.05), default=5.0,
+                  show_default=True, metavar="S", help="Poll with M105 after this long without an ok.")
+    @click.option("--max-timeouts", type=click.IntRange(min=1), default=6, show_default=True,
+                  help="Unanswered polls before the printer counts as unresponsive.")
+    @click.option("--dtr/--no-dtr", default=None, help="Set DTR on open [pyserial's default: on].")
+    @click.option("--startup-wait", "startup_wait_s", type=click.FloatRange(min=0), default=3.0,
+                  show_default=True, metavar="S", help="Wait this long for the board's 'start' after opening.")
+    @click.option("--m112", "emergency_stop", is_flag=True,
+                  help="On cancel or error send M112 after the coil-off (the printer then needs a reset).")
+    @click.option("--log", "log_path", default=None, metavar="FILE",
+                  help="Record everything sent and received, time-stamped.")
+    @click.option("--no-keys", is_flag=True, help="Ignore the keyboard (p pause, r resume, c cancel).")
+    def stream_command(input, port, baud, profile, pole_map, dialect, window, no_advanced_ok, ack_timeout_s,
+                       max_timeouts, dtr, startup_wait_s, emergency_stop, log_path, no_keys):
+        """Send INPUT to the printer on PORT, keeping the coil safe.
+
+        Ctrl-C, SIGTERM or 'c' stop the job: the coil goes off at once, then the profile's cancel
+        script. SIGUSR1 or 'p' pause (coil off), SIGUSR2 or 'r' resume (coil restored).
+        """
+        from gcodemag.stream.host import StreamConfig, Streamer
+        from gcodemag.stream.progress import ProgressPrinter
+        from gcodemag.stream.source import scan
+
+        prof = resolve(profile)
+        dialect = dialect or prof.dialect
+        config = StreamConfig(
+            port=port, baud=baud, dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
+            command_buffer=prof.command_buffer, max_line_bytes=prof.max_line_bytes,
+            long_commands=prof.long_commands, ack_timeout_s=ack_timeout_s, max_timeouts=max_timeouts,
+            dtr=dtr, startup_wait_s=startup_wait_s, emergency_stop=emergency_stop, keyboard=not no_keys)
+        total_bytes = None
+        if pole_map is not None:
+            if process_input is None:
+                raise StreamError("--pole-map needs the processing pipeline, which is not wired in here")
+            lines: Iterable[str] = process_input(input, pole_map, profile)
+        else:
+            with _open_input(input) as fh:
+                total_bytes = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, file=input).total_bytes
+            lines = _iter_file(input)
+        remaining = estimate_time(input, profile) if estimate_time is not None and pole_map is None else None
+        bar = ProgressPrinter(sys.stdout)
+
+        def message(text: str) -> None:
+            bar.interrupt()
+            click.echo(f"gcodemag: {text}", err=True)
+
+        log = open(log_path, "w", encoding="utf-8") if log_path else None
+        try:
+            result = Streamer(config, coil_commands=prof.coil_commands, cancel_script=prof.cancel_script,
+                              time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
+                              on_message=message, wire_log=log).run(lines)
+        finally:
+            bar.close()
+            if log is not None:
+                log.close()
+        click.echo(f"lines sent {result.lines_sent}, acknowledged {result.lines_acked}, resends "
+                   f"{result.resends}, timeouts {result.timeouts}, {result.duration_s:.1f} s, "
+                   f"coil {result.coil_state}", err=True)
+        if result.completed:
+            return
+        where = "no line" if result.last_acked_line is None else f"line {result.last_acked_line}" + (
+            f", layer {result.last_acked_layer}" if result.last_acked_layer is not None else "")
+        if result.cancelled:
+            click.echo(f"gcodemag: cancelled; last acknowledged: {where}", err=True)
+            sys.exit(130)
+        raise StreamError(f"{result.aborted}; last acknowledged: {where}", file=input)
+
+    @group.command("emulate")
+    @click.option("--profile", default=None, metavar="NAME|PATH",
+                  help="Printer profile: coil commands, dialect and command buffer to emulate.")
+    @click.option("--dialect", type=click.Choice(["marlin", "klipper"]), default=None)
+    @click.option("--bufsize", type=click.IntRange(min=1), default=None, help="Command buffer [profile's].")
+    @click.option("--planner-blocks", type=click.IntRange(min=1), default=16, show_default=True)
+    @click.option("--advanced-ok", is_flag=True, help="Answer ok N<line> P<planner> B<buffer>.")
+    @click.option("--no-ok-after-resend", is_flag=True, help="Send no ok after Resend: (Marlin 2.x).")
+    @click.option("--time-scale", type=click.FloatRange(min=0), default=1.0, show_default=True,
+                  help="Factor on move durations (0: instant).")
+    @click.option("--parse-ms", type=click.FloatRange(min=0), default=0.0, show_default=True,
+                  help="Firmware time per command, ms.")
+    @click.option("--latency-ms", type=click.FloatRange(min=0), default=0.0, show_default=True,
+                  help="Delay of each answer (the link's round trip), ms.")
+    @click.option("--keepalive-s", type=click.FloatRange(min=0), default=2.0, show_default=True,
+                  help="Busy keepalive interval (0: none).")
+    @click.option("--no-reset-on-open", is_flag=True, help="Do not reboot when the port is opened.")
+    @click.option("--link", "link_path", default=None, metavar="PATH", help="Also symlink the pty here.")
+    @click.option("--seed", type=int, default=0, show_default=True, help="Seed for the faults.")
+    @click.option("--corrupt-rate", type=click.FloatRange(0, 1), default=0.0, help="Corrupted lines (0-1).")
+    @click.option("--lost-ok-rate", type=click.FloatRange(0, 1), default=0.0, help="Lost oks (0-1).")
+    @click.option("--resend-without-ok-rate", type=click.FloatRange(0, 1), default=0.0,
+                  help="Resend requests without their ok (0-1).")
+    @click.option("--reset-at-line", type=int, default=None, help="Reboot when taking this line.")
+    @click.option("--disconnect-at-line", type=int, default=None, help="Drop the link at this line.")
+    @click.option("--reconnect-after-s", type=click.FloatRange(min=0), default=None,
+                  help="After a disconnect, come back at --link after this long.")
+    @click.option("--coil-log", "coil_log_path", default=None, metavar="FILE",
+                  help="Write the coil-state log (tab-separated) when stopping.")
+    @click.option("--run-for-s", type=click.FloatRange(min=0), default=None,
+                  help="Stop after this long instead of at Ctrl-C.")
+    def emulate_command(profile, dialect, bufsize, planner_blocks, advanced_ok, no_ok_after_resend, time_scale,
+                        parse_ms, latency_ms, keepalive_s, no_reset_on_open, link_path, seed, corrupt_rate,
+                        lost_ok_rate, resend_without_ok_rate, reset_at_line, disconnect_at_line,
+                        reconnect_after_s, coil_log_path, run_for_s):
+        """Run a Marlin-like virtual printer on a pseudo-terminal and print its path."""
+        from gcodemag.emulate import EmulatorConfig, Faults, VirtualPrinter
+
+        prof = resolve(profile)
+        config = EmulatorConfig(
+            dialect=dialect or prof.dialect, bufsize=bufsize or prof.command_buffer,
+            planner_blocks=planner_blocks, advanced_ok=advanced_ok, ok_after_resend=not no_ok_after_resend,
+            max_cmd_bytes=prof.max_line_bytes, parse_s=parse_ms / 1000.0, link_delay_s=latency_ms / 1000.0,
+            time_scale=time_scale, keepalive_s=keepalive_s or None, reset_on_open=not no_reset_on_open,
+            coil_commands=prof.coil_commands, link_path=link_path, seed=seed,
+            faults=Faults(corrupt_rate=corrupt_rate, lost_ok_rate=lost_ok_rate,
+                          resend_without_ok_rate=resend_without_ok_rate, reset_at_line=reset_at_line,
+                          disconnect_at_line=disconnect_at_line, reconnect_after_s=reconnect_after_s))
+        printer = VirtualPrinter(config)
+        port = printer.start()
+        click.echo(port)
+        sys.stdout.flush()
+        click.echo(f"gcodemag: virtual {config.dialect} printer on {port}"
+                   + ("" if run_for_s is not None else "; Ctrl-C stops it"), err=True)
+        try:
+            threading.Event().wait(run_for_s)  # blocks until Ctrl-C (or --run-for-s)
+        except KeyboardInterrupt:
+            pass  # the normal way to stop it
+        finally:
+            printer.stop()
+        log = printer.coil_log()
+        stats = printer.stats()
+        click.echo(f"gcodemag: took {stats.lines_accepted} lines, {stats.errors} errors, coil switched "
+                   f"{len(log) - 1} times, ends {log[-1].state}", err=True)
+        if coil_log_path:
+            with open(coil_log_path, "w", encoding="utf-8") as fh:
+                fh.write("t_s\tstate\tline\tcommand\treason\n")
+                for event in log:
+                    fh.write(f"{event.t_s:.6f}\t{event.state}\t{'' if event.n is None else event.n}\t"
+                             f"{event.command}\t{event.reason}\n")
+
+
+def _open_input(path: str):
+    try:
+        return open(path, encoding="utf-8", errors="replace", newline="")
+    except OSError as err:
+        raise StreamError(f"cannot read {path}: {err.strerror}", file=path) from None
+
+
+def _iter_file(path: str):
+    with _open_input(path) as fh:
+        yield from fh
