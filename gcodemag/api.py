@@ -49,7 +49,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             profile: str | Profile | None = None, output: str | None = None, in_place: bool = False,
             report: str | None = None, coil_off_on_travel_mm: float | None = None,
             annotate_moves: bool = False, reprocess: bool = False,
-            poles_from_tools: str | None = None) -> ProcessSummary:
+            poles_from_tools: str | None = None, thermal_guard: bool = False) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
@@ -69,6 +69,10 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         Write the summary as JSON here.
     coil_off_on_travel_mm, annotate_moves, reprocess
         See :class:`gcodemag.ProcessOptions`.
+    thermal_guard : bool
+        Simulate the coil (see ``gcodemag check``) and, where its temperature or duty limit would be
+        exceeded, insert coil-off cool-down dwells at the next layer change (or lower the duty
+        where the profile's driver takes PWM), so that ``check`` passes; reports the time added.
     poles_from_tools : str, optional
         Painted poles, e.g. ``"T0=N,T1=S"``: where no map region applies, each tool's extrusions get
         that polarity (a map, if also given, overrides it in its regions).
@@ -120,13 +124,31 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
                                  tool_polarity=tool_polarity)
         proc = Processor(pmap, prof, options, file=name)
+        guard = None
         with open_gcode_lines(input_path) as lines:
             if tool_polarity is not None:  # one nozzle: drop what a second extruder would need
                 cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
                                             firmware=prof.firmware)
                 lines = cleaner.run(lines)
-            atomic_write(output, proc.run(lines))
+            if thermal_guard:
+                # The guard simulates the whole processed file, then inserts cool-down dwells (or
+                # lowers the duty): the file is held in memory for that, and written once at the end.
+                from .sim.guard import apply_thermal_guard
+                processed = "".join(proc.run(lines)).splitlines(keepends=True)
+                guarded, guard = apply_thermal_guard(processed, prof, pmap)
+                atomic_write(output, guarded)
+            else:
+                atomic_write(output, proc.run(lines))
         summary = proc.summary
+        if guard is not None:
+            summary.thermal_guard = {
+                "changed": guard.changed, "dwells": [list(d) for d in guard.dwells],
+                "time_added_s": guard.time_added_s, "duty_scale_r": guard.duty_scale_r,
+                "peak_before_c": guard.peak_before_c, "peak_after_c": guard.peak_after_c,
+                "ok_after": guard.ok_after, "messages": list(guard.messages)}
+            if not guard.ok_after:
+                warnings.append("thermal guard: the coil still exceeds its limits after the guard: "
+                                + "; ".join(guard.messages))
         if cleaner is not None:
             warnings += cleaner.report.warnings + [cleaner.report.summary()]
         summary.warnings[:0] = warnings

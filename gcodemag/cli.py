@@ -52,6 +52,15 @@ def _echo_summary(s, output: str) -> None:
     click.echo(f"extrusion moves {s.extrusion_moves}, split {s.split_moves} (+{s.pieces_added} "
                f"pieces), coil toggles {s.toggles}, pauses {s.pauses}", err=err)
     click.echo(f"extruded length N {mm['N']:.1f} mm, S {mm['S']:.1f} mm, off {mm['off']:.1f} mm", err=err)
+    if s.thermal_guard is not None:
+        g = s.thermal_guard
+        if g["changed"]:
+            click.echo(f"thermal guard: {len(g['dwells'])} cool-down dwells, "
+                       f"{g['time_added_s']:.1f} s added, duty x{g['duty_scale_r']:.3f}; coil peak "
+                       f"{g['peak_before_c']:.1f} -> {g['peak_after_c']:.1f} C", err=err)
+        else:
+            click.echo(f"thermal guard: coil within its limits (peak {g['peak_before_c']:.1f} C), "
+                       "nothing added", err=err)
     for w in s.warnings:
         click.echo(f"warning: {w}", err=True)
 
@@ -70,8 +79,10 @@ def _echo_summary(s, output: str) -> None:
               default=None, metavar="MM", help="Switch the coil off for travel longer than MM.")
 @click.option("--annotate-moves", is_flag=True, help="Append '; pole=N|S|off' to every extrusion.")
 @click.option("--reprocess", is_flag=True, help="Strip an earlier run's coil lines and redo.")
+@click.option("--thermal-guard", is_flag=True,
+              help="Insert coil cool-down dwells (or lower the duty) where the coil would overheat.")
 def process(input, pole_map, poles_from_tools, profile, output, in_place, report,
-            coil_off_on_travel_mm, annotate_moves, reprocess):
+            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard):
     """Give every extrusion of INPUT its polarity and insert the coil commands.
 
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
@@ -82,7 +93,8 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
         raise click.UsageError("give -o/--output or --in-place, not both")
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
                   coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
-                  reprocess=reprocess, poles_from_tools=poles_from_tools)
+                  reprocess=reprocess, poles_from_tools=poles_from_tools,
+                  thermal_guard=thermal_guard)
     shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
     _echo_summary(summary, shown)
 

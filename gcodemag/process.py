@@ -90,6 +90,7 @@ class ProcessSummary:
     frame_offset_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     domains: list[DomainStats] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    thermal_guard: dict | None = None  # what --thermal-guard did (dwells, time added, peaks)
 
     def to_dict(self) -> dict:
         d = asdict(self)
