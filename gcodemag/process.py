@@ -136,6 +136,7 @@ class Processor:
             self.summary.domains.append(DomainStats(pol, f"tool T{tool}", None, None, self._labels[-1]))
         self._pol_of = np.array(pols, dtype=object)
         self._pol_list = list(pols)
+        self._pol_code = np.array([{"N": 1, "S": 2, "off": 0}[p] for p in pols], dtype=np.int8)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
         self._actual = "off"
         # Output since the last extrusion is held back (the "stretch"): the coil-off after the last
@@ -424,9 +425,11 @@ class Processor:
         # a special line or a long travel (the coil may have been switched off in between).
         need = set(splits)
         if n_rows > 1:
-            code = {"N": 1, "S": 2, "off": 0}
-            fa = np.fromiter((code[p] for p in first_pol), dtype=np.int8, count=n_rows)
-            la = np.fromiter((code[p] for p in last_pol), dtype=np.int8, count=n_rows)
+            fa = self._pol_code[doms]
+            la = fa.copy()
+            for r, pieces in splits.items():
+                fa[r] = self._pol_code[pieces[0][2]]
+                la[r] = self._pol_code[pieces[-1][2]]
             need.update((np.nonzero(fa[1:] != la[:-1])[0] + 1).tolist())
         if n_rows:
             need.add(0)

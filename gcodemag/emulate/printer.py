@@ -197,7 +197,8 @@ class EmulatorStats:
     """Counters as the printer saw them.
 
     ``max_in_flight`` is the most host lines ever held at once: complete lines in the receive buffer
-    plus commands in the command buffer not yet answered with ``ok``.
+    plus commands in the command buffer not yet answered with ``ok``. ``links`` counts the ptys made
+    (more than one after a reconnect).
     """
 
     max_in_flight: int
@@ -211,6 +212,7 @@ class EmulatorStats:
     flushed_lines: int
     boots: int
     keepalives: int
+    links: int
 
 
 @dataclass(slots=True)
@@ -322,7 +324,7 @@ class VirtualPrinter:
         self._executed: list[Executed] = []
         self._coil_log: list[CoilEvent] = [CoilEvent(0.0, "off", None, "", "boot")]
         self._stats = dict(max_in_flight=0, rx_overflow_bytes=0, lines_accepted=0, errors=0, resend_requests=0,
-                           oks_sent=0, oks_lost=0, corrupted=0, flushed_lines=0, boots=0, keepalives=0)
+                           oks_sent=0, oks_lost=0, corrupted=0, flushed_lines=0, boots=0, keepalives=0, links=0)
 
     # -- lifecycle --------------------------------------------------------------------------------
 
@@ -430,7 +432,9 @@ class VirtualPrinter:
         with self._cv:
             self._link = link
             self._link_gen += 1
+            self._stats["links"] += 1
             gen = self._link_gen
+            self._cv.notify_all()
         thread = threading.Thread(target=self._receive_loop, args=(link, gen), name="virtual-printer-receive",
                                   daemon=True)
         thread.start()

@@ -156,9 +156,8 @@ def test_coil_log_starts_off_and_records_changes(link_to):
 def test_link_path_survives_a_reconnect(tmp_path):
     link_path = str(tmp_path / "ttyV")
     with VirtualPrinter(EmulatorConfig(link_path=link_path, reset_on_open=False)) as printer:
-        first = printer._link.path
         printer.disconnect(reconnect_after_s=0.0)
-        assert printer.wait_for(lambda p: p._link.path != first or p._link.open, 2.0)
+        assert printer.wait_for(lambda p: p.stats().links == 2, 2.0)
         ser = serial.serial_for_url(link_path, 115200, timeout=1.0)
         ser.write(b"M105\n")
         assert ser.readline().startswith(b"ok T:")
