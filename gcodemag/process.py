@@ -594,13 +594,26 @@ class Processor:
         counts = [len(t) for t in ts]
         owner = np.repeat(np.arange(len(parsed)), counts)
         tt = np.fromiter((t for row in ts for t in row), dtype=np.float64, count=sum(counts))
-        values = {}
-        for letter, a, b in (("X", "x0", "x1"), ("Y", "y0", "y1"), ("Z", "z0", "z1")):
-            v0, v1 = sub[a][owner], sub[b][owner]
-            values[letter] = (v0 + (v1 - v0) * tt).tolist()
-        e0 = sub["e0"][owner]
-        e1 = np.array([float(p[4]["E"]) for p in parsed])[owner]
-        values["E"] = (e0 + (e1 - e0) * tt).tolist()
+        # The new numbers, formatted column by column at the decimals of each row's own word (all
+        # rows of a file usually share them, so a column is one comprehension).
+        texts_of = {}
+        for letter, a, b, least in (("X", "x0", "x1", 3), ("Y", "y0", "y1", 3), ("Z", "z0", "z1", 3),
+                                    ("E", "e0", None, 4)):
+            if b is None:
+                e1 = np.array([float(p[4]["E"]) for p in parsed])[owner]
+                v0 = sub["e0"][owner]
+                vals = (v0 + (e1 - v0) * tt).tolist()
+            else:
+                v0, v1 = sub[a][owner], sub[b][owner]
+                vals = (v0 + (v1 - v0) * tt).tolist()
+            decs = [_decimals(p[4].get(letter, ""), least) for p in parsed]
+            if min(decs) == max(decs):
+                fmt = _FMT[decs[0]]
+                texts_of[letter] = [(fmt % v).rstrip("0").rstrip(".") or "0" for v in vals]
+            else:
+                row_dec = np.repeat(decs, counts).tolist()
+                texts_of[letter] = [(_FMT[d] % v).rstrip("0").rstrip(".") or "0"
+                                    for v, d in zip(vals, row_dec)]
         rel_e = ((sub["flags"] & FLAG_REL_E) != 0).tolist()
         out: dict[int, list[str]] = {}
         k = 0
@@ -612,19 +625,15 @@ class Processor:
             cols = []
             for letter in ("X", "Y", "Z"):
                 text = words.get(letter)
-                if text is None:
-                    continue
-                dot = text.find(".")
-                fmt = _FMT[3 if dot < 0 else max(len(text) - dot - 1, 3)]
-                cols.append([letter + ((fmt % v).rstrip("0").rstrip(".") or "0")
-                             for v in values[letter][k:k + m]] + [letter + text])
+                if text is not None:
+                    col = [letter + v for v in texts_of[letter][k:k + m]]
+                    col.append(letter + text)
+                    cols.append(col)
             etext = words["E"]
             if rel_e[j]:
                 es = split_e_relative(etext, [p[1] - p[0] for p in splits[r]], min_decimals=4)
             else:
-                dot = etext.find(".")
-                fmt = _FMT[4 if dot < 0 else max(len(etext) - dot - 1, 4)]
-                es = [(fmt % v).rstrip("0").rstrip(".") or "0" for v in values["E"][k:k + m]]
+                es = texts_of["E"][k:k + m]
                 es.append(etext)
             k += m
             end = nl or default_end

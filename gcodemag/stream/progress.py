@@ -36,6 +36,9 @@ def _fields(p: Progress) -> list[str]:
     if p.layer is not None:
         fields.append(f"layer {p.layer}" + (f" (Z {p.z_mm:g})" if p.z_mm is not None else ""))
     fields.append(f"coil {p.coil}")
+    nozzle = next((t for t in p.temperatures if t.name in ("T", "T0")), None)
+    if nozzle is not None:
+        fields.append(f"T {nozzle.actual_c:.0f}" + (f"/{nozzle.target_c:.0f}" if nozzle.target_c is not None else ""))
     if p.eta_source is not None:
         fields.append(f"ETA {format_duration(p.eta_s)} ({_ETA_LABEL.get(p.eta_source, p.eta_source)})")
     fields.append(f"line {p.line if p.line is not None else '-'}")

@@ -67,7 +67,8 @@ class Run:
 
 
 def stream_to(printer: VirtualPrinter, lines, *, deadline_s: float = 15.0, in_thread: bool = True,
-              on_start=None, coil=COIL, cancel_script=CANCEL, streamer_options=None, **config) -> Run:
+              on_start=None, coil=COIL, cancel_script=CANCEL, streamer_options=None, port=None,
+              **config) -> Run:
     """Stream ``lines`` to ``printer`` under a watchdog; ``on_start(streamer)`` runs once it exists."""
     messages: list[str] = []
     progress: list = []
@@ -77,7 +78,7 @@ def stream_to(printer: VirtualPrinter, lines, *, deadline_s: float = 15.0, in_th
     options.update(streamer_options or {})
     settings = dict(FAST)
     settings.update(config)
-    streamer = Streamer(StreamConfig(port=printer.port, **settings), **options)
+    streamer = Streamer(StreamConfig(port=port or printer.port, **settings), **options)
     fired = threading.Event()
 
     def watchdog() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 
 from gcodemag.stream.host import Progress
+from gcodemag.stream.protocol import HeaterReading
 from gcodemag.stream.progress import ProgressPrinter, format_bar, format_duration, format_status
 
 
@@ -29,6 +30,7 @@ def test_bar_shows_percent_layer_coil_and_labelled_eta():
     assert "ETA 0:12:34 (by bytes)" in format_bar(snapshot(eta_source="bytes"))
     assert "?" in format_bar(snapshot(percent=None))
     assert "PAUSED" in format_bar(snapshot(state="paused", coil="off"))
+    assert "T 200/210" in format_bar(snapshot(temperatures=(HeaterReading("T", 200.0, 210.0),)))
 
 
 def test_status_line_for_logs():

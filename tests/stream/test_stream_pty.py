@@ -563,3 +563,111 @@ def test_threads_are_gone_after_a_run(make_printer):
     lingering = [t.name for t in threading.enumerate() if t.name.startswith("gcodemag-")]
     assert not lingering, lingering
     del before
+
+
+# -- other transports and controls ------------------------------------------------------------------
+
+
+def test_keys_on_a_terminal_pause_resume_and_cancel(make_printer, monkeypatch):
+    # stdin is a real pty here: the streamer puts it in cbreak mode and reads single keys
+    import io as _io
+    import sys
+    import termios
+
+    master, slave = os.openpty()
+    saved = termios.tcgetattr(slave)
+    monkeypatch.setattr(sys, "stdin", _io.TextIOWrapper(_io.FileIO(slave, "rb", closefd=False)))
+    printer = make_printer(advanced_ok=True)
+    lines = job(layers=6, segments=60)
+
+    def keys(streamer):
+        def act():
+            os.write(master, b"p")
+            printer.wait_for(lambda p: p.coil_log()[-1].state == "off", 5.0)
+            os.write(master, b"r")
+            printer.wait_for(lambda p: len(p.executed()) > 200, 5.0)
+            os.write(master, b"c")
+
+        when(printer, executed_count(30), act)
+
+    try:
+        run = stream_to(printer, lines, keyboard=True, on_start=keys)
+        assert termios.tcgetattr(slave) == saved, "the terminal mode was not restored"
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert run.result.aborted == "cancelled from the keyboard" and run.result.cancelled
+    assert any(m.startswith("paused after") for m in run.messages)
+    assert any(m.startswith("resumed; coil N restored") for m in run.messages)
+    assert printer.coil_log()[-1].state == "off" and run.result.coil_off_confirmed
+
+
+def test_second_cancel_hurries_the_safety_sequence(make_printer):
+    printer = make_printer(advanced_ok=True, faults=Faults(hang_at_line=80))
+    lines = job(layers=4, segments=60)
+
+    def cancel_twice(streamer):
+        when(printer, executed_count(70), lambda: (streamer.cancel("first"), streamer.cancel("second")))
+
+    run = stream_to(printer, lines, safety_timeout_s=5.0, on_start=cancel_twice)
+    assert run.result.aborted == "first"
+    assert run.result.duration_s < 3.0, "the second cancel did not cut the wait short"
+    assert any("second cancel" in m for m in run.messages)
+    assert run.wire.count("> M5") >= 1  # the raw coil-off went out before leaving
+
+
+def test_socket_url_through_a_tcp_bridge_to_the_pty(make_printer):
+    # a network serial bridge (ser2net-like): pyserial's socket:// on one side, the pty on the other
+    import selectors
+    import socket
+
+    printer = make_printer(advanced_ok=True, reset_on_open=False)
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    stop_r, stop_w = os.pipe()
+
+    def bridge():
+        conn, _ = server.accept()
+        pty = os.open(printer.port, os.O_RDWR | os.O_NOCTTY)
+        import tty as _tty
+        _tty.setraw(pty)
+        sel = selectors.DefaultSelector()
+        sel.register(conn, selectors.EVENT_READ)
+        sel.register(pty, selectors.EVENT_READ)
+        sel.register(stop_r, selectors.EVENT_READ)
+        try:
+            while True:
+                for key, _ in sel.select():
+                    if key.fileobj == stop_r:
+                        return
+                    if key.fileobj is conn:
+                        data = conn.recv(4096)
+                        if not data:
+                            return
+                        os.write(pty, data)
+                    else:
+                        conn.sendall(os.read(pty, 4096))
+        finally:
+            conn.close()
+            os.close(pty)
+
+    thread = threading.Thread(target=bridge, daemon=True)
+    thread.start()
+    lines = job(layers=2, segments=40)
+    try:
+        run = stream_to(printer, lines, startup_wait_s=0, port=f"socket://127.0.0.1:{port}")
+    finally:
+        os.write(stop_w, b"x")
+        thread.join(2.0)
+        server.close()
+        os.close(stop_r)
+        os.close(stop_w)
+    assert run.result.completed and run.result.advanced_ok
+    assert "socket://" in run.wire.splitlines()[0]
+    assert delivered(printer) == commands(lines)
+
+
+def test_dtr_can_be_set_before_opening(make_printer):
+    printer = make_printer()
+    run = stream_to(printer, ["G1 X1"], dtr=False)
+    assert run.result.completed
