@@ -351,7 +351,6 @@ class Streamer:
         self.config = config
         self._protocol_config = config.protocol_config()
         self._coil = CoilTracker(coil_commands)
-        self._coil_commands = coil_commands
         self.cancel_script = tuple(line for line in cancel_script if line.strip())
         self._time_remaining_s = time_remaining_s
         self.total_bytes = total_bytes
@@ -370,7 +369,6 @@ class Streamer:
         self._pause_requested = False
         self._pause_deferred = 0
         self._coil_at_pause = "off"
-        self._cancel_reason: str | None = None
         self._hurry = False
         self._lines_sent = 0
         self._lines_acked = 0
@@ -492,7 +490,7 @@ class Streamer:
                 raise StreamError(f"the printer on {self.config.port} does not answer: {fault.message}") from None
             for out in outs:
                 self._write(out)
-            self._wait(self._proto.deadline_s(), during="handshake")
+            self._wait(self._proto.deadline_s())
         mode = "ADVANCED_OK, window %d" % self._proto.window if self._proto.advanced_ok else \
             "window %d" % self._proto.window
         self._message(f"connected to {self.config.port} ({mode})")
@@ -550,8 +548,7 @@ class Streamer:
             self._wait(proto.deadline_s())
 
     def _submit_file_line(self, src: SourceLine) -> None:
-        completed = self._coil.feed(src.command)
-        del completed
+        self._coil.feed(src.command)
         try:
             self._proto.submit(src.command, _Sent("file", self._coil.state, src))
         except StreamError as err:
@@ -560,12 +557,11 @@ class Streamer:
         if self._first_send_s is None:
             self._first_send_s = self._now()
 
-    def _submit_coil(self, state: str, role: str, *, oob: bool = True) -> list[int]:
-        ids = []
+    def _submit_coil(self, state: str, role: str) -> None:
+        """The profile's lines for ``state``, out of band: they go ahead of the window."""
         for line in self._coil.commands_for(state):
             self._coil.feed(line)
-            ids.append(self._proto.submit(line, _Sent(role, self._coil.state), kind="safety", oob=oob))
-        return ids
+            self._proto.submit(line, _Sent(role, self._coil.state), kind="safety", oob=True)
 
     def _apply_pause_requests(self) -> None:
         if self._pause_requested and not self._paused:
@@ -600,7 +596,7 @@ class Streamer:
 
     # -- waiting and events -----------------------------------------------------------------------
 
-    def _wait(self, deadline_s: float | None, during: str = "job") -> None:
+    def _wait(self, deadline_s: float | None) -> None:
         """Block until an event arrives or the deadline (or the next progress tick) passes."""
         now = self._now()
         limit = None if deadline_s is None else max(0.0, deadline_s - now)
@@ -612,13 +608,13 @@ class Streamer:
         except queue.Empty:
             self._progress()
             return
-        self._handle(event, during)
+        self._handle(event)
         while True:
             try:
                 event = self._events.get_nowait()
             except queue.Empty:
                 break
-            self._handle(event, during)
+            self._handle(event)
         self._progress()
 
     def _drain_events(self) -> None:
@@ -627,7 +623,7 @@ class Streamer:
                 event = self._events.get_nowait()
             except queue.Empty:
                 return
-            self._handle(event, "job")
+            self._handle(event)
 
     def _wait_raw(self, timeout_s: float) -> list[list[str]]:
         """Wait for received lines without feeding the protocol (boot banner); honours cancel."""
@@ -650,10 +646,10 @@ class Streamer:
             elif ev[0] == "lost" and ev[1] == self._generation:
                 raise _Abort(f"link lost: {ev[2]}", "reconnect", "disconnect")
             elif ev[0] in ("cancel", "signal"):
-                self._handle(ev, "boot")
+                self._handle(ev)
         return batches
 
-    def _handle(self, event: tuple, during: str) -> None:
+    def _handle(self, event: tuple) -> None:
         kind = event[0]
         if kind == "rx":
             if event[1] != self._generation:
@@ -690,7 +686,6 @@ class Streamer:
             self._hurry = True
             self._message("second cancel: sending the coil-off line raw and leaving")
             return
-        self._cancel_reason = reason
         raise _Abort(reason, "inband", "cancel")
 
     def _request_pause(self) -> None:
@@ -822,7 +817,7 @@ class Streamer:
                 return False
             wake = proto.deadline_s()
             try:
-                self._wait(deadline if wake is None else min(deadline, wake), during="safety")
+                self._wait(deadline if wake is None else min(deadline, wake))
             except _Abort as again:
                 self._log("#", f"during the safety sequence: {again.reason}")
                 if again.mode == "reconnect":
