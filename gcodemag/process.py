@@ -336,41 +336,33 @@ class Processor:
         length = _move_lengths(ext)
         e = ext["e_mm"]
         lines_no = ext["line"]
-        whole = np.ones(len(ext), dtype=bool)
+        # Whole moves, and the pieces of split moves with their share of the move: one tally.
+        rows = np.ones(len(ext), dtype=bool)
         if splits:
-            whole[list(splits)] = False
-        dw = doms[whole]
-        if len(dw):
-            counts = np.bincount(dw, minlength=len(s.domains))
-            lsum = np.bincount(dw, weights=length[whole], minlength=len(s.domains))
-            esum = np.bincount(dw, weights=e[whole], minlength=len(s.domains))
-            lw = lines_no[whole]
-            first = np.full(len(s.domains), np.iinfo(np.int64).max)
-            last = np.full(len(s.domains), -1)
-            np.minimum.at(first, dw, lw)
-            np.maximum.at(last, dw, lw)
-            for k in np.nonzero(counts)[0].tolist():
-                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]),
-                          int(last[k]))
+            rows[list(splits)] = False
+        rs = np.nonzero(rows)[0]
+        ks = doms[rs]
+        fs = np.ones(len(rs))
         if splits:
-            rs, ks, fs = [], [], []
+            pr, pk, pf = [], [], []
             for r, pieces in splits.items():
                 for t0, t1, k in pieces:
-                    rs.append(r)
-                    ks.append(k)
-                    fs.append(t1 - t0)
-            rs, ks, fs = np.asarray(rs), np.asarray(ks), np.asarray(fs)
-            K = len(s.domains)
-            counts = np.bincount(ks, minlength=K)
-            lsum = np.bincount(ks, weights=length[rs] * fs, minlength=K)
-            esum = np.bincount(ks, weights=e[rs] * fs, minlength=K)
-            first = np.full(K, np.iinfo(np.int64).max)
-            last = np.full(K, -1)
-            np.minimum.at(first, ks, lines_no[rs])
-            np.maximum.at(last, ks, lines_no[rs])
-            for k in np.nonzero(counts)[0].tolist():
-                self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]),
-                          int(last[k]))
+                    pr.append(r)
+                    pk.append(k)
+                    pf.append(t1 - t0)
+            rs = np.concatenate([rs, pr]).astype(np.int64)
+            ks = np.concatenate([ks, pk]).astype(np.int64)
+            fs = np.concatenate([fs, pf])
+        n_dom = len(s.domains)
+        counts = np.bincount(ks, minlength=n_dom)
+        lsum = np.bincount(ks, weights=length[rs] * fs, minlength=n_dom)
+        esum = np.bincount(ks, weights=e[rs] * fs, minlength=n_dom)
+        first = np.full(n_dom, np.iinfo(np.int64).max)
+        last = np.full(n_dom, -1)
+        np.minimum.at(first, ks, lines_no[rs])
+        np.maximum.at(last, ks, lines_no[rs])
+        for k in np.nonzero(counts)[0].tolist():
+            self._add(k, int(counts[k]), float(lsum[k]), float(esum[k]), int(first[k]), int(last[k]))
 
     def _add(self, k, moves, length, e, first, last) -> None:
         d = self.summary.domains[k]

@@ -21,26 +21,15 @@ def fmt_number(value: float, decimals: int) -> str:
 def split_e_relative(text: str, fractions: list[float], min_decimals: int = 0) -> list[str]:
     """Share a relative E value among pieces so their printed values add up exactly to ``text``.
 
-    The value is handled in integer units of its last printed digit; each piece gets the rounded
-    cumulative share minus what earlier pieces took, so no unit is lost or created.
+    ``fractions`` are the pieces' shares of the move (summing to 1). The value is handled in integer
+    units of its last printed digit, so no unit is lost or created.
     """
-    negative = text.startswith("-")
-    body = text.lstrip("+-")
-    dec = len(body) - body.find(".") - 1 if "." in body else 0
-    units = int(body.replace(".", "") or "0")
-    if dec < min_decimals:
-        units *= 10 ** (min_decimals - dec)
-        dec = min_decimals
-    out = []
-    taken = 0
-    cum = 0.0
-    for k, frac in enumerate(fractions):
-        cum += frac
-        share = units if k == len(fractions) - 1 else min(units, round(cum * units))
-        piece = share - taken
-        taken = share
-        out.append(_units_text(piece, dec, negative))
-    return out
+    total = float(text)
+    cumulative, acc = [], 0.0
+    for f in fractions:
+        acc += f
+        cumulative.append(min(acc, 1.0) * total)
+    return split_relative(text, cumulative, min_decimals)
 
 
 def split_relative(text: str, cumulative: list[float], min_decimals: int) -> list[str]:
