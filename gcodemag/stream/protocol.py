@@ -548,6 +548,8 @@ class LinkProtocol:
         self._handshake_tries = 0
         self._handshake_failed = False
         self._handshake_b: int | None = None
+        self._handshake_barrier = False  # the M110 was taken; its M105 barrier is out
+        self._barrier_due = False
         self._raw_queue: deque[_Entry] = deque()
         # counters
         self.resend_requests = 0
@@ -603,11 +605,12 @@ class LinkProtocol:
     def begin(self, now_s: float) -> list[Outgoing]:
         """Start the handshake: ``N0 M110 N0`` (Marlin) or ``M110 N0`` (Klipper), then ``M105``.
 
-        The handshake ends on the ``ok T:`` of the unnumbered M105: it proves the M110 has run, so
-        no numbered line can be read before Marlin sets the line number a second time (it does so
-        when it executes M110), and it cannot be mistaken for the ``ok`` some firmware sends after
-        a resend request. An attempt that draws an error is repeated once the link is quiet, so
-        late answers to it cannot finish the next one.
+        The M110 goes alone, so that an ADVANCED_OK answer's ``B`` counts nothing else. Its ``ok`` is
+        followed by an unnumbered M105, and the handshake ends on that ``ok T:``: it proves the M110
+        has run, so no numbered line can be read before Marlin sets the line number a second time
+        (it does so when it executes M110, even for a late duplicate). An attempt that draws an
+        error is repeated once the link has gone quiet, so late answers to it (the ``ok`` some
+        firmware sends after a resend request) cannot finish the next one.
         """
         self.state = "handshake"
         self._handshake_tries = 0
@@ -618,34 +621,43 @@ class LinkProtocol:
         self._handshake_sent_s = now_s
         self._handshake_failed = False
         self._handshake_b = None
+        self._handshake_barrier = False
+        self._barrier_due = False
         self._inflight.clear()
         data = format_numbered(0, HANDSHAKE_COMMAND) if self.numbered else format_plain(HANDSHAKE_COMMAND)
-        again = self._handshake_tries > 1
-        return [Outgoing(data, 0 if self.numbered else None, HANDSHAKE_COMMAND, "handshake", again),
-                Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "handshake", again)]
+        return [Outgoing(data, 0 if self.numbered else None, HANDSHAKE_COMMAND, "handshake",
+                         self._handshake_tries > 1)]
 
     def _handshake_receive(self, response: Response, now_s: float) -> Received:
         self._handshake_rx_s = now_s
-        if isinstance(response, Ok):
-            if response.line == 0 and response.buffer_free is not None:
-                self._handshake_b = response.buffer_free
-            if response.temperatures and not self._handshake_failed:
-                self.state = "ready"
-                self._inflight.clear()
-                if self.numbered and self._handshake_b is not None:
-                    self.advanced_ok = True
-                    self.capacity = self._handshake_b + 1
-                self._last_activity_s = now_s
-                return Received(response, note="handshake complete")
-            return Received(response)
         if isinstance(response, (Resend, CommError, Start)):
             self._handshake_failed = True
             return Received(response, note="handshake attempt failed; retrying when the link is quiet")
         if isinstance(response, (PrinterError, KlipperError)):
             raise ProtocolFault("handshake", f"the printer reported an error: {response.text}")
+        if not isinstance(response, Ok) or self._handshake_failed:
+            return Received(response)
+        if response.temperatures and self._handshake_barrier:
+            self.state = "ready"
+            self._inflight.clear()
+            if self.numbered and self._handshake_b is not None:
+                self.advanced_ok = True
+                self.capacity = self._handshake_b + 1
+            self._last_activity_s = now_s
+            return Received(response, note="handshake complete")
+        if not self._handshake_barrier:
+            if self.numbered and response.line is not None and response.buffer_free is not None:
+                self._handshake_b = response.buffer_free
+            self._handshake_barrier = True
+            self._handshake_sent_s = now_s
+            self._barrier_due = True
+            return Received(response, note="M110 taken")
         return Received(response)
 
     def _handshake_due(self, now_s: float) -> list[Outgoing]:
+        if self._barrier_due:
+            self._barrier_due = False
+            return [Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "handshake")]
         # compared as sums, exactly as deadline_s computes them, so a wake-up at the deadline acts
         quiet = self._handshake_failed and now_s >= self._handshake_rx_s + self._handshake_quiet_s
         if not quiet and now_s < self._handshake_sent_s + self.config.handshake_timeout_s:
@@ -757,6 +769,8 @@ class LinkProtocol:
     def deadline_s(self) -> float | None:
         """When :meth:`due` must be called next even if nothing arrives (None: no deadline)."""
         if self.state == "handshake":
+            if self._barrier_due:
+                return self._handshake_rx_s
             retry = self._handshake_sent_s + self.config.handshake_timeout_s
             if self._handshake_failed:
                 retry = min(retry, self._handshake_rx_s + self._handshake_quiet_s)

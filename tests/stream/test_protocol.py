@@ -149,9 +149,10 @@ def ready(config=None, first_ok="ok"):
     """A protocol past its handshake; ``first_ok`` is the firmware's answer to the M110."""
     proto = LinkProtocol(config or ProtocolConfig())
     out = proto.begin(0.0)
-    assert [o.data for o in out] == [b"N0 M110 N0*125\n", b"M105\n"]
+    assert [o.data for o in out] == [b"N0 M110 N0*125\n"]
     proto.receive(first_ok, 0.0)
     assert proto.state == "handshake", "the M110's own ok must not end the handshake"
+    assert [o.data for o in proto.due(0.0)] == [b"M105\n"]
     proto.receive("ok T:20.0 /0.0 B:20.0 /0.0", 0.0)
     assert proto.state == "ready"
     return proto
@@ -289,7 +290,7 @@ def test_a_failed_handshake_attempt_is_retried_once_the_link_is_quiet():
     proto.receive("echo:Marlin 2.1", 0.15)
     assert proto.due(0.2) == []
     assert proto.deadline_s() == pytest.approx(0.35)
-    assert [o.command for o in proto.due(0.35)] == ["M110 N0", "M105"]
+    assert [o.command for o in proto.due(0.35)] == ["M110 N0"]
 
 
 def test_the_ok_after_a_resend_cannot_end_the_handshake():
@@ -297,11 +298,11 @@ def test_the_ok_after_a_resend_cannot_end_the_handshake():
     proto.begin(0.0)
     proto.receive("Error:checksum mismatch, Last Line: 0", 0.1)
     proto.receive("Resend: 1", 0.1)
-    proto.receive("ok", 0.1)
-    proto.receive("ok T:20.0 /0.0", 0.1)  # the M105 of the failed attempt: too late to count
-    assert proto.state == "handshake"
-    proto.due(0.4)
+    proto.receive("ok", 0.1)  # the resend's own: no barrier goes out for it
+    assert proto.due(0.1) == []
+    assert [o.command for o in proto.due(0.4)] == ["M110 N0"]
     proto.receive("ok", 0.5)
+    assert [o.command for o in proto.due(0.5)] == ["M105"]
     proto.receive("ok T:20.0 /0.0", 0.5)
     assert proto.state == "ready"
 
@@ -415,8 +416,9 @@ def test_resync_resends_the_m110_when_the_old_numbering_comes_back():
 
 def test_klipper_lines_go_out_bare_and_resends_are_ignored():
     proto = LinkProtocol(ProtocolConfig(dialect="klipper"))
-    assert [o.data for o in proto.begin(0.0)] == [b"M110 N0\n", b"M105\n"]
+    assert [o.data for o in proto.begin(0.0)] == [b"M110 N0\n"]
     proto.receive("ok", 0.0)
+    assert [o.data for o in proto.due(0.0)] == [b"M105\n"]
     proto.receive("ok B:20.0 /0.0 T0:20.0 /0.0", 0.0)
     out = send(proto, ["G1 X1"])
     assert out[0].data == b"G1 X1\n" and out[0].n is None

@@ -603,17 +603,20 @@ def test_keys_on_a_terminal_pause_resume_and_cancel(make_printer, monkeypatch):
 
 
 def test_second_cancel_hurries_the_safety_sequence(make_printer):
-    printer = make_printer(advanced_ok=True, faults=Faults(hang_at_line=80))
+    # the printer stops answering at line 40, so the coil-off is never acknowledged
+    printer = make_printer(advanced_ok=True, faults=Faults(hang_at_line=40))
     lines = job(layers=4, segments=60)
 
     def cancel_twice(streamer):
-        when(printer, executed_count(70), lambda: (streamer.cancel("first"), streamer.cancel("second")))
+        when(printer, lambda p: any(a.n == 40 for a in p.accepted()),
+             lambda: (streamer.cancel("first"), streamer.cancel("second")))
 
     run = stream_to(printer, lines, safety_timeout_s=5.0, on_start=cancel_twice)
     assert run.result.aborted == "first"
     assert run.result.duration_s < 3.0, "the second cancel did not cut the wait short"
     assert any("second cancel" in m for m in run.messages)
-    assert run.wire.count("> M5") >= 1  # the raw coil-off went out before leaving
+    assert run.wire.count("> M5\n") >= 1  # the raw coil-off went out before leaving
+    assert run.result.coil_off_confirmed is False
 
 
 def test_socket_url_through_a_tcp_bridge_to_the_pty(make_printer):
