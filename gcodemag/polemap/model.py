@@ -103,6 +103,8 @@ class PoleMap:
         self.planar = all(isinstance(r.shape, (Box, Halfspace, Prism, Everywhere))
                           for r in self.regions)
         self._planes = self._collect_planes()
+        self._boxes = _BoxIndex(self) if sum(isinstance(r.shape, Box) for r in self.regions) >= 8 \
+            else None
 
     # -- evaluation ---------------------------------------------------------------------------------
     def domain_ids(self, pts: np.ndarray) -> np.ndarray:
@@ -112,6 +114,8 @@ class PoleMap:
         out = np.zeros(n, dtype=np.int32)
         if n == 0 or not self.regions:
             return out
+        if self._boxes is not None:
+            return self._boxes.domain_ids(pts)
         # Later regions win, so walk them from the last and test only points still unclaimed; with
         # many regions, points sorted by x let each bounded region look only at its own x slab.
         claimed = np.zeros(n, dtype=bool)
@@ -186,3 +190,71 @@ class PoleMap:
         extent = None if self.extent is None else (self.extent[0] + d, self.extent[1] + d)
         return PoleMap([r.translated(d) for r in self.regions], self.default, self.frame, extent,
                        self.source, self.offset_mm + d)
+
+
+class _BoxIndex:
+    """Domain lookup for maps of many boxes (checkerboards of domains).
+
+    A grid over the boxes' XY extent lists the (stripe-less) boxes meeting each cell; every point
+    tests only its cell's boxes, all points at once, instead of every region walking over all the
+    points. Other regions are tested as usual. The winner is the last region containing the point.
+    """
+
+    def __init__(self, pmap: PoleMap, cells: int = 48) -> None:
+        self.pmap = pmap
+        regs = pmap.regions
+        plain = [k for k, r in enumerate(regs) if isinstance(r.shape, Box) and r.stripes is None]
+        self.box_rows = np.array(plain, dtype=np.int64)
+        self.other_rows = [k for k in range(len(regs)) if k not in set(plain)]
+        self.striped_rows = [k for k, r in enumerate(regs) if r.stripes is not None]
+        lo = np.array([regs[k].shape.lo for k in plain]).reshape(-1, 3)
+        hi = np.array([regs[k].shape.hi for k in plain]).reshape(-1, 3)
+        self.lo, self.hi = lo, hi
+        self.glo = lo[:, :2].min(axis=0)
+        self.ghi = hi[:, :2].max(axis=0)
+        self.n = cells
+        self.cell = np.maximum((self.ghi - self.glo) / cells, 1e-9)
+        lists: list[list[int]] = [[] for _ in range(cells * cells)]
+        c0 = np.clip(np.floor((lo[:, :2] - self.glo) / self.cell).astype(int) - 1, 0, cells - 1)
+        c1 = np.clip(np.floor((hi[:, :2] - self.glo) / self.cell).astype(int) + 1, 0, cells - 1)
+        for j in range(len(lo)):  # one cell of margin: no point on a box face is missed
+            for cx in range(c0[j, 0], c1[j, 0] + 1):
+                for cy in range(c0[j, 1], c1[j, 1] + 1):
+                    lists[cx * cells + cy].append(j)
+        width = max(1, max(len(v) for v in lists))
+        table = np.full((cells * cells, width), -1, dtype=np.int64)
+        for c, v in enumerate(lists):
+            table[c, :len(v)] = v
+        self.table = table
+        self.first_id = np.array([0] + [pmap._first_id[k] for k in range(len(regs))], dtype=np.int32)
+
+    def domain_ids(self, pts: np.ndarray) -> np.ndarray:
+        pmap = self.pmap
+        n = len(pts)
+        region = np.full(n, -1, dtype=np.int64)
+        c = np.floor((pts[:, :2] - self.glo) / self.cell).astype(np.int64)
+        near = np.flatnonzero(np.all((c >= -1) & (c <= self.n), axis=1))
+        if len(near):
+            cc = np.clip(c[near], 0, self.n - 1)
+            cand = self.table[cc[:, 0] * self.n + cc[:, 1]]           # (r, width) box indices
+            valid = cand >= 0
+            j = np.where(valid, cand, 0)
+            p = pts[near]
+            hit = valid
+            for k in range(3):
+                v = p[:, k:k + 1]
+                hit = hit & (v >= self.lo[j, k]) & (v <= self.hi[j, k])
+            region[near] = np.where(hit, self.box_rows[j], -1).max(axis=1)
+        for k in self.other_rows:  # other shapes and striped regions: later regions still win
+            r = pmap.regions[k]
+            inside = r.shape.contains(pts)
+            if r.stripes is not None:
+                inside &= r.stripes.index(r.stripes.coordinate(pts)) >= 0
+            region[inside & (region < k)] = k
+        out = self.first_id[region + 1]
+        for k in self.striped_rows:
+            sel = np.flatnonzero(region == k)
+            if len(sel):
+                st = pmap.regions[k].stripes
+                out[sel] += st.index(st.coordinate(pts[sel])).astype(np.int32)
+        return out

@@ -39,3 +39,30 @@ def test_inherited_domains_match_lookup(points, jumps):
             for t0, t1, dom in splits[r]:
                 tm = (t0 + t1) / 2
                 assert pmap.domain_ids((p0[r] + tm * (p1[r] - p0[r]))[None])[0] == dom
+
+
+@settings(max_examples=30, deadline=None, derandomize=True)
+@given(st.lists(st.tuples(st.integers(0, 9), st.integers(0, 9), st.integers(1, 4), st.integers(1, 4),
+                          st.sampled_from(["N", "S", "off", "stripes"])), min_size=8, max_size=20),
+       st.booleans())
+def test_box_index_matches_region_walk(boxes, with_cylinder):
+    """Maps of many (overlapping) boxes use a grid index; it must agree with the plain lookup,
+    on the boxes' faces too."""
+    regions = []
+    for k, (x, y, w, h, pol) in enumerate(boxes):
+        shape = f"box = {{ min = [{2 * x}, {2 * y}, 0], max = [{2 * x + 2 * w}, {2 * y + 2 * h}, 4] }}"
+        spec = ('stripes = { axis = "x", from = 0, to = 20, pattern = "NS-N" }' if pol == "stripes"
+                else f'polarity = "{pol}"')
+        regions.append(f'[[region]]\nname = "b{k}"\n{shape}\n{spec}\n')
+    if with_cylinder:
+        regions.insert(3, '[[region]]\nname = "cyl"\ncylinder = { base = [10, 10, 0], '
+                          'axis = [0, 0, 1], radius = 5, length = 3 }\npolarity = "S"\n')
+    pmap = gcodemag.parse_pole_map("version = 1\n" + "".join(regions))
+    assert pmap._boxes is not None
+    rng = np.random.default_rng(len(boxes))
+    pts = np.column_stack([rng.uniform(-2, 30, 3000), rng.uniform(-2, 30, 3000), rng.uniform(-1, 5, 3000)])
+    pts[:1000, :2] = np.round(pts[:1000, :2] / 2) * 2  # on faces
+    pts[1000:1300, 2] = 4.0
+    walk = gcodemag.parse_pole_map("version = 1\n" + "".join(regions))
+    walk._boxes = None
+    assert np.array_equal(pmap.domain_ids(pts), walk.domain_ids(pts))
