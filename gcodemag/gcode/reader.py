@@ -69,7 +69,7 @@ _E_MODE = ("M82", "M83")
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
 _NUMBER_BYTES = b"0123456789.- \r"
-_COLUMN_OF = np.full(256, 5, dtype=np.int64)  # table column of each word letter (G: column 5)
+_COLUMN_OF = np.full(256, 5, dtype=np.int64)  # table column of each axis word letter
 for _k, _c in enumerate(b"XYZEF"):
     _COLUMN_OF[_c] = _k
 _LETTERS_TO_SPACE = bytes.maketrans(b"GXYZEF\n\r", b"        ")
@@ -219,6 +219,10 @@ class GcodeReader:
             return None
         if not raw.endswith(b"\n"):
             raw += b"\n"
+        # G0 and G1 move alike here: drop the command word so only the axis words are parsed.
+        raw = raw.replace(b"G1 ", b"   ").replace(b"G0 ", b"   ")
+        if b"G" in raw:
+            return None
         # Letters and numbers apart, in C: the letters (and line ends) as byte codes, the numbers
         # parsed by numpy. One number per letter, in order, proves every word is letter + number.
         codes = np.frombuffer(raw.translate(None, _NUMBER_BYTES), dtype=np.uint8)

@@ -594,3 +594,150 @@ def distance_at(tau_s: float, L: float, a: float, v_in: float, v_out: float, v_n
     if td >= t_dec:
         return L
     return min(L, s_acc + v_top * t_cr + v_top * td - 0.5 * a * td ** 2)
+
+
+class StreamPlanner:
+    """:func:`plan` chunk by chunk, with bounded state: the same look-ahead, exact.
+
+    Feed the blocks' statics in file order with their ``drain_before`` flags; each :meth:`feed` returns
+    the blocks whose speeds are final, :meth:`finish` the rest. A block is final once everything that
+    can still change it is known: its segment (the blocks up to the next drain or zero-length block)
+    is closed, or its reverse-pass value is at most what any later block could give. Later blocks ``j``
+    contribute ``J[j] + P[j] >= P[j]`` (P the running sum of ``2 a L``), so the blocks whose reverse
+    minimum is already below ``P`` at the first block without a final horizon cannot change; in
+    practice a block is final about ``planner_blocks`` blocks later. The forward pass carries one value
+    (the entry speed the previous block allows) and the slow-down its position in the segment.
+
+    Returns from :meth:`feed` / :meth:`finish`: ``(v_in, v_out, v_nom, dur_s)`` of the newly final blocks
+    (``dur_s`` the trapezoid time plus the block's fixed time).
+    """
+
+    def __init__(self, blocks: int, slowdown_s: float = 0.0):
+        self.blocks = int(blocks)
+        self.slowdown_s = float(slowdown_s)
+        self._st = np.zeros(0, dtype=STATIC_DTYPE)
+        self._drain = np.zeros(0, dtype=bool)
+        self._started = False       # a block was ever fed (the first one is a cut)
+        self._prev_moving = True    # moving flag of the block before the pending ones
+        self._carry = math.inf      # forward-pass cap on entry^2 of the first pending block
+        self._pos0 = 0              # position of the first pending block in its segment
+
+    @property
+    def pending(self) -> int:
+        return len(self._st)
+
+    def feed(self, st: np.ndarray, drain_before: np.ndarray):
+        if len(st):
+            self._st = np.concatenate([self._st, st]) if len(self._st) else st
+            self._drain = (np.concatenate([self._drain, drain_before]) if len(self._drain)
+                           else np.asarray(drain_before, dtype=bool))
+        return self._run(final=False)
+
+    def finish(self):
+        return self._run(final=True)
+
+    def _run(self, final: bool):
+        st = self._st
+        n = len(st)
+        if n == 0:
+            return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)
+        blocks = self.blocks
+        L = st["length_mm"]
+        a = st["accel_mm_s2"]
+        v_nom = st["v_nom_mm_s"].copy()
+        safe = st["safe_mm_s"].copy()
+        moving = L > 0
+        cut = self._drain.copy()
+        cut[0] |= not self._prev_moving
+        cut[1:] |= ~moving[:-1]
+        cut |= ~moving
+        if not self._started:
+            cut[0] = True
+        seg = np.cumsum(cut)               # 0: the segment continued from before (if cut[0] is False)
+        seg_start = np.concatenate([[0], np.nonzero(cut)[0]]) if not cut[0] else np.nonzero(cut)[0]
+        if cut[0]:
+            seg = seg - 1
+        idx = np.arange(n)
+        pos = idx - seg_start[seg]
+        if not cut[0]:
+            pos = np.where(seg == 0, pos + self._pos0, pos)
+        if self.slowdown_s > 0:
+            slow = (pos > 1) & (pos < blocks // 2) & moving
+            t_seg = np.where(moving, L / np.maximum(v_nom, _TINY), 0.0)
+            need = slow & (t_seg < self.slowdown_s)
+            if need.any():
+                q = pos[need].astype(np.float64)
+                t_new = t_seg[need] + 2.0 * (self.slowdown_s - t_seg[need]) / q
+                v_nom[need] = L[need] / t_new
+                safe = np.minimum(safe, v_nom)
+        junction = np.minimum(st["junction_mm_s"], v_nom)
+        start_v = np.where(cut, safe, junction)
+        J = start_v ** 2
+        dd = 2.0 * a * L
+        Pg = np.concatenate([[0.0], np.cumsum(dd)])
+        P = Pg[:-1] - Pg[seg_start[seg]]
+        n_seg = len(seg_start)
+        open_start = int(seg_start[-1])
+        # Last block of each segment; the last segment is open unless this is the end of the file.
+        seg_last = np.append(seg_start[1:] - 1, n - 1)
+        if final:
+            valid_end = n
+        else:
+            valid_end = max(open_start, min(n - blocks + 1, n - 1))
+        j_end = np.minimum(idx + blocks - 1, seg_last[seg])
+        horizon = MIN_PLANNER_SPEED_MM_S ** 2 + (Pg[j_end + 1] - Pg[idx])
+        J = np.minimum(J, horizon)
+        last = np.zeros(n, dtype=bool)
+        last[seg_last[:-1]] = True
+        if final:
+            last[n - 1] = True
+        end_v2 = np.where(last, MIN_PLANNER_SPEED_MM_S ** 2, np.inf)
+        Jp = np.where(last, np.minimum(J, end_v2 + dd), J)
+        m = valid_end                      # blocks [0, m) have their final horizon
+        X = Jp[:m] + P[:m]
+        R = _seg_cummin(X, seg[:m], reverse=True) if m else X
+        if final:
+            f = n
+        else:
+            # Closed segments are final; in the open one, the blocks whose reverse minimum no later
+            # block can lower (later blocks give at least P at the first block without a final horizon).
+            f = open_start
+            if m > open_start:
+                bound = Pg[m] - Pg[open_start]
+                over = np.nonzero(R[open_start:m] > bound)[0]
+                f_rev = open_start + (int(over[0]) if len(over) else m - open_start)
+                f = max(open_start, f_rev - 1)   # v_out needs the next block's entry speed
+                if f_rev <= open_start:
+                    f = open_start
+        k = max(f, 0)
+        kk = min(k + 1, m)  # one more block for the exit speed of block k - 1
+        B = R[:kk] - 2.0 * P[:kk]
+        if not cut[0] and kk:
+            B[0] = min(B[0], self._carry)
+        F = _seg_cummin(B, seg[:kk], reverse=False) if kk else B
+        F = F + P[:kk]
+        Fc = np.maximum(F, 0.0)
+        v_in = np.sqrt(Fc[:k])
+        exit2 = np.empty(k)
+        if k:
+            exit2[:-1] = Fc[1:k]
+            exit2[-1] = Fc[k] if kk > k else 0.0
+        exit2 = np.where(last[:k], np.minimum(Fc[:k] + dd[:k], end_v2[:k]), exit2)
+        v_out = np.sqrt(np.maximum(exit2, 0.0))
+        vn = v_nom[:k]
+        v_in = np.minimum(v_in, vn)
+        v_out = np.minimum(v_out, vn)
+        dur = trapezoid_times(L[:k], a[:k], v_in, v_out, vn) + st["fixed_s"][:k]
+        if k:
+            self._started = True
+            self._prev_moving = bool(moving[k - 1])
+            if k < n and not cut[k]:
+                self._carry = float(F[k - 1] + dd[k - 1])
+                self._pos0 = int(pos[k])
+            else:
+                self._carry = math.inf
+                self._pos0 = 0
+            self._st = st[k:].copy()
+            self._drain = self._drain[k:].copy()
+        del n_seg
+        return v_in, v_out, vn, dur

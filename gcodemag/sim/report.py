@@ -72,7 +72,7 @@ class CheckReport:
         out = [f"{self.file}: {s['lines']} lines, {s['moves']} moves, profile {s['profile']} "
                f"(sync {s['sync']})"]
         out.append(f"estimated time {format_time(s['total_time_s'])}"
-                   + (f" (coil stops {s['stops']}, adding {s['stops_time_added_s']:.1f} s)"
+                   + (f" (coil stops {s['stops']}, adding {_no_neg_zero(s['stops_time_added_s']):.1f} s)"
                       if s["sync"] == "stop" else ""))
         if s.get("fidelity_r") is not None:
             b = s["boundaries"]
@@ -101,6 +101,12 @@ class CheckReport:
             out.append(f"warning: {w}")
         out.append("all limits pass" if self.ok else "LIMITS FAILED")
         return "\n".join(out)
+
+
+def _no_neg_zero(x: float, digits: int = 1) -> float:
+    """``x`` rounded for printing, with a rounded negative zero (-0.04 s) printed as 0.0."""
+    v = round(float(x), digits)
+    return 0.0 if v == 0 else v
 
 
 def format_time(t_s: float) -> str:
