@@ -136,6 +136,7 @@ class Processor:
             self.summary.domains.append(DomainStats(pol, f"tool T{tool}", None, None, self._labels[-1]))
         self._pol_of = np.array(pols, dtype=object)
         self._pol_list = list(pols)
+        self._switch_cache: dict[int, list[str]] = {}
         self._pol_code = np.array([{"N": 1, "S": 2, "off": 0}[p] for p in pols], dtype=np.int8)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
         self._actual = "off"
@@ -344,12 +345,9 @@ class Processor:
         ks = doms[rs]
         fs = np.ones(len(rs))
         if splits:
-            pr, pk, pf = [], [], []
-            for r, pieces in splits.items():
-                for t0, t1, k in pieces:
-                    pr.append(r)
-                    pk.append(k)
-                    pf.append(t1 - t0)
+            pr = [r for r, pieces in splits.items() for _ in pieces]
+            pk = [k for pieces in splits.values() for _, _, k in pieces]
+            pf = [t1 - t0 for pieces in splits.values() for t0, t1, _ in pieces]
             rs = np.concatenate([rs, pr]).astype(np.int64)
             ks = np.concatenate([ks, pk]).astype(np.int64)
             fs = np.concatenate([fs, pf])
@@ -384,8 +382,12 @@ class Processor:
 
     def _switch(self, polarity: str, dom: int, out: list[str]) -> None:
         if polarity != self._actual:
-            label = self._labels[dom]
-            out.extend(self._coil_lines(polarity, label))
+            block = self._switch_cache.get(dom)
+            if block is None:  # the lines for a domain are the same every time: make them once
+                block = self._switch_cache[dom] = self._coil_lines(polarity, self._labels[dom])
+            else:
+                self.summary.coil_commands += 1
+            out.extend(block)
             self._actual = polarity
             self.summary.toggles += 1
 

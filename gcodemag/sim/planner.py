@@ -617,6 +617,7 @@ class StreamPlanner:
         self.slowdown_s = float(slowdown_s)
         self._st = np.zeros(0, dtype=STATIC_DTYPE)
         self._drain = np.zeros(0, dtype=bool)
+        self._slow = np.zeros(0)
         self._started = False       # a block was ever fed (the first one is a cut)
         self._prev_moving = True    # moving flag of the block before the pending ones
         self._carry = math.inf      # forward-pass cap on entry^2 of the first pending block
@@ -626,11 +627,15 @@ class StreamPlanner:
     def pending(self) -> int:
         return len(self._st)
 
-    def feed(self, st: np.ndarray, drain_before: np.ndarray):
+    def feed(self, st: np.ndarray, drain_before: np.ndarray, slowdown_s=None):
+        """``slowdown_s``: per-block MIN_SEGMENT_TIME (the limits in force), else the constructor's."""
         if len(st):
+            sl = (np.full(len(st), self.slowdown_s) if slowdown_s is None
+                  else np.broadcast_to(np.asarray(slowdown_s, dtype=np.float64), (len(st),)))
             self._st = np.concatenate([self._st, st]) if len(self._st) else st
             self._drain = (np.concatenate([self._drain, drain_before]) if len(self._drain)
                            else np.asarray(drain_before, dtype=bool))
+            self._slow = np.concatenate([self._slow, sl]) if len(self._slow) else np.array(sl)
         return self._run(final=False)
 
     def finish(self):
@@ -661,13 +666,14 @@ class StreamPlanner:
         pos = idx - seg_start[seg]
         if not cut[0]:
             pos = np.where(seg == 0, pos + self._pos0, pos)
-        if self.slowdown_s > 0:
+        slow_s = self._slow
+        if (slow_s > 0).any():
             slow = (pos > 1) & (pos < blocks // 2) & moving
             t_seg = np.where(moving, L / np.maximum(v_nom, _TINY), 0.0)
-            need = slow & (t_seg < self.slowdown_s)
+            need = slow & (t_seg < slow_s)
             if need.any():
                 q = pos[need].astype(np.float64)
-                t_new = t_seg[need] + 2.0 * (self.slowdown_s - t_seg[need]) / q
+                t_new = t_seg[need] + 2.0 * (slow_s[need] - t_seg[need]) / q
                 v_nom[need] = L[need] / t_new
                 safe = np.minimum(safe, v_nom)
         junction = np.minimum(st["junction_mm_s"], v_nom)
@@ -739,5 +745,6 @@ class StreamPlanner:
                 self._pos0 = 0
             self._st = st[k:].copy()
             self._drain = self._drain[k:].copy()
+            self._slow = self._slow[k:].copy()
         del n_seg
         return v_in, v_out, vn, dur
