@@ -3,7 +3,7 @@
     python bench/make_bench_file.py          # once: ~1.15 M lines from PrusaSlicer
     python bench/bench_process.py [FILE] [--quick]
 
-Each figure is the best of three fresh runs. Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
+Each figure is the best of five fresh runs, the two sides interleaved. Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
 and the peak RSS on the file repeated 4 times end to end (memory must not grow with file size).
 Each measurement runs in a fresh subprocess so RSS is its own.
 """
@@ -81,8 +81,13 @@ def main() -> None:
         map_path = tmp / "checker.toml"
         map_path.write_text("\n".join(MAP) + "\n")
         out = tmp / "out.gcode"
-        base = run("split", path, map_path, out)
-        proc = run("process", path, map_path, out)
+        # Interleaved, best of five each: a busy moment then hits both sides alike.
+        base = proc = None
+        for _ in range(5):
+            b = run("split", path, map_path, out, repeat=1)
+            p = run("process", path, map_path, out, repeat=1)
+            base = b if base is None or b["s"] < base["s"] else base
+            proc = p if proc is None or p["s"] < proc["s"] else proc
         if quick:
             proc4 = proc
         else:

@@ -444,6 +444,10 @@ class VirtualPrinter:
         link = self._link
         if link is not None:
             link.close()
+        if self.config.link_path and os.path.islink(self.config.link_path):
+            # an unplugged USB device loses its by-id link too; a stale one could lead a host to
+            # whatever pty gets the old number next
+            os.unlink(self.config.link_path)
         self._link_gen += 1  # pending output for the old link is dropped
         self._rx.clear()
         self._rx_lines = 0

@@ -37,7 +37,7 @@ def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
     """
     from ..api import write_json
     from .report import check
-    report = check(file, pole_map, profile, min_fidelity=min_fidelity)
+    report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
     click.echo(report.text())
     if json_path:
         write_json(json_path, report.to_dict(every_lines=every_lines))

@@ -14,7 +14,7 @@ import numpy as np
 from ..io import open_gcode_lines
 from ..polemap.model import PoleMap
 from ..profiles import Profile
-from .timeline import SimResult, simulate
+from .timeline import SimResult, run
 
 __all__ = ["LimitResult", "CheckReport", "check", "evaluate_limits", "format_time"]
 
@@ -45,9 +45,11 @@ class CheckReport:
     def summary(self) -> dict:
         return self.result.summary
 
-    def to_dict(self, *, every_lines: int = 1000) -> dict:
+    def to_dict(self, *, every_lines: int | None = None) -> dict:
         """Everything, JSON-ready, incl. per-layer and per-line-range estimated times."""
         r = self.result
+        if every_lines is None:
+            every_lines = next(iter(r.line_times), 1000)
         return {
             "file": self.file,
             "ok": self.ok,
@@ -166,7 +168,8 @@ def evaluate_limits(summary: dict, profile: Profile, *, min_fidelity: float | No
 
 
 def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
-          profile: str | Profile | None = None, *, min_fidelity: float | None = None) -> CheckReport:
+          profile: str | Profile | None = None, *, min_fidelity: float | None = None,
+          line_range: int = 1000) -> CheckReport:
     """Simulate the G-code file ``path`` and evaluate the profile's limits.
 
     Parameters
@@ -179,13 +182,22 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
         Default: gcodemag's default profile.
     min_fidelity : float, optional
         Overrides the profile's ``limits.min_fidelity_r``.
+    line_range : int
+        Lines per range of the report's ``line_ranges`` (:meth:`CheckReport.to_dict`), timed while
+        the file streams by.
     """
     from ..api import resolve_map, resolve_profile
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map) if pole_map is not None else None
     name = str(path)
-    with open_gcode_lines(name) as lines:
-        res = simulate(lines, prof, pmap, file=name)
+    if name == "-":
+        with open_gcode_lines(name) as f:
+            data = list(f)   # stdin: read once (a frame = "part" map needs two passes)
+        opener = lambda: data  # noqa: E731
+    else:
+        opener = lambda: open_gcode_lines(name)  # noqa: E731
+    # Streaming, without per-move rows: memory does not grow with the file.
+    res = run(opener, prof, pmap, file=name, keep=False, line_range=line_range)
     limits = evaluate_limits(res.summary, prof, min_fidelity=min_fidelity)
     warnings = list(res.summary.get("warnings", []))
     if res.summary["coil_commands"] == 0 and pmap is not None:

@@ -14,13 +14,14 @@ at an interval end, and the time above a limit has a closed form too.
 from __future__ import annotations
 
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..profiles import Profile
 
-__all__ = ["CoilParams", "coil_params", "Segment", "integrate", "ThermalResult", "duty_stats",
+__all__ = ["CoilParams", "coil_params", "Segment", "integrate", "integrate_arrays", "ThermalResult", "duty_stats",
            "steady_state_c", "step_response_c"]
 
 
@@ -95,26 +96,43 @@ class ThermalResult:
 def integrate(p: CoilParams, segments: list[Segment], limit_c: float, *, t0_c: float | None = None,
               sample_dt_s: float | None = None) -> ThermalResult:
     """Integrate the coil temperature over consecutive segments (exactly, per segment)."""
+    return integrate_arrays(p, [s.t0_s for s in segments], [s.t1_s for s in segments],
+                            [s.duty_r for s in segments], [s.fan_on for s in segments], limit_c,
+                            t0_c=t0_c, sample_dt_s=sample_dt_s)
+
+
+def integrate_arrays(p: CoilParams, seg_t0_s, seg_t1_s, seg_duty_r, seg_fan_on, limit_c: float, *,
+                     t0_c: float | None = None, sample_dt_s: float | None = None) -> ThermalResult:
+    """:func:`integrate` on segment columns (no Segment objects; samples kept as C doubles)."""
+    t0s = np.asarray(seg_t0_s, dtype=np.float64).tolist()
+    t1s = np.asarray(seg_t1_s, dtype=np.float64).tolist()
+    duties = np.asarray(seg_duty_r, dtype=np.float64).tolist()
+    fans = np.asarray(seg_fan_on, dtype=bool).tolist()
     temp = p.ambient_c if t0_c is None else t0_c
-    ts, temps, ons = [], [], []
+    ts, temps, ons = array("d"), array("d"), bytearray()
     peak, peak_t, above, first = temp, 0.0, 0.0, None
-    total = segments[-1].t1_s - segments[0].t0_s if segments else 0.0
+    total = t1s[-1] - t0s[0] if t0s else 0.0
     dt_sample = sample_dt_s if sample_dt_s is not None else max(total / 4000.0, 1.0)
-    for seg in segments:
-        dur = seg.t1_s - seg.t0_s
-        r_th = p.r_th_fan_k_w if (seg.fan_on or not p.fan_follows_file) else p.r_th_nofan_k_w
-        ts.append(seg.t0_s)
+    coeffs: dict[tuple[float, float], tuple[float, float]] = {}
+    for s0, s1, duty, fan in zip(t0s, t1s, duties, fans):
+        dur = s1 - s0
+        r_th = p.r_th_fan_k_w if (fan or not p.fan_follows_file) else p.r_th_nofan_k_w
+        on = duty > 0
+        ts.append(s0)
         temps.append(temp)
-        ons.append(seg.duty_r > 0)
+        ons.append(on)
         if dur <= 0:
             continue
-        a, b = _coeffs(p, seg.duty_r, r_th)
+        ab = coeffs.get((duty, r_th))
+        if ab is None:
+            ab = coeffs[(duty, r_th)] = _coeffs(p, duty, r_th)
+        a, b = ab
         if dur > 2 * dt_sample:
             inner = np.arange(dt_sample, dur, dt_sample)
-            vals = step_response_c(p, seg.duty_r, r_th, temp, inner)
-            ts.extend((seg.t0_s + inner).tolist())
+            vals = step_response_c(p, duty, r_th, temp, inner)
+            ts.extend((s0 + inner).tolist())
             temps.extend(vals.tolist())
-            ons.extend([seg.duty_r > 0] * len(inner))
+            ons.extend(bytes([on]) * len(inner))
         # The same closed form as step_response_c, in scalar math (this loop runs per toggle).
         if abs(b) < 1e-15:
             end = temp + a * dur
@@ -139,15 +157,17 @@ def integrate(p: CoilParams, segments: list[Segment], limit_c: float, *, t0_c: f
                     above += tc
                     tc = 0.0
             if first is None:
-                first = seg.t0_s + tc
+                first = s0 + tc
         if end > peak:
-            peak, peak_t = end, seg.t1_s
+            peak, peak_t = end, s1
         temp = end
-    if segments:
-        ts.append(segments[-1].t1_s)
+    if t0s:
+        ts.append(t1s[-1])
         temps.append(temp)
         ons.append(False)
-    return ThermalResult(np.asarray(ts), np.asarray(temps), np.asarray(ons, dtype=bool), float(peak),
+    return ThermalResult(np.frombuffer(ts, dtype=np.float64).copy(),
+                         np.frombuffer(temps, dtype=np.float64).copy(),
+                         np.frombuffer(bytes(ons), dtype=np.uint8).astype(bool), float(peak),
                          float(peak_t), float(above), first, float(temp))
 
 
