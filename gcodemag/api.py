@@ -8,6 +8,7 @@ import shutil
 import sys
 import tempfile
 from pathlib import Path
+from typing import Iterator
 
 from . import __version__
 from .errors import InputError
@@ -16,7 +17,8 @@ from .polemap import PoleMap, load_pole_map
 from .process import ProcessOptions, ProcessSummary, Processor, part_offset
 from .profiles import Profile, load_profile
 
-__all__ = ["process", "default_output_path", "resolve_map", "resolve_profile", "write_json"]
+__all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
+           "resolve_profile", "write_json"]
 
 
 def resolve_profile(profile: str | Profile | None) -> Profile:
@@ -169,3 +171,45 @@ def _same_file(a: str, b: str) -> bool:
         return os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,
+                 profile: str | Profile | None = None, **options) -> Iterator[str]:
+    """The ``process`` pipeline as a generator of output lines (for streaming on the fly).
+
+    Same options as :func:`process`; nothing is written. A frame = "part" map reads the file once
+    more first, to place the map.
+    """
+    from .tools import ToolChangeCleaner, parse_tool_poles
+    prof = resolve_profile(profile)
+    pmap = resolve_map(pole_map)
+    name = "<stdin>" if input == "-" else input
+    if pmap.frame == "part":
+        with open_gcode_lines(input) as lines:
+            offset, _ = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+        pmap = pmap.translated(offset)
+    tools = options.pop("poles_from_tools", None)
+    tool_polarity = parse_tool_poles(tools) if tools else None
+    header = f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
+    proc = Processor(pmap, prof, ProcessOptions(header=header, tool_polarity=tool_polarity,
+                                                **options), file=name)
+    with open_gcode_lines(input) as lines:
+        if tool_polarity is not None:
+            lines = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
+                                      firmware=prof.firmware).run(lines)
+        for text in proc.run(lines):
+            yield from text.splitlines(keepends=True)
+
+
+def time_remaining(path: str, profile: str | Profile | None = None):
+    """``f(line_index) -> seconds left`` after 0-based line ``line_index`` of ``path``, from the
+    simulator's timeline (for a streamer's ETA)."""
+    from .sim import simulate
+    prof = resolve_profile(profile)
+    with open_gcode_lines(path) as lines:
+        res = simulate(lines, prof, file=path)
+    total = res.total_time_s
+
+    def left(line_index: int) -> float:
+        return max(total - res.time_at_line(line_index + 2), 0.0)  # line index + 1 is done
+    return left

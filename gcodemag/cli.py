@@ -116,8 +116,20 @@ def _register() -> None:
     # Each feature package defines its own thin click wrappers; they are all registered here.
     from .preview.commands import add_commands as preview_commands
     from .sim.commands import add_commands as sim_commands
+    from .stream.cli_commands import add_commands as stream_commands
     sim_commands(main)
     preview_commands(main)
+    stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta)
+
+
+def _stream_process(input, pole_map, profile):
+    from .api import process_iter
+    return process_iter(input, pole_map, profile=profile)
+
+
+def _stream_eta(input, profile):
+    from .api import time_remaining
+    return time_remaining(input, profile)
 
 
 _register()
