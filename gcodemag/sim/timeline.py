@@ -1,15 +1,5 @@
 """``simulate``: G-code lines -> motion timeline, coil timeline, placement and coil temperature.
 
-One pass over the lines, chunk by chunk (constant memory but for one compact row per move): the reader
-gives the moves, :mod:`.planner` their per-block limits; the events give the limit commands, dwells and
-drains, fan and layer changes and (through :class:`~gcodemag.coilstate.CoilMatcher`) the coil commands
-as they are written in the file. After the pass the look-ahead runs over all moves at once, the sync
-model turns the coil commands into switch times, and :mod:`.placement` compares the polarity in effect
-along every extrusion with the pole map.
-"""
-
-"""``simulate``: G-code lines -> motion timeline, coil timeline, placement and coil temperature.
-
 The work is done by the streaming core (:class:`.core.Core`), one pass over the lines chunk by chunk
 with bounded state; :func:`simulate` also keeps the per-move rows (``SimResult.moves``) and the pieces
 of the moves that cross a domain boundary, for the preview and the guard. :func:`gcodemag.sim.check`

@@ -1,0 +1,1176 @@
+"""The streaming core of :func:`~gcodemag.sim.simulate` and :func:`~gcodemag.sim.check`.
+
+One pass over the file, chunk by chunk, in four stages that each keep only a bounded tail:
+
+1. **read**: the reader's moves, the planner statics of every block (:func:`.planner.block_statics`),
+   the pole-map domain of every extrusion (:func:`gcodemag.split.line_pieces`), and the events (limit
+   commands, drains and dwells, coil requests, fan, layers);
+2. **plan**: :class:`.planner.StreamPlanner` gives the speeds of the blocks whose look-ahead is final
+   (about ``planner_blocks`` behind the reader), then their start and end times; the layer and
+   line-range times and the fan times are taken here;
+3. **switch**: the coil requests whose move times are known become switch times by the ``coil.sync``
+   model (Klipper's minimum interval gating is a small state machine);
+4. **place**: the moves that no future switch can reach (they end before the earliest time a request
+   not yet timed could switch the coil) get their realised polarity, misplaced length, their pieces
+   along the bead, the boundary matching and the short domains, into accumulators.
+
+What stays for the whole file is small: the applied switches (17 bytes each) and fan changes, the
+layers, the line-range times, the top-N worst cases. With ``keep=True`` (:func:`simulate`, for the
+preview and the guard) the placed per-move rows and pieces are kept as well.
+"""
+
+from __future__ import annotations
+
+import math
+from array import array
+
+import numpy as np
+
+from ..coilstate import CoilMatcher
+from ..gcode.reader import GcodeReader, Kind
+from ..process import NON_OBJECT_FEATURES, PAUSE_CODES
+from ..profiles import Profile
+from ..split import arc_pieces, line_pieces
+from . import planner as pl
+from .planner import distance_at
+from .sync import Switches
+from .thermal import Segment, coil_params, duty_stats, integrate_arrays, steady_state_c
+
+__all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "part_offset", "classify"]
+
+POL_CODE = {"off": 0, "N": 1, "S": 2}
+POL_NAME = ("off", "N", "S")
+
+#: One row per move record (all kinds). ``target``/``realised``: 0 off, 1 N, 2 S, -1 not an extrusion
+#: or no pole map. ``mismatch_mm``: length of the move laid down with the wrong polarity.
+SIM_DTYPE = np.dtype([
+    ("line", np.int64), ("kind", np.int8), ("feature", np.int16),
+    ("x0", np.float64), ("y0", np.float64), ("z0", np.float64),
+    ("x1", np.float64), ("y1", np.float64), ("z1", np.float64),
+    ("e_mm", np.float64), ("length_mm", np.float64),
+    ("t0_s", np.float64), ("t1_s", np.float64),
+    ("v_in_mm_s", np.float32), ("v_nom_mm_s", np.float32), ("v_out_mm_s", np.float32),
+    ("accel_mm_s2", np.float32),
+    ("domain", np.int32), ("target", np.int8), ("realised", np.int8), ("mismatch_mm", np.float64),
+])
+
+_DRAIN_CODES = frozenset({"M400", "M109", "M190", "M116", "M191"}) | PAUSE_CODES
+_FAN_CODES = frozenset({"M106", "M107"})
+_MISS = object()
+_TOL_S = 1e-9
+_WORST = 10
+_NAMES = POL_NAME
+_EMPTY_ROWS = np.zeros(0, dtype=SIM_DTYPE)
+
+
+def _g4_seconds(words: dict[str, str]) -> float:
+    try:
+        if "S" in words:
+            return max(float(words["S"]), 0.0)
+        if "P" in words:
+            return max(float(words["P"]) / 1000.0, 0.0)
+    except ValueError:
+        return 0.0
+    return 0.0
+
+
+class _Grow:
+    """A growable 1-d numpy buffer (amortised doubling)."""
+
+    def __init__(self, dtype):
+        self.a = np.zeros(64, dtype=dtype)
+        self.n = 0
+
+    def extend(self, v) -> None:
+        v = np.asarray(v, dtype=self.a.dtype)
+        need = self.n + len(v)
+        if need > len(self.a):
+            b = np.zeros(max(need, 2 * len(self.a)), dtype=self.a.dtype)
+            b[:self.n] = self.a[:self.n]
+            self.a = b
+        self.a[self.n:need] = v
+        self.n = need
+
+    @property
+    def view(self) -> np.ndarray:
+        return self.a[:self.n]
+
+    def copy(self) -> np.ndarray:
+        return self.a[:self.n].copy()
+
+
+class _TopN:
+    """The N best rows by ``key`` (smallest first), ties by arrival order; rows are dicts."""
+
+    def __init__(self, n: int = _WORST):
+        self.n = n
+        self.keys = np.zeros(0)
+        self.seq = np.zeros(0, dtype=np.int64)
+        self.rows: list = []
+        self.count = 0
+
+    def add(self, keys: np.ndarray, make_row) -> None:
+        """keys (m,); make_row(i) builds the row of candidate i (only for the kept ones)."""
+        m = len(keys)
+        if not m:
+            return
+        keys = np.asarray(keys, dtype=np.float64)
+        if m > self.n:
+            cand = np.argsort(keys, kind="stable")[:self.n]
+        else:
+            cand = np.arange(m)
+        new_keys = np.concatenate([self.keys, keys[cand]])
+        new_seq = np.concatenate([self.seq, self.count + cand])
+        new_rows = self.rows + [make_row(int(i)) for i in cand]
+        order = np.lexsort((new_seq, new_keys))[:self.n]
+        self.keys, self.seq = new_keys[order], new_seq[order]
+        self.rows = [new_rows[i] for i in order.tolist()]
+        self.count += m
+
+
+def part_offset(lines, profile: Profile, pmap, file: str) -> np.ndarray:
+    """Bed offset of a ``frame = "part"`` map: the map's extent XY centre on the centre of the part's
+    extrusions (skirt/brim left out when the file has feature comments), read in one streaming pass."""
+    from itertools import islice
+    from ..errors import InputError
+    reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+    ext_all = [np.inf, np.inf, -np.inf, -np.inf]
+    ext_obj = [np.inf, np.inf, -np.inf, -np.inf]
+
+    def grow(box, m):
+        if len(m):
+            xs = np.concatenate([m["x0"], m["x1"]])
+            ys = np.concatenate([m["y0"], m["y1"]])
+            box[0], box[1] = min(box[0], xs.min()), min(box[1], ys.min())
+            box[2], box[3] = max(box[2], xs.max()), max(box[3], ys.max())
+
+    it = iter(lines)
+    while True:
+        chunk = list(islice(it, Core.CHUNK_LINES))
+        mv = reader.read_chunk(chunk).moves
+        m = mv[mv["kind"] == Kind.EXTRUDE]
+        grow(ext_all, m)
+        if reader.features and len(m):
+            bad = [k for k, name in enumerate(reader.features)
+                   if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
+            grow(ext_obj, m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)])
+        if len(chunk) < Core.CHUNK_LINES:
+            break
+    box = ext_obj if reader.features else ext_all
+    if not np.isfinite(box[0]):
+        raise InputError('frame = "part": the file has no extrusion moves to place the map on',
+                         file=file)
+    centre = np.array([(box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0])
+    lo, hi = pmap.extent
+    mc = (np.asarray(lo)[:2] + np.asarray(hi)[:2]) / 2.0
+    return np.array([centre[0] - mc[0], centre[1] - mc[1], 0.0]), bool(reader.features)
+
+
+def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int
+             ) -> dict[int, list]:
+    """Fill ``domain`` and ``target`` of the extrusion rows of one chunk (exactly, by
+    :func:`gcodemag.split.line_pieces` and :func:`~gcodemag.split.arc_pieces`); return the pieces of
+    the moves that cross a boundary, keyed by global move index (``base`` + row)."""
+    is_ext = rows["kind"] == Kind.EXTRUDE
+    straight = is_ext.copy()
+    if len(arc_rows):
+        straight[arc_rows] = False
+    ext = np.nonzero(straight)[0]
+    splits: dict[int, list] = {}
+    if len(ext):
+        p0 = np.column_stack([rows["x0"][ext], rows["y0"][ext], rows["z0"][ext]])
+        p1 = np.column_stack([rows["x1"][ext], rows["y1"][ext], rows["z1"][ext]])
+        dom, sp = line_pieces(pmap, p0, p1)
+        rows["domain"][ext] = dom
+        for r, pieces in sp.items():
+            splits[int(ext[r])] = pieces
+    if len(arc_rows):
+        keep = is_ext[arc_rows]
+        if keep.any():
+            dom, sp = arc_pieces(pmap, arc_recs[keep])
+            sel = arc_rows[keep]
+            rows["domain"][sel] = dom
+            for r, pieces in sp.items():
+                splits[int(sel[r])] = pieces
+    all_ext = np.nonzero(is_ext)[0]
+    rows["target"][all_ext] = pol_code[rows["domain"][all_ext]]
+    out: dict[int, list] = {}
+    for k, pieces in sorted(splits.items()):
+        # "Polarity over most of the move" for the per-move column; the pieces keep the detail.
+        best = max(pieces, key=lambda p: p[1] - p[0])
+        rows["domain"][k] = best[2]
+        rows["target"][k] = pol_code[best[2]]
+        out[base + k] = pieces
+    return out
+
+
+class Core:
+    """Feed chunks of lines with :meth:`feed`, then :meth:`finish` for the results."""
+
+    CHUNK_LINES = 16384
+
+    def __init__(self, profile: Profile, pmap=None, *, file: str = "<input>", keep: bool = False,
+                 with_stop_baseline: bool = True, line_range: int | None = None):
+        self.profile = profile
+        self.pmap = pmap
+        self.file = file
+        self.keep = keep
+        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.matcher = CoilMatcher(profile)
+        self.single_line = all(len(profile["coil"][key]) == 1 for key in ("n", "s", "off"))
+        self.feed_cache: dict[str, object] = {}
+        lim = pl.limits_from_profile(profile)
+        self.lim = lim
+        self.lim_index = {lim: 0}
+        self.lim_list = [lim]
+        self.cur_lim = 0
+        self.prev = pl.new_prev()
+        self.stop_sync = profile.sync == "stop"
+        self.sync = profile.sync
+        self.blocks = lim.planner_blocks
+        coil = profile["coil"]
+        self.min_interval_s = float(coil["min_interval_s"])
+        self.switch_time_s = float(coil["switch_time_s"])
+        self.transition_mm = float(coil["transition_mm"])
+        self.gate = self.sync == "inline" and self.min_interval_s > 0
+        self.pol_code = (np.array([POL_CODE[p] for p in pmap.polarity_of], dtype=np.int8)
+                         if pmap is not None else None)
+        # -- read stage
+        self.n_moves = 0
+        self.n_lines = 0
+        self.filament_d = 1.75
+        self.limit_cmds = 0
+        self.cur_k, self.cur_off, self.last_drain = -1, 0.0, 0
+        self.ev: dict[int, list] = {}          # k -> [drains, coil stop drains, M400s, requests]
+        self.extra: dict[int, float] = {}      # dwell seconds before move k
+        self.dwell_total = 0.0
+        self.req: list[tuple] = []             # (k, off, last_drain, pol, duty, line), not yet timed
+        self.n_req = 0
+        self.fan_pending: list[tuple] = []     # (k, off, on)
+        self.layer_events: list[tuple[int, int]] = []
+        self.layer_seen: set[int] = set()
+        self.pauses = 0
+        self.any_coil_drain = False
+        self._n_ext = 0
+        # -- plan stage
+        self.planner = pl.StreamPlanner(self.blocks, 0.0)
+        self.base_planner = (pl.StreamPlanner(self.blocks, 0.0)
+                             if self.stop_sync and with_stop_baseline else None)
+        self.base_time = 0.0
+        self.rows_q = _EMPTY_ROWS                # read, not yet timed
+        self.splits_q: dict[int, list] = {}
+        self.n_timed = 0
+        self.t_end = 0.0                         # end time of the last timed move (+ dwells before)
+        self.hist0 = np.zeros(0)                 # t0/t1 of the last timed moves
+        self.hist1 = np.zeros(0)
+        self.hist_start = 0
+        self.home_s = 0.0
+        self.fan_t = _Grow(np.float64)
+        self.fan_on = _Grow(np.bool_)
+        # layers: [k, line, z_first_ext or None, z1_k, t0_k]
+        self.layers_cm: list[list] = []
+        self.layers_fb: list[list] = []
+        self.fb_top = -math.inf
+        self.layer_ptr = 0                       # next layer event to time
+        self.open_layers: list[list] = []         # layers awaiting their first extrusion
+        self.line_range = line_range
+        self.lr_next = 1
+        self.lr_t: list[float] = []
+        # -- switch stage
+        self.sw_t = _Grow(np.float64)
+        self.sw_pol = _Grow(np.int8)
+        self.sw_duty = _Grow(np.float64)
+        self.sw_line = _Grow(np.int64)
+        self.g_pending: list | None = None
+        self.g_last_t = -math.inf
+        self.prev_req_t: float | None = None
+        self.prev_req_line = 0
+        self.too_close: list[tuple[int, int, float]] = []
+        self.too_close_count = 0
+        self.delayed: list[tuple[int, float]] = []
+        self.n_delayed = 0
+        self.dropped: list[int] = []
+        self.n_dropped = 0
+        self.prev_applied_pol = 0
+        self.change_t: list[float] = []          # applied changes not yet placed (undefined_mm)
+        self.n_changes = 0
+        # -- place stage
+        self.placed_q = _EMPTY_ROWS              # timed, not yet placed
+        self.n_placed = 0
+        self.sw_ptr = 0                           # first switch not yet assigned to a move
+        self.s_carry = 0.0
+        self.last_line = 0                        # line of the last placed move
+        self.acc = {"extruded_mm": 0.0, "extruded_e_mm": 0.0, "misplaced_mm": 0.0, "mis_e": 0.0,
+                    "tgt": [0.0, 0.0, 0.0], "real": [0.0, 0.0, 0.0]}
+        self.worst = _TopN()
+        self.q_s0: list[float] = []   # undefined: change times waiting for s, and s + switch time
+        self.q_s1: list[float] = []
+        self.r_s0: list[float] = []
+        self.r_s1: list[float] = []
+        self.undefined = 0.0
+        self.tgt_prev = None
+        self.rl_prev = None
+        # pending intended boundaries: s, p, k, line_k, line_prev, v_nom_k, t0_k, lo
+        self.bnd: list[tuple] = []
+        self.bnd_prev_s = 0.0
+        self.rl_buf = (np.zeros(0), np.zeros(0, np.int8), np.zeros(0, np.int64))  # s, p, line
+        self.b_count = self.b_landed = self.b_missing = 0
+        self.b_max = 0.0
+        self.b_sum = 0.0
+        self.b_worst = _TopN()
+        self.short_count = 0
+        self.short_worst = _TopN()
+        self.res_vals: dict[float, int] = {}
+        self.kept_rows: list[np.ndarray] = []
+        self.kept_splits: dict[int, list] = {}
+
+    # ------------------------------------------------------------------------------------ read
+    def feed(self, buf: list[str]) -> None:
+        if "; filament_diameter = " in "".join(buf):  # one C-level search per chunk
+            for raw in buf:
+                if raw.startswith("; filament_diameter = "):
+                    try:
+                        self.filament_d = float(raw.split("=", 1)[1].split(",")[0])
+                    except ValueError:
+                        pass
+        self._read(buf)
+        self._advance(final=False)
+
+    def _read(self, buf: list[str]) -> None:
+        profile = self.profile
+        ch = self.reader.read_chunk(buf)
+        mv = ch.moves
+        idx = mv["idx"]
+        base = self.n_moves
+        lim_ids = np.full(len(mv), self.cur_lim, dtype=np.int64)
+        events = ch.events
+        ev_k = (base + np.searchsorted(idx, np.fromiter((ev[0] for ev in events), dtype=np.int64,
+                                                         count=len(events)))).tolist()
+        evd = self.ev
+        matcher = self.matcher
+        for (i, code, words), k in zip(events, ev_k):
+            if k != self.cur_k:
+                self.cur_k, self.cur_off = k, 0.0
+            if code in pl.LIMIT_CODES:
+                new = pl.apply_limit_command(self.lim, code, words, ch.lines[i], profile.firmware)
+                self.limit_cmds += 1
+                if new != self.lim:
+                    self.lim = new
+                    if new not in self.lim_index:
+                        self.lim_index[new] = len(self.lim_list)
+                        self.lim_list.append(new)
+                    self.cur_lim = self.lim_index[new]
+                    lim_ids[k - base:] = self.cur_lim
+                continue
+            if code[0] == ";":
+                if code == ";LAYER" and k not in self.layer_seen:
+                    self.layer_seen.add(k)
+                    self.layer_events.append((k, ch.first_line + i))
+                continue
+            raw = ch.lines[i]
+            semi = raw.find(";")
+            text = raw if semi < 0 else raw[:semi]
+            if matcher.is_candidate(text):
+                if self.single_line:
+                    # One-line commands: the result depends on the text alone, so it is cached.
+                    ev = self.feed_cache.get(text, _MISS)
+                    if ev is _MISS:
+                        ev = self.feed_cache[text] = matcher.feed(text)
+                else:
+                    ev = matcher.feed(text)
+                e = evd.get(k)
+                if e is None:
+                    e = evd[k] = [0, 0, 0, 0]
+                if code == "M400":
+                    e[0] += 1
+                    e[2] += 1
+                    self.last_drain = k
+                if ev is not None:
+                    if self.stop_sync and code != "M400":
+                        e[0] += 1
+                        e[1] += 1
+                        self.last_drain = k
+                    e[3] += 1
+                    self.req.append((k, self.cur_off, self.last_drain, POL_CODE[ev.polarity], ev.duty_r,
+                                     ch.first_line + i))
+                    self.n_req += 1
+                continue
+            if code == "G4":
+                s = _g4_seconds(words)
+                evd.setdefault(k, [0, 0, 0, 0])[0] += 1
+                self.last_drain = k
+                self.extra[k] = self.extra.get(k, 0.0) + s
+                self.dwell_total += s
+                self.cur_off += s
+            elif code in _DRAIN_CODES:
+                evd.setdefault(k, [0, 0, 0, 0])[0] += 1
+                self.last_drain = k
+                if code in PAUSE_CODES:
+                    self.pauses += 1
+            elif code in _FAN_CODES:
+                on = code == "M106"
+                if on:
+                    try:
+                        on = float(words.get("S", "255") or 255) > 0
+                    except ValueError:
+                        on = True
+                self.fan_pending.append((k, self.cur_off, on))
+        m = len(mv)
+        self.n_lines += len(buf)
+        if not m:
+            return
+        st = pl.block_statics(mv, lim_ids, self.lim_list, self.prev)
+        rows = np.zeros(m, dtype=SIM_DTYPE)
+        for name in ("line", "kind", "feature", "x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
+            rows[name] = mv[name]
+        rows["length_mm"] = st["length_mm"]
+        rows["accel_mm_s2"] = st["accel_mm_s2"]
+        rows["target"] = -1
+        rows["domain"] = -1
+        if self.pmap is not None:
+            arc = np.nonzero(mv["arc"] != 0)[0]
+            self.splits_q.update(classify(rows, arc, mv[arc], self.pmap, self.pol_code, base))
+        self.home_s += float(st["fixed_s"].sum())
+        # Drain flags of this chunk's moves are final (later events come after its last move); the
+        # events at the next move boundary (k = base + m) stay in self.ev for the next chunk.
+        drain = np.zeros(m, dtype=bool)
+        bdrain = np.zeros(m, dtype=bool) if self.base_planner is not None else None
+        done = [k for k in evd if k < base + m]
+        for k in done:
+            nd, nc, n4, nr = evd.pop(k)
+            drain[k - base] = nd > 0
+            coil_d = nc + (n4 if nr else 0)
+            if coil_d:
+                self.any_coil_drain = True
+            if bdrain is not None:
+                bdrain[k - base] = nd - coil_d > 0
+        self.n_moves += m
+        self._n_ext += int(np.count_nonzero(mv["kind"] == Kind.EXTRUDE))
+        self.rows_q = np.concatenate([self.rows_q, rows]) if len(self.rows_q) else rows
+        # MIN_SEGMENT_TIME of the limits in force at each block (M205 B where the file sets it).
+        seg_t = np.array([x.min_segment_time_s for x in self.lim_list])[lim_ids]
+        out = self.planner.feed(st, drain, seg_t)
+        if self.base_planner is not None:
+            self.base_time += float(self.base_planner.feed(st, bdrain, seg_t)[3].sum())
+        self._timed(*out)
+
+    # ------------------------------------------------------------------------------------ plan
+    def _timed(self, v_in, v_out, v_nom, dur) -> None:
+        c = len(dur)
+        if not c:
+            return
+        rows, self.rows_q = self.rows_q[:c], self.rows_q[c:]
+        a = self.n_timed
+        ex = np.zeros(c)
+        if self.extra:
+            for k in [k for k in self.extra if k < a + c]:
+                ex[k - a] += self.extra.pop(k)
+        t1 = self.t_end + np.cumsum(ex + dur)
+        t0 = t1 - dur
+        rows["t0_s"], rows["t1_s"] = t0, t1
+        rows["v_in_mm_s"], rows["v_out_mm_s"], rows["v_nom_mm_s"] = v_in, v_out, v_nom
+        self.t_end = float(t1[-1])
+        h = self.blocks + 2
+        self.hist0 = np.concatenate([self.hist0, t0])[-(h + c):]
+        self.hist1 = np.concatenate([self.hist1, t1])[-(h + c):]
+        self.hist_start = a + c - len(self.hist0)
+        self.n_timed = a + c
+        self._fan_times()
+        self._layers(rows, a)
+        self._line_ranges(rows)
+        self.placed_q = np.concatenate([self.placed_q, rows]) if len(self.placed_q) else rows
+
+    def _t_at(self, which: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """t0 or t1 (``which``) of global move indices within the kept history."""
+        j = np.clip(np.asarray(idx, dtype=np.int64) - self.hist_start, 0, max(len(which) - 1, 0))
+        return which[j] if len(which) else np.zeros(len(j))
+
+    def _fan_times(self) -> None:
+        if not self.fan_pending:
+            return
+        n = self.n_timed
+        keep = []
+        for k, off, on in self.fan_pending:
+            if k <= n:
+                t = (float(self._t_at(self.hist1, [k - 1])[0]) if k > 0 else 0.0) + off
+                self.fan_t.extend([t])
+                self.fan_on.extend([on])
+            else:
+                keep.append((k, off, on))
+        self.fan_pending = keep
+
+    def _layers(self, rows: np.ndarray, a: int) -> None:
+        c = len(rows)
+        kind = rows["kind"]
+        ext_loc = np.nonzero(kind == Kind.EXTRUDE)[0]
+        ext_glob = ext_loc + a
+        # Slicer layer comments: each layer's start time and its first extrusion's z.
+        ev = self.layer_events
+        while self.layer_ptr < len(ev) and ev[self.layer_ptr][0] < a + c:
+            k, line = ev[self.layer_ptr]
+            rec = [k, line, None, float(rows["z1"][k - a]), float(rows["t0_s"][k - a]), self.layer_ptr]
+            self.layer_ptr += 1
+            self.layers_cm.append(rec)
+            self.open_layers.append(rec)
+        if self.open_layers:
+            still = []
+            for rec in self.open_layers:
+                j = rec[5]
+                nxt = ev[j + 1][0] if j + 1 < len(ev) else 1 << 62
+                q = int(np.searchsorted(ext_glob, rec[0]))
+                if q < len(ext_glob) and ext_glob[q] < nxt:
+                    rec[2] = float(rows["z1"][ext_loc[q]])
+                elif nxt >= a + c:
+                    still.append(rec)     # its window goes on past this batch
+            self.open_layers = still
+        # No layer comments (Slic3r): a layer starts at each flat extrusion that is higher.
+        flat = ext_loc[rows["z0"][ext_loc] == rows["z1"][ext_loc]]
+        if flat.size:
+            z = rows["z1"][flat]
+            top = np.maximum.accumulate(np.concatenate([[self.fb_top], z]))
+            new = z > top[:-1] + 0.005
+            if self.fb_top == -math.inf:
+                new[0] = True
+            for j in np.nonzero(new)[0].tolist():
+                r = flat[j]
+                self.layers_fb.append([a + int(r), int(rows["line"][r]), float(z[j]), float(z[j]),
+                                       float(rows["t0_s"][r])])
+            self.fb_top = float(top[-1])
+
+    def _line_ranges(self, rows: np.ndarray) -> None:
+        if not self.line_range:
+            return
+        lines = rows["line"]
+        last = int(lines[-1])
+        if self.lr_next > last:
+            return
+        starts = np.arange(self.lr_next, last + 1, self.line_range)
+        k = np.searchsorted(lines, starts, side="left")
+        self.lr_t.extend(rows["t0_s"][k].tolist())
+        self.lr_next = int(starts[-1]) + self.line_range
+
+    # ---------------------------------------------------------------------------------- switch
+    def _switches(self, final: bool) -> float:
+        """Time the requests whose moves are timed; return the time before which the applied
+        switches are final."""
+        n = self.n_timed
+        ready = self.req if final else [r for r in self.req if r[0] <= n]
+        if ready:
+            self.req = self.req[len(ready):]
+            r = np.asarray(ready, dtype=np.float64)
+            k = r[:, 0].astype(np.int64)
+            end_prev = np.where(k > 0, self._t_at(self.hist1, k - 1), 0.0)
+            t_req = end_prev + r[:, 1]
+            if self.sync == "immediate":
+                j = k - 1 - self.blocks
+                d = r[:, 2].astype(np.int64)
+                full = j >= d
+                t_full = self._t_at(self.hist1, j)
+                t_fill = np.where(d < n, self._t_at(self.hist0, d), end_prev)
+                t_fill = np.where(d >= k, t_req, t_fill)
+                t_req = np.where(full, t_full, t_fill)
+            self._apply(t_req, r[:, 3].astype(np.int8), r[:, 4], r[:, 5].astype(np.int64))
+        if final:
+            if self.g_pending is not None:
+                self._emit_pending()
+            return math.inf
+        if self.sync == "immediate":
+            j = n - 1 - self.blocks - 1
+        else:
+            j = n - 1
+        low = float(self._t_at(self.hist1, [j])[0]) if j >= 0 and n else 0.0
+        if self.g_pending is not None:
+            if self.g_pending[0] <= low:
+                self._emit_pending()
+            else:
+                low = min(low, self.g_pending[0])
+        return low
+
+    def _close(self, line_a: int, line_b: int, dt: float) -> None:
+        self.too_close_count += 1
+        if self.keep or len(self.too_close) < 20:
+            self.too_close.append((line_a, line_b, dt))
+
+    def _apply(self, t, pol, duty, line) -> None:
+        if not self.gate:
+            if self.prev_req_t is not None:
+                tt = np.concatenate([[self.prev_req_t], t])
+                ll = np.concatenate([[self.prev_req_line], line])
+            else:
+                tt, ll = t, line
+            dt = np.diff(tt)
+            for i in np.nonzero(dt < self.min_interval_s)[0].tolist():
+                self._close(int(ll[i]), int(ll[i + 1]), float(dt[i]))
+            self.prev_req_t, self.prev_req_line = float(t[-1]), int(line[-1])
+            self._applied(t, pol, duty, line)
+            return
+        gap = self.min_interval_s
+        for tq, p, d, ln in zip(t.tolist(), pol.tolist(), duty.tolist(), line.tolist()):
+            if self.prev_req_t is not None and tq - self.prev_req_t < gap:
+                self._close(self.prev_req_line, ln, tq - self.prev_req_t)
+            self.prev_req_t, self.prev_req_line = tq, ln
+            pend = self.g_pending
+            if pend is not None and pend[0] <= tq:
+                self._emit_pending()
+                pend = None
+            if pend is not None:
+                self.n_dropped += 1
+                if self.keep:
+                    self.dropped.append(pend[3])
+                pend[1], pend[2], pend[3], pend[4] = p, d, ln, tq
+                continue
+            t_s = max(tq, self.g_last_t + gap)
+            if t_s <= tq:
+                self._applied(np.array([tq]), np.array([p], np.int8), np.array([d]), np.array([ln]))
+                self.g_last_t = tq
+            else:
+                self.g_pending = [t_s, p, d, ln, tq]
+
+    def _emit_pending(self) -> None:
+        p = self.g_pending
+        self.g_pending = None
+        self._applied(np.array([p[0]]), np.array([p[1]], np.int8), np.array([p[2]]), np.array([p[3]]))
+        if p[0] > p[4]:
+            self.n_delayed += 1
+            if self.keep:
+                self.delayed.append((p[3], p[0] - p[4]))
+        self.g_last_t = p[0]
+
+    def _applied(self, t, pol, duty, line) -> None:
+        if not len(t):
+            return
+        self.sw_t.extend(t)
+        self.sw_pol.extend(pol)
+        self.sw_duty.extend(duty)
+        self.sw_line.extend(line)
+        pol = np.asarray(pol, dtype=np.int8)
+        prevp = np.concatenate([[self.prev_applied_pol], pol[:-1]])
+        ch = np.nonzero(pol != prevp)[0]
+        self.prev_applied_pol = int(pol[-1])
+        if len(ch):
+            tc = np.asarray(t, dtype=np.float64)[ch].tolist()
+            self.q_s0.extend(tc)
+            self.q_s1.extend([x + self.switch_time_s for x in tc])
+            self.n_changes += len(tc)
+
+    # ----------------------------------------------------------------------------------- place
+    def _advance(self, final: bool) -> None:
+        low = self._switches(final)
+        q = self.placed_q
+        if not len(q):
+            return
+        if final:
+            c, t_bound = len(q), math.inf
+        else:
+            c = int(np.searchsorted(q["t0_s"], low - 1e-6, side="left")) - 1
+            if c <= 0:
+                return
+            t_bound = float(q["t0_s"][c])
+        rows, self.placed_q = q[:c], q[c:]
+        a = self.n_placed
+        splits = {}
+        if self.splits_q:
+            for k in [k for k in self.splits_q if k < a + c]:
+                splits[k - a] = self.splits_q.pop(k)
+        self._place(rows, splits, a, t_bound, final)
+        self.n_placed = a + c
+        if self.keep:
+            self.kept_rows.append(rows)
+            self.kept_splits.update({a + k: v for k, v in splits.items()})
+
+    def _place(self, rows, splits, a, t_bound, final) -> None:
+        n = len(rows)
+        t0 = rows["t0_s"]
+        t1 = rows["t1_s"]
+        TS = self.sw_t.view
+        POL = self.sw_pol.view
+        j = np.searchsorted(TS, t0 + _TOL_S, side="right") - 1
+        real = np.where(j >= 0, POL[np.maximum(j, 0)] if len(TS) else 0, 0).astype(np.int8)
+        rows["realised"] = real
+        # Switches strictly inside a move, among those not given to earlier moves.
+        hi = len(TS) if final else int(np.searchsorted(TS, t_bound, side="left"))
+        inside: dict[int, list[tuple[float, int]]] = {}
+        if hi > self.sw_ptr:
+            ts = TS[self.sw_ptr:hi]
+            m = np.searchsorted(t0, ts, side="right") - 1
+            mm = np.maximum(m, 0)
+            ok = (m >= 0) & (ts > t0[mm] + _TOL_S) & (ts < t1[mm] - _TOL_S)
+            for jj in np.nonzero(ok)[0].tolist():
+                inside.setdefault(int(m[jj]), []).append((float(ts[jj]), int(POL[self.sw_ptr + jj])))
+            self.sw_ptr = hi
+        is_ext = rows["kind"] == Kind.EXTRUDE
+        L = rows["length_mm"]
+        e = rows["e_mm"]
+        target = rows["target"]
+        have_map = self.pmap is not None
+        pol_code = self.pol_code
+        mis = np.where(is_ext & (target >= 0) & (real != target), L, 0.0)
+        tgt_flat = _flatten(splits, pol_code) if (splits and have_map) else None
+        if tgt_flat is not None:
+            fk, fa, fb, fp = tgt_flat
+            plain = ~np.isin(fk, np.fromiter(inside.keys(), dtype=np.int64, count=len(inside)))
+            wrong = np.where(plain & (fp != real[fk]), fb - fa, 0.0)
+            sums = np.bincount(fk, weights=wrong, minlength=n)
+            moves_plain = np.unique(fk[plain])
+            mis[moves_plain] = np.where(is_ext[moves_plain], sums[moves_plain] * L[moves_plain], 0.0)
+        pieces_r: dict[int, list[tuple[float, float, int]]] = {}
+        for k in sorted(inside):
+            row = rows[k]
+            if k in splits and have_map:
+                tp = [(p0, p1, int(pol_code[d])) for p0, p1, d in splits[k]]
+            else:
+                tp = [(0.0, 1.0, int(target[k]))]
+            rp = []
+            u, cur = 0.0, int(real[k])
+            for t_sw, p in inside[k]:
+                dist = distance_at(t_sw - row["t0_s"], float(row["length_mm"]), float(row["accel_mm_s2"]),
+                                   float(row["v_in_mm_s"]), float(row["v_out_mm_s"]),
+                                   float(row["v_nom_mm_s"]))
+                v = min(max(dist / max(float(row["length_mm"]), 1e-12), u), 1.0)
+                if v > u:
+                    rp.append((u, v, cur))
+                u, cur = v, p
+            rp.append((u, 1.0, cur))
+            pieces_r[k] = rp
+            best = max(rp, key=lambda q: q[1] - q[0])
+            rows["realised"][k] = best[2]
+            if is_ext[k] and have_map:
+                wrong_u = 0.0
+                for pa, pb, p in tp:
+                    for c, d, q in rp:
+                        lo, hi2 = max(pa, c), min(pb, d)
+                        if hi2 > lo and p != q:
+                            wrong_u += hi2 - lo
+                mis[k] = wrong_u * float(row["length_mm"])
+        rows["mismatch_mm"] = mis
+        real = rows["realised"]
+        acc = self.acc
+        ext = np.nonzero(is_ext)[0]
+        e_ext = e[ext]
+        acc["extruded_mm"] += float(L[ext].sum())
+        acc["extruded_e_mm"] += float(e_ext.sum())
+        with np.errstate(divide="ignore", invalid="ignore"):
+            wrong_frac = np.where(L[ext] > 0, mis[ext] / L[ext], 0.0)
+        acc["mis_e"] += float((e_ext * wrong_frac).sum())
+        acc["misplaced_mm"] += float(mis.sum())
+        if have_map:
+            for code in range(3):
+                acc["tgt"][code] += float(e_ext[target[ext] == code].sum())
+        for code in range(3):
+            acc["real"][code] += float(e_ext[real[ext] == code].sum())
+        lines = rows["line"]
+        pos = np.nonzero(mis > 0)[0]
+        self.worst.add(-mis[pos], lambda i: {
+            "line": int(lines[pos[i]]),
+            "target": _NAMES[target[pos[i]]] if target[pos[i]] >= 0 else None,
+            "realised": _NAMES[real[pos[i]]], "mismatch_mm": float(mis[pos[i]])})
+        # -- positions along the bead
+        step = np.where(is_ext, L, 0.0)
+        s_start = self.s_carry + np.concatenate([[0.0], np.cumsum(step)])[:-1]
+        s_after = float(s_start[-1] + step[-1])
+        self._undefined(rows, s_start, is_ext, t_bound, final, a)
+        if have_map and len(ext):
+            prev_line = np.concatenate([[self.last_line], lines[:-1]])
+            tgt = _sequence(ext, s_start, L, target, tgt_flat)
+            rl = _sequence(ext, s_start, L, real, _flatten(pieces_r, None) if pieces_r else None)
+            self._boundaries(tgt, rl, rows, prev_line, a)
+        self.s_carry = s_after
+        self.last_line = int(lines[-1])
+        if have_map:
+            self._resolve(final)
+
+    def _undefined(self, rows, s_start, is_ext, t_bound, final, a) -> None:
+        t0 = rows["t0_s"]
+        t1 = rows["t1_s"]
+        L = rows["length_mm"]
+
+        def s_at(tt):
+            tt = np.asarray(tt, dtype=np.float64)
+            m = np.clip(np.searchsorted(t0, tt, side="right") - 1, 0, len(t0) - 1)
+            dur = t1[m] - t0[m]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.clip(np.where(dur > 0, (tt - t0[m]) / dur, 1.0), 0.0, 1.0)
+            return s_start[m] + np.where(is_ext[m], f * L[m], 0.0)
+
+        for q, r in ((self.q_s0, self.r_s0), (self.q_s1, self.r_s1)):
+            if not q:
+                continue
+            cnt = len(q) if final else int(np.searchsorted(q, t_bound, side="left"))
+            if cnt:
+                r.extend(s_at(q[:cnt]).tolist())
+                del q[:cnt]
+        self._undef_sum(final)
+
+    def _undef_sum(self, final: bool, s_end: float | None = None) -> None:
+        s0, s1 = self.r_s0, self.r_s1
+        m = min(len(s0) - 1, len(s1))
+        if m > 0:
+            a0 = np.asarray(s0[:m + 1])
+            a1 = np.asarray(s1[:m])
+            self.undefined += float(np.clip(np.minimum(a1, a0[1:]) - a0[:-1], 0.0, None).sum())
+            del s0[:m]
+            del s1[:m]
+        if s_end is not None and s0 and s1:
+            self.undefined += float(max(min(s1[0], s_end) - s0[0], 0.0))
+            s0.clear()
+            s1.clear()
+
+    def _boundaries(self, tgt, rl, rows, prev_line, a) -> None:
+        ts_, tp_, tk_ = tgt
+        prev = self.tgt_prev
+        pp = np.concatenate([[tp_[0] if prev is None else prev], tp_[:-1]])
+        b = np.nonzero(tp_ != pp)[0]
+        self.tgt_prev = int(tp_[-1])
+        if len(b):
+            kk = tk_[b]
+            self.bnd.extend(zip(ts_[b].tolist(), tp_[b].tolist(), (kk + a).tolist(),
+                                rows["line"][kk].tolist(), prev_line[kk].tolist(),
+                                rows["v_nom_mm_s"][kk].astype(np.float64).tolist(),
+                                rows["t0_s"][kk].tolist()))
+        rs_, rp_, rk_ = rl
+        prev = self.rl_prev
+        pp = np.concatenate([[rp_[0] if prev is None else prev], rp_[:-1]])
+        rb = np.nonzero(rp_ != pp)[0]
+        self.rl_prev = int(rp_[-1])
+        if len(rb):
+            s, p, ln = self.rl_buf
+            self.rl_buf = (np.concatenate([s, rs_[rb]]), np.concatenate([p, rp_[rb].astype(np.int8)]),
+                           np.concatenate([ln, rows["line"][rk_[rb]]]))
+
+    def _resolve(self, final: bool) -> None:
+        """Match the intended boundaries whose window is closed with the realised changes."""
+        bnd = self.bnd
+        if not bnd:
+            return
+        s_done = self.s_carry
+        # Boundary i needs boundary i + 1 (the end of its window) and every realised change up to it.
+        nb = len(bnd)
+        bs = np.fromiter((x[0] for x in bnd), dtype=np.float64, count=nb)
+        if final:
+            cnt = nb
+            hi = np.append(bs[1:], s_done)
+        else:
+            ok = bs[1:] + 1e-9 < s_done
+            cnt = int(np.argmin(ok)) if not ok.all() else len(ok)
+            if not cnt:
+                return
+            hi = bs[1:cnt + 1]
+        sb = bs[:cnt]
+        lo = np.concatenate([[self.bnd_prev_s], bs[:cnt - 1]])
+        bp = np.fromiter((x[1] for x in bnd[:cnt]), dtype=np.int8, count=cnt)
+        rs, rp, rl = self.rl_buf
+        dist = np.full(cnt, np.inf)
+        land = np.full(cnt, -1, dtype=np.int64)
+        for p in (0, 1, 2):
+            sel_b = np.nonzero(bp == p)[0]
+            sel_r = np.nonzero(rp == p)[0]
+            if not len(sel_b) or not len(sel_r):
+                continue
+            r_s = rs[sel_r]
+            s_b = sb[sel_b]
+            pos = np.searchsorted(r_s, s_b)
+            best = np.full(len(s_b), np.inf)
+            best_j = np.full(len(s_b), -1, dtype=np.int64)
+            for cand in (pos - 1, pos):
+                okc = (cand >= 0) & (cand < len(r_s))
+                cc = np.clip(cand, 0, len(r_s) - 1)
+                d = np.abs(r_s[cc] - s_b)
+                ins = okc & (r_s[cc] >= lo[sel_b] - 1e-9) & (r_s[cc] <= hi[sel_b] + 1e-9)
+                better = ins & (d < best)
+                best = np.where(better, d, best)
+                best_j = np.where(better, cc, best_j)
+            dist[sel_b] = best
+            land[sel_b] = np.where(best_j >= 0, rl[sel_r][np.maximum(best_j, 0)], -1)
+        landed = np.isfinite(dist)
+        self.b_count += cnt
+        self.b_landed += int(landed.sum())
+        self.b_missing += int((~landed).sum())
+        if landed.any():
+            self.b_max = max(self.b_max, float(dist[landed].max()))
+            self.b_sum += float(dist[landed].sum())
+        recs = bnd[:cnt]
+        self.b_worst.add(-np.where(landed, dist, np.inf), lambda i: {
+            "line": int(recs[i][3]), "to": _NAMES[recs[i][1]],
+            "lands_line": int(land[i]) if land[i] >= 0 else None,
+            "distance_mm": float(dist[i]) if np.isfinite(dist[i]) else None,
+            "_landed": bool(landed[i]), "_d": float(dist[i])})
+        # Runs that start and end at a boundary: domains too short to resolve.
+        nxt = cnt if final else cnt   # run i needs boundary i + 1
+        n_run = min(nxt, nb - 1)
+        if n_run > 0:
+            coil = self.profile["coil"]
+            gap_s = self.min_interval_s if self.sync == "inline" else 0.0
+            inner = bs[1:n_run + 1] - bs[:n_run]
+            v = np.fromiter((x[5] for x in bnd[:n_run]), dtype=np.float64, count=n_run)
+            res = float(coil["transition_mm"]) + v * (self.switch_time_s + gap_s)
+            t_a = np.fromiter((x[6] for x in bnd[:n_run]), dtype=np.float64, count=n_run)
+            t_b = np.fromiter((x[6] for x in bnd[1:n_run + 1]), dtype=np.float64, count=n_run)
+            short = inner < res
+            if gap_s > 0:
+                short |= (t_b - t_a) < gap_s
+            self.short_count += int(short.sum())
+            u, c = np.unique(res, return_counts=True)
+            for val, cn in zip(u.tolist(), c.tolist()):
+                self.res_vals[val] = self.res_vals.get(val, 0) + cn
+            idx = np.nonzero(short)[0]
+            runs = bnd[:n_run + 1]
+            self.short_worst.add((inner - res)[idx], lambda i: {
+                "first_line": int(runs[idx[i]][3]),
+                "last_line": int(runs[idx[i] + 1][4]) if runs[idx[i] + 1][2] - 1 > runs[idx[i]][2]
+                else (int(runs[idx[i] + 1][4]) if runs[idx[i] + 1][2] - 1 == runs[idx[i]][2]
+                      else int(runs[idx[i]][3])),
+                "polarity": _NAMES[runs[idx[i]][1]], "length_mm": float(inner[idx[i]]),
+                "resolution_mm": float(res[idx[i]]), "duration_s": float(t_b[idx[i]] - t_a[idx[i]])})
+        self.bnd_prev_s = float(bs[cnt - 1])
+        del bnd[:cnt]
+        # Realised changes left of every open window can no longer be chosen.
+        keep = rs >= self.bnd_prev_s - 1e-9
+        if not keep.all():
+            self.rl_buf = (rs[keep], rp[keep], rl[keep])
+
+    # ---------------------------------------------------------------------------------- finish
+    def finish(self) -> dict:
+        out = self.planner.finish()
+        if self.base_planner is not None:
+            self.base_time += float(self.base_planner.finish()[3].sum())
+        self._timed(*out)
+        self._fan_times()
+        self._advance(final=True)
+        end_extra = sum(self.extra.values())   # dwells after the last move
+        total = self.t_end + end_extra
+        self._undef_sum(True, self.s_carry)
+        return self._summary(total)
+
+    def _summary(self, total: float) -> dict:
+        profile = self.profile
+        have_map = self.pmap is not None
+        sw = Switches(self.sw_t.copy(), self.sw_pol.copy(), self.sw_duty.copy(), self.sw_line.copy(),
+                      requested=self.n_req)
+        sw.delayed, sw.dropped, sw.too_close = self.delayed, self.dropped, self.too_close
+        stops_added = 0.0
+        if self.base_planner is not None and self.any_coil_drain:
+            stops_added = total - (self.base_time + self.dwell_total)
+            if abs(stops_added) < 1e-9:
+                stops_added = 0.0
+        acc = self.acc
+        total_e = acc["extruded_e_mm"]
+        area = math.pi * self.filament_d ** 2 / 4.0
+        place = {
+            "extruded_mm": acc["extruded_mm"],
+            "extruded_e_mm": total_e,
+            "fidelity_r": (1.0 - acc["mis_e"] / total_e if total_e > 0 else 1.0) if have_map else None,
+            "misplaced_mm": acc["misplaced_mm"],
+            "misplaced_e_mm": acc["mis_e"],
+            "misplaced_mm3": acc["mis_e"] * area,
+            "target_e_mm": ({name: acc["tgt"][c] for c, name in enumerate(_NAMES)} if have_map else {}),
+            "realised_e_mm": {name: acc["real"][c] for c, name in enumerate(_NAMES)},
+            "worst_moves": list(self.worst.rows),
+            "undefined_mm": self.undefined if len(sw.t_s) and self.n_moves else 0.0,
+        }
+        if not have_map or not self.n_ext_seen():
+            place["boundaries"] = {"count": 0, "landed": 0, "missing": 0, "max_mm": 0.0, "mean_mm": 0.0,
+                                   "worst": []}
+            place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
+        else:
+            worst = [{k: v for k, v in w.items() if not k.startswith("_")} for w in self.b_worst.rows
+                     if not w["_landed"] or w["_d"] > 1e-6]
+            place["boundaries"] = {"count": self.b_count, "landed": self.b_landed,
+                                   "missing": self.b_missing, "max_mm": self.b_max,
+                                   "mean_mm": self.b_sum / self.b_landed if self.b_landed else 0.0,
+                                   "worst": worst}
+            if self.res_vals:
+                place["short_domains"] = {"count": self.short_count,
+                                          "resolution_mm": _median_counts(self.res_vals),
+                                          "worst": list(self.short_worst.rows)}
+            else:
+                place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
+        therm, duty, segs = self._thermal(sw, total)
+        toggles = int(np.count_nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)) if len(sw.pol) else 0
+        gap_lim = float(profile["limits"]["min_toggle_interval_s"])
+        changed = np.nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)[0] if len(sw.pol) else []
+        t_change = sw.t_s[changed] if len(changed) else np.zeros(0)
+        gaps = np.diff(t_change)
+        close_idx = np.nonzero(gaps < gap_lim)[0] if gap_lim > 0 else np.zeros(0, dtype=np.int64)
+        toggle_gaps = {"limit_s": gap_lim, "count": int(len(close_idx)),
+                       "shortest_s": float(gaps.min()) if len(gaps) else None,
+                       "worst": [{"line_a": int(sw.line[changed[i]]), "line_b": int(sw.line[changed[i + 1]]),
+                                  "dt_s": float(gaps[i])}
+                                 for i in close_idx[np.argsort(gaps[close_idx])][:10]]}
+        lim_last = self.lim_list[-1]
+        summary = {
+            "file": self.file,
+            "profile": profile.name,
+            "sync": profile.sync,
+            "firmware": profile.firmware,
+            "lines": self.n_lines,
+            "moves": self.n_moves,
+            "extrusion_moves": self.n_ext_seen(),
+            "total_time_s": total,
+            "dwell_s": self.dwell_total,
+            "home_s": self.home_s,
+            "planner": {"mode": lim_last.mode, "blocks": self.blocks, "limit_commands": self.limit_cmds,
+                        "final_limits": _limits_dict(lim_last)},
+            "coil_commands": self.n_req,
+            "toggles": toggles,
+            "stops": self.n_req if self.stop_sync else 0,
+            "stops_time_added_s": stops_added,
+            "pauses": self.pauses,
+            "min_interval_s": self.min_interval_s,
+            "delayed_switches": self.n_delayed,
+            "dropped_switches": self.n_dropped,
+            "too_close": [{"line_a": a, "line_b": b, "dt_s": dt} for a, b, dt in self.too_close[:20]],
+            "too_close_count": self.too_close_count,
+            "toggle_gaps": toggle_gaps,
+            "frame_offset_mm": None,
+            "warnings": [],
+            **place,
+            **duty,
+            **therm["summary"],
+        }
+        coil_arrays = {"t_s": therm["t_s"], "temp_c": therm["temp_c"], "on": therm["on"],
+                       "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
+        return {"summary": summary, "total": total, "switches": sw, "coil": coil_arrays,
+                "layers": self._layer_list(total), "segments": segs,
+                "line_times": ({self.line_range: self._line_range_list(total)} if self.line_range else {})}
+
+    def n_ext_seen(self) -> int:
+        return self._n_ext
+
+    def _thermal(self, sw: Switches, total: float):
+        profile = self.profile
+        p = coil_params(profile)
+        limits = profile["limits"]
+        limit_c = float(limits["max_coil_temp_c"])
+        duty_now = np.where(sw.pol > 0, sw.duty_r, 0.0)
+        fan_t = self.fan_t.view
+        fan_on = self.fan_on.view
+        ev_t = np.concatenate([sw.t_s, fan_t])
+        what = np.concatenate([np.zeros(len(sw.t_s), np.int8), np.ones(len(fan_t), np.int8)])
+        val = np.concatenate([duty_now, fan_on.astype(np.float64)])
+        order = np.lexsort((val, what, ev_t))       # the order of sorted((t, what, val) tuples)
+        ev_t, what, val = np.clip(ev_t[order], 0.0, total), what[order], val[order]
+        del order
+        # State after each event: the latest duty and fan value so far.
+        ne = len(ev_t)
+        pos = np.arange(ne)
+        last_d = np.maximum.accumulate(np.where(what == 0, pos, -1)) if ne else pos
+        last_f = np.maximum.accumulate(np.where(what == 1, pos, -1)) if ne else pos
+        duty_after = np.where(last_d >= 0, val[np.maximum(last_d, 0)], 0.0)
+        fan_after = np.where(last_f >= 0, val[np.maximum(last_f, 0)] > 0, False)
+        prev_t = np.concatenate([[0.0], ev_t[:-1]]) if ne else ev_t
+        # A segment ends at each event later than the one before (times are sorted and clipped).
+        cut = ev_t > np.maximum.accumulate(np.concatenate([[0.0], ev_t]))[:-1] if ne else ev_t > 0
+        s_t0 = prev_t[cut]
+        # Before event i the state is the one after event i - 1 (or the initial off / fan off).
+        idx = np.nonzero(cut)[0] - 1
+        s_d = np.where(idx >= 0, duty_after[np.maximum(idx, 0)], 0.0) if ne else np.zeros(0)
+        s_f = np.where(idx >= 0, fan_after[np.maximum(idx, 0)], False) if ne else np.zeros(0, bool)
+        s_t1 = ev_t[cut]
+        t_last = float(s_t1[-1]) if len(s_t1) else 0.0
+        d_end = float(duty_after[-1]) if ne else 0.0
+        f_end = bool(fan_after[-1]) if ne else False
+        if total > t_last or not len(s_t1):
+            s_t0 = np.append(s_t0, t_last)
+            s_t1 = np.append(s_t1, max(total, t_last))
+            s_d = np.append(s_d, d_end)
+            s_f = np.append(s_f, f_end)
+        del ev_t, what, val, duty_after, fan_after, prev_t, cut, idx
+        res = integrate_arrays(p, s_t0, s_t1, s_d, s_f, limit_c)
+        overall, worst, worst_t = duty_stats(sw.t_s, duty_now, total, float(limits["duty_window_s"]))
+        fan_off_while_on = bool(np.any((~s_f.astype(bool)) & (s_d > 0)))
+        r_th = p.r_th_nofan_k_w if (p.fan_follows_file and fan_off_while_on) else p.r_th_fan_k_w
+        ss = steady_state_c(p, worst, r_th)
+        summary = {
+            "coil_peak_c": res.peak_c, "coil_peak_t_s": res.peak_t_s, "coil_above_limit_s": res.above_s,
+            "coil_first_above_t_s": res.first_above_t_s, "coil_end_c": res.end_temp_c,
+            "coil_steady_worst_c": ss, "coil_steady_r_th_k_w": r_th,
+        }
+        duty = {"duty_r": overall, "duty_worst_r": worst, "duty_worst_start_s": worst_t,
+                "duty_window_s": float(limits["duty_window_s"])}
+        segs = ([Segment(float(a), float(b), float(d), bool(f))
+                 for a, b, d, f in zip(s_t0.tolist(), s_t1.tolist(), s_d.tolist(), s_f.tolist())]
+                if self.keep else [])
+        return {"t_s": res.t_s, "temp_c": res.temp_c, "on": res.on, "summary": summary}, duty, segs
+
+    def _layer_list(self, total: float):
+        starts = self.layers_cm if self.layer_events else self.layers_fb
+        # Layer events after the last move (k = n) were never timed.
+        if self.layer_events:
+            timed = {rec[0] for rec in self.layers_cm}
+            starts = list(self.layers_cm) + [[k, line, None, 0.0, total, -1]
+                                             for k, line in self.layer_events if k not in timed]
+        out = []
+        for j, rec in enumerate(starts):
+            k, line, z_first, z1k, t_a = rec[:5]
+            nxt = starts[j + 1] if j + 1 < len(starts) else None
+            z = z_first if z_first is not None else (z1k if k < self.n_moves else 0.0)
+            t_b = nxt[4] if nxt is not None and nxt[0] < self.n_moves else total
+            line_next = nxt[1] if nxt is not None else self.n_lines + 1
+            out.append((float(z), int(line), int(line_next - 1), float(t_a), float(t_b)))
+        return out
+
+    def _line_range_list(self, total: float):
+        n = self.line_range
+        out = []
+        if not self.n_lines:
+            return out
+        starts = list(range(1, self.n_lines + 1, n))
+        t = self.lr_t + [total] * (len(starts) - len(self.lr_t))
+        t_end = t[1:] + [total]
+        for a, t_a, t_b in zip(starts, t, t_end):
+            out.append((a, min(a + n - 1, self.n_lines), t_a, t_b))
+        return out
+
+
+def _median_counts(counts: dict[float, int]) -> float:
+    vals = np.array(sorted(counts))
+    c = np.array([counts[v] for v in vals.tolist()])
+    n = int(c.sum())
+    cum = np.cumsum(c)
+
+    def nth(i):  # the i-th smallest (0-based)
+        return float(vals[int(np.searchsorted(cum, i + 1))])
+
+    if n % 2:
+        return nth(n // 2)
+    return (nth(n // 2 - 1) + nth(n // 2)) / 2.0
+
+
+def _flatten(pieces: dict[int, list], pol_code):
+    """{move: [(t0, t1, id), ...]} -> flat arrays (move, t0, t1, polarity); ids are mapped through
+    ``pol_code`` (domain ids) unless it is None (already polarities)."""
+    counts = np.fromiter((len(v) for v in pieces.values()), dtype=np.int64, count=len(pieces))
+    k = np.repeat(np.fromiter(pieces.keys(), dtype=np.int64, count=len(pieces)), counts)
+    flat = np.array([q for v in pieces.values() for q in v], dtype=np.float64).reshape(-1, 3)
+    ids = flat[:, 2].astype(np.int64)
+    pol = (pol_code[ids] if pol_code is not None else ids).astype(np.int8)
+    return k, flat[:, 0], flat[:, 1], pol
+
+
+def _sequence(ext, s_start, L, pol, flat):
+    """Piece starts along the bead: (s (p,), polarity (p,), move index (p,)), in path order."""
+    s = s_start[ext]
+    p = pol[ext].astype(np.int8)
+    k = ext
+    if flat is not None:
+        fk, fa, _fb, fp = flat
+        isx = np.isin(fk, ext)
+        fk, fa, fp = fk[isx], fa[isx], fp[isx]
+        keep = ~np.isin(ext, fk)
+        s = np.concatenate([s[keep], s_start[fk] + fa * L[fk]])
+        p = np.concatenate([p[keep], fp])
+        k = np.concatenate([k[keep], fk])
+        order = np.lexsort((s, k))
+        s, p, k = s[order], p[order], k[order]
+    return s, p, k
+
+
+def _limits_dict(lim: pl.Limits) -> dict:
+    return {"max_feed_mm_s": list(lim.max_feed_mm_s), "max_accel_mm_s2": list(lim.max_accel_mm_s2),
+            "print_accel_mm_s2": lim.print_accel_mm_s2, "retract_accel_mm_s2": lim.retract_accel_mm_s2,
+            "travel_accel_mm_s2": lim.travel_accel_mm_s2,
+            "jerk_mm_s": list(lim.jerk_mm_s) if lim.jerk_mm_s else None,
+            "junction_deviation_mm": lim.junction_deviation_mm,
+            "square_corner_velocity_mm_s": lim.square_corner_velocity_mm_s,
+            "min_feed_mm_s": lim.min_feed_mm_s, "min_travel_feed_mm_s": lim.min_travel_feed_mm_s,
+            "min_segment_time_s": lim.min_segment_time_s}
