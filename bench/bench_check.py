@@ -5,9 +5,11 @@
 
 The file is first processed with the checkerboard map of bench_process.py (cached as
 bench/out/bench.check.mag.gcode), then checked with that map. Prints the seconds and lines/s of the
-bare loop, of the G-code reader alone and of the check, their ratio, and the check's peak RSS.
-Target: check <= 10 s on the 2-core machine. Each measurement runs in a fresh subprocess so RSS is its
-own.
+bare loop, of the G-code reader alone and of the check, their ratio, the check's peak RSS, and the peak
+RSS of the check of the processed file repeated 4 times end to end (memory must not grow with the
+file). Targets (issue 3): check <= 10 s on the 2-core machine, peak RSS <= 200 MB, the 4x file within
+1.25x of the 1x file's RSS. Each measurement runs in a fresh subprocess so RSS is its own; times are
+the best of three runs (``--quick``: one run, no 4x file).
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -27,6 +30,8 @@ DEFAULT = HERE / "out" / "bench.gcode"
 CHILD = r"""
 import resource, sys, time, json
 mode, path, map_path = sys.argv[1:4]
+if mode != "split":
+    import gcodemag.sim, gcodemag.gcode.reader  # imports are not part of the measurement
 t = time.perf_counter()
 if mode == "split":
     n = 0
@@ -61,14 +66,23 @@ print(json.dumps({"lines": n, "s": dt, "rss_mb": resource.getrusage(resource.RUS
 """
 
 
-def run(mode, path, map_path):
-    r = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(map_path)],
-                       check=True, capture_output=True, text=True, cwd=HERE.parent)
-    return json.loads(r.stdout.strip().splitlines()[-1])
+def run(mode, path, map_path, repeat=3):
+    """Best of ``repeat`` fresh runs (the machine is shared: the minimum is the least disturbed);
+    the RSS reported is that of the best run (it hardly varies)."""
+    best = None
+    for _ in range(repeat):
+        r = subprocess.run([sys.executable, "-c", CHILD, mode, str(path), str(map_path)],
+                           check=True, capture_output=True, text=True, cwd=HERE.parent)
+        res = json.loads(r.stdout.strip().splitlines()[-1])
+        if best is None or res["s"] < best["s"]:
+            best = res
+    return best
 
 
 def main() -> None:
-    path = Path(sys.argv[1]) if len(sys.argv) > 1 else DEFAULT
+    quick = "--quick" in sys.argv
+    args = [a for a in sys.argv[1:] if a != "--quick"]
+    path = Path(args[0]) if args else DEFAULT
     if not path.exists():
         sys.exit(f"{path} not found: run python bench/make_bench_file.py first")
     map_path = HERE / "out" / "checker.toml"
@@ -77,19 +91,35 @@ def main() -> None:
     if not processed.exists() or processed.stat().st_mtime < path.stat().st_mtime:
         import gcodemag
         gcodemag.process(str(path), str(map_path), output=str(processed))
-    base = run("split", processed, map_path)
-    read = run("read", processed, map_path)
-    chk = run("check", processed, map_path)
-    print(f"file: {processed} ({base['lines']} lines)")
+    rep = 1 if quick else 3
+    base = run("split", processed, map_path, rep)
+    read = run("read", processed, map_path, rep)
+    chk = run("check", processed, map_path, rep)
+    chk4 = None
+    if not quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            big = Path(tmp) / "x4.gcode"
+            data = processed.read_bytes()
+            with open(big, "wb") as f:
+                for _ in range(4):
+                    f.write(data)
+            del data
+            chk4 = run("check", big, map_path, repeat=1)
+    print(f"file: {processed} ({base['lines']} lines)" + ("" if quick else "; times best of 3"))
     print(f"bare read+split: {base['s']:.2f} s ({base['lines'] / base['s'] / 1e6:.2f} M lines/s)")
     print(f"check:           {chk['s']:.2f} s ({chk['lines'] / chk['s'] / 1e6:.2f} M lines/s), "
-          f"peak RSS {chk['rss_mb']:.0f} MB")
+          f"peak RSS {chk['rss_mb']:.0f} MB (target <= 200 MB)")
+    if chk4 is not None:
+        print(f"check file x4:   {chk4['s']:.2f} s ({chk4['lines']} lines), peak RSS {chk4['rss_mb']:.0f} MB "
+              f"({chk4['rss_mb'] / chk['rss_mb']:.2f}x the 1x file; target <= 1.25x)")
     print(f"reader alone:    {read['s']:.2f} s (gcodemag.gcode.reader, the part of check it shares with "
           f"process)")
     print(f"ratio check / bare: {chk['s'] / base['s']:.1f}x (target: check <= 10 s); check beyond the "
           f"reader: {chk['s'] - read['s']:.2f} s")
     print(f"check result: ok={chk['ok']}, moves {chk['moves']}, toggles {chk['toggles']}, "
           f"fidelity {chk['fidelity_r']:.5f}, estimated time {chk['total_time_s'] / 3600:.2f} h")
+    ok = chk["s"] <= 10 and chk["rss_mb"] <= 200 and (chk4 is None or chk4["rss_mb"] <= 1.25 * chk["rss_mb"])
+    print("PASS" if ok else "FAIL")
 
 
 if __name__ == "__main__":

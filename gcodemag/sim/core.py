@@ -34,7 +34,7 @@ from ..split import arc_pieces, line_pieces
 from . import planner as pl
 from .planner import distance_at
 from .sync import Switches
-from .thermal import Segment, coil_params, duty_stats, integrate_arrays, steady_state_c
+from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
 
 __all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "part_offset", "classify"]
 
@@ -75,28 +75,65 @@ def _g4_seconds(words: dict[str, str]) -> float:
 
 
 class _Grow:
-    """A growable 1-d numpy buffer (amortised doubling)."""
+    """A growable 1-d buffer of C numbers (``array.array``: about 1/8 spare room, not 2x);
+    ``view`` is a numpy view without a copy (drop it before the next ``extend``)."""
+
+    _CODES = {np.dtype(np.float64): "d", np.dtype(np.int8): "b", np.dtype(np.bool_): "B",
+              np.dtype(np.int32): "i", np.dtype(np.uint8): "B"}
 
     def __init__(self, dtype):
-        self.a = np.zeros(64, dtype=dtype)
-        self.n = 0
+        self.dtype = np.dtype(dtype)
+        self.a = array(self._CODES[self.dtype])
 
     def extend(self, v) -> None:
-        v = np.asarray(v, dtype=self.a.dtype)
-        need = self.n + len(v)
-        if need > len(self.a):
-            b = np.zeros(max(need, 2 * len(self.a)), dtype=self.a.dtype)
-            b[:self.n] = self.a[:self.n]
-            self.a = b
-        self.a[self.n:need] = v
-        self.n = need
+        self.a.frombytes(np.ascontiguousarray(v, dtype=self.dtype).tobytes())
+
+    @property
+    def n(self) -> int:
+        return len(self.a)
 
     @property
     def view(self) -> np.ndarray:
-        return self.a[:self.n]
+        return np.frombuffer(self.a, dtype=self.dtype) if len(self.a) else np.zeros(0, self.dtype)
 
     def copy(self) -> np.ndarray:
-        return self.a[:self.n].copy()
+        return self.view.copy()
+
+
+class _Duties:
+    """Duty of every applied switch: a one-byte code into the few distinct values (or doubles once
+    there are more than 255 of them)."""
+
+    def __init__(self):
+        self.table: dict[float, int] = {}
+        self.values: list[float] = []
+        self.codes = _Grow(np.uint8)
+        self.raw: _Grow | None = None
+
+    def extend(self, d) -> None:
+        d = np.asarray(d, dtype=np.float64)
+        if self.raw is not None:
+            self.raw.extend(d)
+            return
+        for v in np.unique(d).tolist():
+            if v not in self.table:
+                self.table[v] = len(self.values)
+                self.values.append(v)
+        if len(self.values) > 255:
+            self.raw = _Grow(np.float64)
+            self.raw.extend(self.block(0, self.codes.n))
+            self.raw.extend(d)
+            self.codes = _Grow(np.uint8)
+            return
+        lut_keys = np.array(self.values)
+        order = np.argsort(lut_keys)
+        codes = order[np.searchsorted(lut_keys[order], d)].astype(np.uint8)
+        self.codes.extend(codes)
+
+    def block(self, a: int, b: int) -> np.ndarray:
+        if self.raw is not None:
+            return self.raw.view[a:b].copy()
+        return np.array(self.values, dtype=np.float64)[self.codes.view[a:b]] if b > a else np.zeros(0)
 
 
 class _TopN:
@@ -279,8 +316,14 @@ class Core:
         # -- switch stage
         self.sw_t = _Grow(np.float64)
         self.sw_pol = _Grow(np.int8)
-        self.sw_duty = _Grow(np.float64)
-        self.sw_line = _Grow(np.int64)
+        self.sw_duty = _Duties()
+        self.sw_line = _Grow(np.int32)
+        self.n_toggles = 0
+        self.last_change: tuple[float, int] | None = None   # (t, line) of the last applied change
+        self.gap_lim = float(profile["limits"]["min_toggle_interval_s"])
+        self.gap_count = 0
+        self.gap_min: float | None = None
+        self.gap_worst = _TopN()
         self.g_pending: list | None = None
         self.g_last_t = -math.inf
         self.prev_req_t: float | None = None
@@ -292,7 +335,6 @@ class Core:
         self.dropped: list[int] = []
         self.n_dropped = 0
         self.prev_applied_pol = 0
-        self.change_t: list[float] = []          # applied changes not yet placed (undefined_mm)
         self.n_changes = 0
         # -- place stage
         self.placed_q = _EMPTY_ROWS              # timed, not yet placed
@@ -320,7 +362,7 @@ class Core:
         self.b_worst = _TopN()
         self.short_count = 0
         self.short_worst = _TopN()
-        self.res_vals: dict[float, int] = {}
+        self.res_vals = _Grow(np.float64)        # resolution of every inner run (for the median)
         self.kept_rows: list[np.ndarray] = []
         self.kept_splits: dict[int, list] = {}
 
@@ -648,7 +690,26 @@ class Core:
         ch = np.nonzero(pol != prevp)[0]
         self.prev_applied_pol = int(pol[-1])
         if len(ch):
-            tc = np.asarray(t, dtype=np.float64)[ch].tolist()
+            self.n_toggles += len(ch)
+            t_ch = np.asarray(t, dtype=np.float64)[ch]
+            l_ch = np.asarray(line, dtype=np.int64)[ch]
+            if self.last_change is not None:
+                t_all = np.concatenate([[self.last_change[0]], t_ch])
+                l_all = np.concatenate([[self.last_change[1]], l_ch])
+            else:
+                t_all, l_all = t_ch, l_ch
+            gaps = np.diff(t_all)
+            if len(gaps):
+                g = float(gaps.min())
+                self.gap_min = g if self.gap_min is None else min(self.gap_min, g)
+                if self.gap_lim > 0:
+                    ci = np.nonzero(gaps < self.gap_lim)[0]
+                    self.gap_count += len(ci)
+                    self.gap_worst.add(gaps[ci], lambda i: {
+                        "line_a": int(l_all[ci[i]]), "line_b": int(l_all[ci[i] + 1]),
+                        "dt_s": float(gaps[ci[i]])})
+            self.last_change = (float(t_ch[-1]), int(l_ch[-1]))
+            tc = t_ch.tolist()
             self.q_s0.extend(tc)
             self.q_s1.extend([x + self.switch_time_s for x in tc])
             self.n_changes += len(tc)
@@ -792,12 +853,12 @@ class Core:
                 f = np.clip(np.where(dur > 0, (tt - t0[m]) / dur, 1.0), 0.0, 1.0)
             return s_start[m] + np.where(is_ext[m], f * L[m], 0.0)
 
-        for q, r in ((self.q_s0, self.r_s0), (self.q_s1, self.r_s1)):
+        for q, r, plus in ((self.q_s0, self.r_s0, 0.0), (self.q_s1, self.r_s1, self.transition_mm)):
             if not q:
                 continue
             cnt = len(q) if final else int(np.searchsorted(q, t_bound, side="left"))
             if cnt:
-                r.extend(s_at(q[:cnt]).tolist())
+                r.extend((s_at(q[:cnt]) + plus).tolist())
                 del q[:cnt]
         self._undef_sum(final)
 
@@ -909,9 +970,7 @@ class Core:
             if gap_s > 0:
                 short |= (t_b - t_a) < gap_s
             self.short_count += int(short.sum())
-            u, c = np.unique(res, return_counts=True)
-            for val, cn in zip(u.tolist(), c.tolist()):
-                self.res_vals[val] = self.res_vals.get(val, 0) + cn
+            self.res_vals.extend(res)
             idx = np.nonzero(short)[0]
             runs = bnd[:n_run + 1]
             self.short_worst.add((inner - res)[idx], lambda i: {
@@ -944,9 +1003,6 @@ class Core:
     def _summary(self, total: float) -> dict:
         profile = self.profile
         have_map = self.pmap is not None
-        sw = Switches(self.sw_t.copy(), self.sw_pol.copy(), self.sw_duty.copy(), self.sw_line.copy(),
-                      requested=self.n_req)
-        sw.delayed, sw.dropped, sw.too_close = self.delayed, self.dropped, self.too_close
         stops_added = 0.0
         if self.base_planner is not None and self.any_coil_drain:
             stops_added = total - (self.base_time + self.dwell_total)
@@ -965,7 +1021,7 @@ class Core:
             "target_e_mm": ({name: acc["tgt"][c] for c, name in enumerate(_NAMES)} if have_map else {}),
             "realised_e_mm": {name: acc["real"][c] for c, name in enumerate(_NAMES)},
             "worst_moves": list(self.worst.rows),
-            "undefined_mm": self.undefined if len(sw.t_s) and self.n_moves else 0.0,
+            "undefined_mm": self.undefined if self.sw_t.n and self.n_moves else 0.0,
         }
         if not have_map or not self.n_ext_seen():
             place["boundaries"] = {"count": 0, "landed": 0, "missing": 0, "max_mm": 0.0, "mean_mm": 0.0,
@@ -978,24 +1034,17 @@ class Core:
                                    "missing": self.b_missing, "max_mm": self.b_max,
                                    "mean_mm": self.b_sum / self.b_landed if self.b_landed else 0.0,
                                    "worst": worst}
-            if self.res_vals:
+            if self.res_vals.n:
                 place["short_domains"] = {"count": self.short_count,
-                                          "resolution_mm": _median_counts(self.res_vals),
+                                          "resolution_mm": float(np.median(self.res_vals.view)),
                                           "worst": list(self.short_worst.rows)}
             else:
                 place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
-        therm, duty, segs = self._thermal(sw, total)
-        toggles = int(np.count_nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)) if len(sw.pol) else 0
-        gap_lim = float(profile["limits"]["min_toggle_interval_s"])
-        changed = np.nonzero(np.diff(np.concatenate([[0], sw.pol])) != 0)[0] if len(sw.pol) else []
-        t_change = sw.t_s[changed] if len(changed) else np.zeros(0)
-        gaps = np.diff(t_change)
-        close_idx = np.nonzero(gaps < gap_lim)[0] if gap_lim > 0 else np.zeros(0, dtype=np.int64)
-        toggle_gaps = {"limit_s": gap_lim, "count": int(len(close_idx)),
-                       "shortest_s": float(gaps.min()) if len(gaps) else None,
-                       "worst": [{"line_a": int(sw.line[changed[i]]), "line_b": int(sw.line[changed[i + 1]]),
-                                  "dt_s": float(gaps[i])}
-                                 for i in close_idx[np.argsort(gaps[close_idx])][:10]]}
+        therm, duty, segs = self._thermal(total)
+        toggles = self.n_toggles
+        gap_lim = self.gap_lim
+        toggle_gaps = {"limit_s": gap_lim, "count": self.gap_count, "shortest_s": self.gap_min,
+                       "worst": list(self.gap_worst.rows)}
         lim_last = self.lim_list[-1]
         summary = {
             "file": self.file,
@@ -1027,6 +1076,10 @@ class Core:
             **duty,
             **therm["summary"],
         }
+        # The applied switches as arrays, made last (the only per-switch arrays of the result).
+        sw = Switches(self.sw_t.view, self.sw_pol.view, self.sw_duty.block(0, self.sw_t.n),
+                      self.sw_line.view, requested=self.n_req)   # line: int32
+        sw.delayed, sw.dropped, sw.too_close = self.delayed, self.dropped, self.too_close
         coil_arrays = {"t_s": therm["t_s"], "temp_c": therm["temp_c"], "on": therm["on"],
                        "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
         return {"summary": summary, "total": total, "switches": sw, "coil": coil_arrays,
@@ -1036,48 +1089,120 @@ class Core:
     def n_ext_seen(self) -> int:
         return self._n_ext
 
-    def _thermal(self, sw: Switches, total: float):
+    def _duty_now(self, a: int, b: int) -> np.ndarray:
+        """Duty in effect after switches a..b (0 when the switch turns the coil off)."""
+        return np.where(self.sw_pol.view[a:b] > 0, self.sw_duty.block(a, b), 0.0)
+
+    def _duty_stats(self, total: float, window_s: float) -> tuple[float, float, float]:
+        """:func:`.thermal.duty_stats` block by block over the stored switches."""
+        n = self.sw_t.n
+        if total <= 0 or n == 0:
+            return 0.0, 0.0, 0.0
+        B = 65536
+        tt = np.empty(n + 2)
+        tt[0] = 0.0
+        tt[1:n + 1] = np.clip(self.sw_t.view, 0.0, total)
+        tt[-1] = total
+        F = np.empty(n + 2)
+        F[0] = 0.0
+        carry = 0.0
+        for a in range(0, n + 1, B):
+            b = min(a + B, n + 1)
+            # d[i] for i in [a, b): 0 before the first switch, then the duty after switch i - 1
+            d = np.empty(b - a)
+            lo = max(a, 1)
+            if a == 0:
+                d[0] = 0.0
+            d[lo - a:] = self._duty_now(lo - 1, b - 1)
+            x = d * (tt[a + 1:b + 1] - tt[a:b])
+            F[a + 1:b + 1] = np.cumsum(np.concatenate([[carry], x]))[1:]
+            carry = float(F[b])
+        overall = float(F[-1] / total)
+        w = min(window_s, total)
+        m = n + 2
+
+        def vals_of(a, b):
+            st = np.concatenate([tt[a:b], tt[a:b] - w])
+            st = np.clip(st, 0.0, total - w)
+            return (np.interp(st + w, tt, F) - np.interp(st, tt, F)) / w, st
+
+        best = -np.inf
+        for a in range(0, m, B):
+            v, _ = vals_of(a, min(a + B, m))
+            best = max(best, float(v.max()))
+        # Among windows equal to the worst up to rounding, the earliest.
+        start = np.inf
+        for a in range(0, m, B):
+            v, st = vals_of(a, min(a + B, m))
+            near = v >= best - 1e-9
+            if near.any():
+                start = min(start, float(st[near].min()))
+        return overall, best, start
+
+    def _thermal(self, total: float):
         profile = self.profile
         p = coil_params(profile)
         limits = profile["limits"]
         limit_c = float(limits["max_coil_temp_c"])
-        duty_now = np.where(sw.pol > 0, sw.duty_r, 0.0)
-        fan_t = self.fan_t.view
-        fan_on = self.fan_on.view
-        ev_t = np.concatenate([sw.t_s, fan_t])
-        what = np.concatenate([np.zeros(len(sw.t_s), np.int8), np.ones(len(fan_t), np.int8)])
-        val = np.concatenate([duty_now, fan_on.astype(np.float64)])
-        order = np.lexsort((val, what, ev_t))       # the order of sorted((t, what, val) tuples)
-        ev_t, what, val = np.clip(ev_t[order], 0.0, total), what[order], val[order]
-        del order
-        # State after each event: the latest duty and fan value so far.
-        ne = len(ev_t)
-        pos = np.arange(ne)
-        last_d = np.maximum.accumulate(np.where(what == 0, pos, -1)) if ne else pos
-        last_f = np.maximum.accumulate(np.where(what == 1, pos, -1)) if ne else pos
-        duty_after = np.where(last_d >= 0, val[np.maximum(last_d, 0)], 0.0)
-        fan_after = np.where(last_f >= 0, val[np.maximum(last_f, 0)] > 0, False)
-        prev_t = np.concatenate([[0.0], ev_t[:-1]]) if ne else ev_t
-        # A segment ends at each event later than the one before (times are sorted and clipped).
-        cut = ev_t > np.maximum.accumulate(np.concatenate([[0.0], ev_t]))[:-1] if ne else ev_t > 0
-        s_t0 = prev_t[cut]
-        # Before event i the state is the one after event i - 1 (or the initial off / fan off).
-        idx = np.nonzero(cut)[0] - 1
-        s_d = np.where(idx >= 0, duty_after[np.maximum(idx, 0)], 0.0) if ne else np.zeros(0)
-        s_f = np.where(idx >= 0, fan_after[np.maximum(idx, 0)], False) if ne else np.zeros(0, bool)
-        s_t1 = ev_t[cut]
-        t_last = float(s_t1[-1]) if len(s_t1) else 0.0
-        d_end = float(duty_after[-1]) if ne else 0.0
-        f_end = bool(fan_after[-1]) if ne else False
-        if total > t_last or not len(s_t1):
-            s_t0 = np.append(s_t0, t_last)
-            s_t1 = np.append(s_t1, max(total, t_last))
-            s_d = np.append(s_d, d_end)
-            s_f = np.append(s_f, f_end)
-        del ev_t, what, val, duty_after, fan_after, prev_t, cut, idx
-        res = integrate_arrays(p, s_t0, s_t1, s_d, s_f, limit_c)
-        overall, worst, worst_t = duty_stats(sw.t_s, duty_now, total, float(limits["duty_window_s"]))
-        fan_off_while_on = bool(np.any((~s_f.astype(bool)) & (s_d > 0)))
+        # Duty first: its two per-switch columns are freed before the thermal samples are made.
+        overall, worst, worst_t = self._duty_stats(total, float(limits["duty_window_s"]))
+        # Switches and fan changes in the order of sorted((t, what, val)) (switches first at equal
+        # times; at equal times the largest value is the last, so it is the state that follows), cut
+        # into constant (duty, fan) segments and integrated one by one: nothing per event is kept.
+        integ = ThermalIntegrator(p, limit_c, total)
+        segs: list[Segment] = []
+        fan_t = self.fan_t.view.tolist()
+        fan_on = self.fan_on.view.tolist()
+        if fan_t:
+            order = sorted(range(len(fan_t)), key=lambda i: (fan_t[i], fan_on[i]))
+            fan_t = [fan_t[i] for i in order]
+            fan_on = [fan_on[i] for i in order]
+        state = {"t_prev": 0.0, "duty": 0.0, "fan": False, "any": False, "off_on": False}
+        keep = self.keep
+
+        def cut(t):
+            t = min(max(t, 0.0), total)
+            if t > state["t_prev"]:
+                d, f = state["duty"], state["fan"]
+                integ.add(state["t_prev"], t, d, f)
+                if keep:
+                    segs.append(Segment(state["t_prev"], t, d, f))
+                state["any"] = True
+                if d > 0 and not f:
+                    state["off_on"] = True
+                state["t_prev"] = t
+
+        jf = 0
+        nf = len(fan_t)
+        last_sw_t = None
+        n_sw = self.sw_t.n
+        for a in range(0, n_sw, 65536):
+            b = min(a + 65536, n_sw)
+            for t, d in zip(self.sw_t.view[a:b].tolist(), self._duty_now(a, b).tolist()):
+                while jf < nf and fan_t[jf] < t:
+                    cut(fan_t[jf])
+                    state["fan"] = bool(fan_on[jf])
+                    jf += 1
+                cut(t)
+                if t == last_sw_t:
+                    state["duty"] = max(state["duty"], d)   # same time: the larger is sorted last
+                else:
+                    state["duty"] = d
+                last_sw_t = t
+        while jf < nf:
+            cut(fan_t[jf])
+            state["fan"] = bool(fan_on[jf])
+            jf += 1
+        t_prev = state["t_prev"]
+        if total > t_prev or not state["any"]:
+            d, f = state["duty"], state["fan"]
+            integ.add(t_prev, max(total, t_prev), d, f)
+            if keep:
+                segs.append(Segment(t_prev, max(total, t_prev), d, f))
+            if d > 0 and not f:
+                state["off_on"] = True
+        res = integ.result()
+        fan_off_while_on = state["off_on"]
         r_th = p.r_th_nofan_k_w if (p.fan_follows_file and fan_off_while_on) else p.r_th_fan_k_w
         ss = steady_state_c(p, worst, r_th)
         summary = {
@@ -1087,9 +1212,6 @@ class Core:
         }
         duty = {"duty_r": overall, "duty_worst_r": worst, "duty_worst_start_s": worst_t,
                 "duty_window_s": float(limits["duty_window_s"])}
-        segs = ([Segment(float(a), float(b), float(d), bool(f))
-                 for a, b, d, f in zip(s_t0.tolist(), s_t1.tolist(), s_d.tolist(), s_f.tolist())]
-                if self.keep else [])
         return {"t_s": res.t_s, "temp_c": res.temp_c, "on": res.on, "summary": summary}, duty, segs
 
     def _layer_list(self, total: float):
@@ -1120,20 +1242,6 @@ class Core:
         for a, t_a, t_b in zip(starts, t, t_end):
             out.append((a, min(a + n - 1, self.n_lines), t_a, t_b))
         return out
-
-
-def _median_counts(counts: dict[float, int]) -> float:
-    vals = np.array(sorted(counts))
-    c = np.array([counts[v] for v in vals.tolist()])
-    n = int(c.sum())
-    cum = np.cumsum(c)
-
-    def nth(i):  # the i-th smallest (0-based)
-        return float(vals[int(np.searchsorted(cum, i + 1))])
-
-    if n % 2:
-        return nth(n // 2)
-    return (nth(n // 2 - 1) + nth(n // 2)) / 2.0
 
 
 def _flatten(pieces: dict[int, list], pol_code):

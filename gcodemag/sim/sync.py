@@ -28,7 +28,7 @@ class Switches:
     t_s: np.ndarray          # (m,) when the coil state changes
     pol: np.ndarray          # (m,) int8 0 off, 1 N, 2 S
     duty_r: np.ndarray       # (m,) float
-    line: np.ndarray         # (m,) int64 line of the command that caused it
+    line: np.ndarray         # (m,) int line of the command that caused it (int32 from the core)
     requested: int = 0
     delayed: list[tuple[int, float]] = field(default_factory=list)   # (line, delay_s)
     dropped: list[int] = field(default_factory=list)                 # lines whose change vanished

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..profiles import Profile
 
-__all__ = ["CoilParams", "coil_params", "Segment", "integrate", "integrate_arrays", "ThermalResult", "duty_stats",
+__all__ = ["CoilParams", "coil_params", "Segment", "integrate", "integrate_arrays", "ThermalIntegrator", "ThermalResult", "duty_stats",
            "steady_state_c", "step_response_c"]
 
 
@@ -103,37 +103,62 @@ def integrate(p: CoilParams, segments: list[Segment], limit_c: float, *, t0_c: f
 
 def integrate_arrays(p: CoilParams, seg_t0_s, seg_t1_s, seg_duty_r, seg_fan_on, limit_c: float, *,
                      t0_c: float | None = None, sample_dt_s: float | None = None) -> ThermalResult:
-    """:func:`integrate` on segment columns (no Segment objects; samples kept as C doubles)."""
-    t0s = np.asarray(seg_t0_s, dtype=np.float64).tolist()
-    t1s = np.asarray(seg_t1_s, dtype=np.float64).tolist()
-    duties = np.asarray(seg_duty_r, dtype=np.float64).tolist()
-    fans = np.asarray(seg_fan_on, dtype=bool).tolist()
-    temp = p.ambient_c if t0_c is None else t0_c
-    ts, temps, ons = array("d"), array("d"), bytearray()
-    peak, peak_t, above, first = temp, 0.0, 0.0, None
-    total = t1s[-1] - t0s[0] if t0s else 0.0
-    dt_sample = sample_dt_s if sample_dt_s is not None else max(total / 4000.0, 1.0)
-    coeffs: dict[tuple[float, float], tuple[float, float]] = {}
-    for s0, s1, duty, fan in zip(t0s, t1s, duties, fans):
+    """:func:`integrate` on segment columns (no Segment objects)."""
+    a_t0 = np.asarray(seg_t0_s, dtype=np.float64)
+    a_t1 = np.asarray(seg_t1_s, dtype=np.float64)
+    a_duty = np.asarray(seg_duty_r, dtype=np.float64)
+    a_fan = np.asarray(seg_fan_on, dtype=bool)
+    n_seg = len(a_t0)
+    total = float(a_t1[-1] - a_t0[0]) if n_seg else 0.0
+    integ = ThermalIntegrator(p, limit_c, total, t0_c=t0_c, sample_dt_s=sample_dt_s)
+    for a in range(0, n_seg, 65536):
+        # Python floats a block at a time: no list of the whole print's segments.
+        for row in zip(a_t0[a:a + 65536].tolist(), a_t1[a:a + 65536].tolist(),
+                       a_duty[a:a + 65536].tolist(), a_fan[a:a + 65536].tolist()):
+            integ.add(*row)
+    return integ.result()
+
+
+class ThermalIntegrator:
+    """The exact per-segment integration, one segment at a time (bounded state; the samples are
+    kept as C doubles). ``total_s`` (the span of all segments) sets the sampling of long segments."""
+
+    def __init__(self, p: CoilParams, limit_c: float, total_s: float, *, t0_c: float | None = None,
+                 sample_dt_s: float | None = None):
+        self.p = p
+        self.limit_c = limit_c
+        self.temp = p.ambient_c if t0_c is None else t0_c
+        self.ts, self.temps, self.ons = array("d"), array("d"), bytearray()
+        self.peak, self.peak_t, self.above, self.first = self.temp, 0.0, 0.0, None
+        self.dt_sample = sample_dt_s if sample_dt_s is not None else max(total_s / 4000.0, 1.0)
+        self.coeffs: dict[tuple[float, float], tuple[float, float]] = {}
+        self.last_t1: float | None = None
+
+    def add(self, s0: float, s1: float, duty: float, fan: bool) -> None:
+        p = self.p
+        limit_c = self.limit_c
+        temp = self.temp
         dur = s1 - s0
         r_th = p.r_th_fan_k_w if (fan or not p.fan_follows_file) else p.r_th_nofan_k_w
         on = duty > 0
-        ts.append(s0)
-        temps.append(temp)
-        ons.append(on)
+        self.ts.append(s0)
+        self.temps.append(temp)
+        self.ons.append(on)
+        self.last_t1 = s1
         if dur <= 0:
-            continue
-        ab = coeffs.get((duty, r_th))
+            return
+        ab = self.coeffs.get((duty, r_th))
         if ab is None:
-            ab = coeffs[(duty, r_th)] = _coeffs(p, duty, r_th)
+            ab = self.coeffs[(duty, r_th)] = _coeffs(p, duty, r_th)
         a, b = ab
+        dt_sample = self.dt_sample
         if dur > 2 * dt_sample:
             inner = np.arange(dt_sample, dur, dt_sample)
             vals = step_response_c(p, duty, r_th, temp, inner)
-            ts.extend((s0 + inner).tolist())
-            temps.extend(vals.tolist())
-            ons.extend(bytes([on]) * len(inner))
-        # The same closed form as step_response_c, in scalar math (this loop runs per toggle).
+            self.ts.extend((s0 + inner).tolist())
+            self.temps.extend(vals.tolist())
+            self.ons.extend(bytes([on]) * len(inner))
+        # The same closed form as step_response_c, in scalar math (this runs per toggle).
         if abs(b) < 1e-15:
             end = temp + a * dur
         else:
@@ -142,7 +167,7 @@ def integrate_arrays(p: CoilParams, seg_t0_s, seg_t1_s, seg_duty_r, seg_fan_on, 
         # Time above the limit within the segment (monotonic, so one crossing at most).
         if temp > limit_c or end > limit_c:
             if temp > limit_c and end > limit_c:
-                above += dur
+                self.above += dur
                 tc = 0.0
             else:
                 t_inf = -a / b if abs(b) > 1e-15 else None
@@ -152,23 +177,28 @@ def integrate_arrays(p: CoilParams, seg_t0_s, seg_t1_s, seg_duty_r, seg_fan_on, 
                     tc = math.log((limit_c - t_inf) / (temp - t_inf)) / b
                 tc = min(max(tc, 0.0), dur)
                 if end > limit_c:
-                    above += dur - tc
+                    self.above += dur - tc
                 else:
-                    above += tc
+                    self.above += tc
                     tc = 0.0
-            if first is None:
-                first = s0 + tc
-        if end > peak:
-            peak, peak_t = end, s1
-        temp = end
-    if t0s:
-        ts.append(t1s[-1])
-        temps.append(temp)
-        ons.append(False)
-    return ThermalResult(np.frombuffer(ts, dtype=np.float64).copy(),
-                         np.frombuffer(temps, dtype=np.float64).copy(),
-                         np.frombuffer(bytes(ons), dtype=np.uint8).astype(bool), float(peak),
-                         float(peak_t), float(above), first, float(temp))
+            if self.first is None:
+                self.first = s0 + tc
+        if end > self.peak:
+            self.peak, self.peak_t = end, s1
+        self.temp = end
+
+    def result(self) -> ThermalResult:
+        ts, temps, ons = self.ts, self.temps, self.ons
+        if self.last_t1 is not None:
+            ts.append(self.last_t1)
+            temps.append(self.temp)
+            ons.append(False)
+        # Views on the C buffers (no copies; the arrays keep them alive).
+        return ThermalResult(np.frombuffer(ts, dtype=np.float64) if len(ts) else np.zeros(0),
+                             np.frombuffer(temps, dtype=np.float64) if len(temps) else np.zeros(0),
+                             np.frombuffer(ons, dtype=bool) if len(ons) else np.zeros(0, bool),
+                             float(self.peak),
+                             float(self.peak_t), float(self.above), self.first, float(self.temp))
 
 
 def duty_stats(t_s: np.ndarray, duty_r: np.ndarray, t_end_s: float, window_s: float
@@ -188,5 +218,9 @@ def duty_stats(t_s: np.ndarray, duty_r: np.ndarray, t_end_s: float, window_s: fl
     starts = np.concatenate([t, t - w])
     starts = np.clip(starts, 0.0, t_end_s - w)
     vals = (np.interp(starts + w, t, F) - np.interp(starts, t, F)) / w
-    k = int(np.argmax(vals))
-    return overall, float(vals[k]), float(starts[k])
+    # Among windows equal to the worst up to rounding, the earliest (so the answer does not hang on
+    # the last bit of the switch times).
+    best = float(vals.max())
+    near = np.nonzero(vals >= best - 1e-9)[0]
+    k = int(near[np.argmin(starts[near])])
+    return overall, best, float(starts[k])
