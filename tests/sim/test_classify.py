@@ -1,10 +1,12 @@
-"""The whole-file lookups give exactly the answers of PoleMap.domain_ids and split.line_pieces."""
+"""The simulator classifies extrusions with the core's exact lookups (gcodemag.split.line_pieces),
+chunk by chunk: the same answers as one call over the whole file."""
 
 import numpy as np
 import pytest
 
+from gcodemag.gcode.reader import Kind
 from gcodemag.polemap import load_pole_map, parse_pole_map
-from gcodemag.sim import fastmap
+from gcodemag.sim.core import SIM_DTYPE, classify
 from gcodemag.split import line_pieces
 
 from .conftest import SAMPLES
@@ -38,17 +40,39 @@ def _maps():
 
 
 @pytest.mark.parametrize("k", [0, 1, 2])
-def test_same_as_the_exact_lookups(k):
+def test_chunked_classification_is_the_exact_lookup(k):
     pmap = _maps()[k]
     rng = np.random.default_rng(7 + k)
-    p0 = rng.uniform([30, 30, 0], [110, 110, 25], (20000, 3))
+    n = 20000
+    p0 = rng.uniform([30, 30, 0], [110, 110, 25], (n, 3))
     p0[:2000, 0] = 50.0                       # on boundary planes
     p0[2000:3000, 2] = 11.1
     p1 = p0 + rng.normal(0.0, 3.0, p0.shape)
     p1[3000:4000] = p0[3000:4000] + rng.normal(0.0, 30.0, (1000, 3))   # long moves
     p1[4000:4500] = p0[4000:4500]                                       # zero-length
-    assert (fastmap.domain_ids(pmap, p0) == pmap.domain_ids(p0)).all()
+    p0[5001:8000] = p1[5000:7999]                                       # continuing paths
     d_ref, s_ref = line_pieces(pmap, p0, p1)
-    d, s = fastmap.classify(pmap, p0, p1)
-    assert (d == d_ref).all()
-    assert s.keys() == s_ref.keys() and all(s[r] == s_ref[r] for r in s_ref)
+    pol_code = np.array([{"off": 0, "N": 1, "S": 2}[p] for p in pmap.polarity_of], dtype=np.int8)
+    rows = np.zeros(n, dtype=SIM_DTYPE)
+    rows["kind"] = Kind.EXTRUDE
+    rows["kind"][::17] = Kind.TRAVEL
+    for a, name in enumerate("xyz"):
+        rows[name + "0"] = p0[:, a]
+        rows[name + "1"] = p1[:, a]
+    rows["domain"] = rows["target"] = -1
+    splits = {}
+    for a in range(0, n, 3001):                 # chunks as the reader gives them
+        part = rows[a:a + 3001]
+        splits.update(classify(part, np.zeros(0, np.int64), None, pmap, pol_code, a))
+    ext = rows["kind"] == Kind.EXTRUDE
+    # The exact lookup on the extrusions alone (travel is not classified).
+    d_ext, s_ext = line_pieces(pmap, p0[ext], p1[ext])
+    idx = np.nonzero(ext)[0]
+    want = d_ext.copy()
+    for r, pieces in s_ext.items():
+        want[r] = max(pieces, key=lambda p: p[1] - p[0])[2]
+    assert (rows["domain"][ext] == want).all()
+    assert (rows["target"][ext] == pol_code[want]).all()
+    assert (rows["domain"][~ext] == -1).all()
+    assert splits == {int(idx[r]): pieces for r, pieces in s_ext.items()}
+    assert len(d_ref) == n and len(s_ref) >= 0
