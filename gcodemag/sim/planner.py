@@ -8,7 +8,7 @@ The planner works in two stages, both vectorised with numpy:
    limits and the minimum feedrates), acceleration by move type clamped per axis, the speed the block
    may start at from rest ("safe" speed, classic jerk) and the junction limit with the previous block
    (Marlin's classic jerk, junction deviation or Klipper's square corner velocity).
-2. :func:`plan` (over the whole file): Marlin's reverse and forward passes, bounded by the planner
+2. :class:`StreamPlanner` (chunk by chunk; :func:`plan` for one array): Marlin's reverse and forward passes, bounded by the planner
    buffer (a block must be able to stop by the end of the last block in the buffer) and cut at the
    points where the firmware drains the buffer (M400, G4, stop-synchronised coil commands, G28).
    Both passes are min-plus recurrences on squared speeds,
@@ -466,7 +466,7 @@ def _seg_cummin(values: np.ndarray, seg: np.ndarray, reverse: bool) -> np.ndarra
 
 def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: float = 0.0
          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Look-ahead over the whole file.
+    """Look-ahead over a whole array of blocks (:class:`StreamPlanner` fed once).
 
     Parameters
     ----------
@@ -481,71 +481,10 @@ def plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: floa
     -------
     v_in, v_out, v_nom : (n,) float, entry, exit and (possibly slowed) nominal speeds, mm/s
     """
-    n = len(st)
-    if n == 0:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    L = st["length_mm"]
-    a = st["accel_mm_s2"]
-    v_nom = st["v_nom_mm_s"].copy()
-    safe = st["safe_mm_s"].copy()
-    moving = L > 0
-    # Blocks without length (G28, zero moves) cut the sequence like a drain.
-    cut = drain_before.copy()
-    cut[1:] |= ~moving[:-1]
-    cut |= ~moving
-    if n:
-        cut[0] = True
-    seg = np.cumsum(cut) - 1
-    if slowdown_s > 0 and n:
-        start_idx = np.nonzero(cut)[0]
-        pos = np.arange(n) - start_idx[seg]
-        q = pos.astype(np.float64)
-        slow = (pos > 1) & (pos < blocks // 2) & moving
-        t_seg = np.where(moving, L / np.maximum(v_nom, _TINY), 0.0)
-        need = slow & (t_seg < slowdown_s)
-        if need.any():
-            t_new = t_seg[need] + 2.0 * (slowdown_s - t_seg[need]) / q[need]
-            v_nom[need] = L[need] / t_new
-            safe = np.minimum(safe, v_nom)
-    junction = np.minimum(st["junction_mm_s"], v_nom)
-    start_v = np.where(cut, safe, junction)
-    J = start_v ** 2
-    dd = 2.0 * a * L
-    # Segment-local prefix sums of 2 a L.
-    P_glob = np.concatenate([[0.0], np.cumsum(dd)])
-    seg_start = np.nonzero(cut)[0]
-    P = P_glob[:-1] - P_glob[seg_start[seg]]
-    seg_last = np.append(seg_start[1:] - 1, n - 1)
-    last = np.zeros(n, dtype=bool)
-    last[seg_last] = True
-    # Exit cap at a drain: Marlin plans the last block in the buffer down to MINIMUM_PLANNER_SPEED,
-    # i.e. the head stops, while the block after a drain may start at its (jerk) safe speed.
-    end_v2 = np.where(last, MIN_PLANNER_SPEED_MM_S ** 2, np.inf)
-    # Look-ahead horizon: block i must be able to stop by the end of the last buffered block.
-    j_end = np.minimum(np.arange(n) + blocks - 1, seg_last[seg])
-    horizon = MIN_PLANNER_SPEED_MM_S ** 2 + (P_glob[j_end + 1] - P_glob[:-1])
-    J = np.minimum(J, horizon)
-    del horizon, j_end, junction, start_v
-    Jp = np.where(last, np.minimum(J, end_v2 + dd), J)
-    del J
-    Jp += P
-    B = _seg_cummin(Jp, seg, reverse=True)             # reverse pass: entry^2 (+ P)
-    del Jp
-    B -= 2.0 * P
-    F = _seg_cummin(B, seg, reverse=False)              # forward pass: entry^2 (- P)
-    del B
-    F += P
-    np.maximum(F, 0.0, out=F)
-    v_in = np.sqrt(F)
-    exit2 = np.empty(n)
-    exit2[:-1] = F[1:]
-    if n:
-        exit2[-1] = 0.0
-    exit2 = np.where(last, np.minimum(F + dd, end_v2), exit2)
-    v_out = np.sqrt(np.maximum(exit2, 0.0))
-    v_in = np.minimum(v_in, v_nom)
-    v_out = np.minimum(v_out, v_nom)
-    return v_in, v_out, v_nom
+    sp = StreamPlanner(blocks, slowdown_s)
+    a = sp.feed(st, np.asarray(drain_before, dtype=bool))
+    b = sp.finish()
+    return tuple(np.concatenate([x, y]) for x, y in zip(a[:3], b[:3]))  # type: ignore[return-value]
 
 
 def trapezoid_times(L, a, v_in, v_out, v_nom) -> np.ndarray:

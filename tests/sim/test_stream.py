@@ -20,6 +20,91 @@ CAP = SAMPLES / "prusaslicer_capsule.gcode"
 CAP_MAP = SAMPLES / "capsule-nssn-snns.toml"
 
 
+def _whole_file_plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slowdown_s: float = 0.0
+         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The former whole-file look-ahead (one cumulative minimum per pass over all blocks), kept
+    here as the reference the stream planner must agree with.
+
+    Parameters
+    ----------
+    st : (n,) STATIC_DTYPE
+    drain_before : (n,) bool, True where the firmware empties the planner before the move
+        (the block before slows to a stop, this one starts from its safe speed)
+    blocks : planner buffer length (look-ahead horizon)
+    slowdown_s : Marlin's MIN_SEGMENT_TIME; applied to the blocks queued while the buffer refills
+        after a drain (2 .. blocks/2 - 1 blocks in the queue), where Marlin's SLOWDOWN acts
+
+    Returns
+    -------
+    v_in, v_out, v_nom : (n,) float, entry, exit and (possibly slowed) nominal speeds, mm/s
+    """
+    n = len(st)
+    if n == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    L = st["length_mm"]
+    a = st["accel_mm_s2"]
+    v_nom = st["v_nom_mm_s"].copy()
+    safe = st["safe_mm_s"].copy()
+    moving = L > 0
+    # Blocks without length (G28, zero moves) cut the sequence like a drain.
+    cut = drain_before.copy()
+    cut[1:] |= ~moving[:-1]
+    cut |= ~moving
+    if n:
+        cut[0] = True
+    seg = np.cumsum(cut) - 1
+    if slowdown_s > 0 and n:
+        start_idx = np.nonzero(cut)[0]
+        pos = np.arange(n) - start_idx[seg]
+        q = pos.astype(np.float64)
+        slow = (pos > 1) & (pos < blocks // 2) & moving
+        t_seg = np.where(moving, L / np.maximum(v_nom, pl._TINY), 0.0)
+        need = slow & (t_seg < slowdown_s)
+        if need.any():
+            t_new = t_seg[need] + 2.0 * (slowdown_s - t_seg[need]) / q[need]
+            v_nom[need] = L[need] / t_new
+            safe = np.minimum(safe, v_nom)
+    junction = np.minimum(st["junction_mm_s"], v_nom)
+    start_v = np.where(cut, safe, junction)
+    J = start_v ** 2
+    dd = 2.0 * a * L
+    # Segment-local prefix sums of 2 a L.
+    P_glob = np.concatenate([[0.0], np.cumsum(dd)])
+    seg_start = np.nonzero(cut)[0]
+    P = P_glob[:-1] - P_glob[seg_start[seg]]
+    seg_last = np.append(seg_start[1:] - 1, n - 1)
+    last = np.zeros(n, dtype=bool)
+    last[seg_last] = True
+    # Exit cap at a drain: Marlin plans the last block in the buffer down to MINIMUM_PLANNER_SPEED,
+    # i.e. the head stops, while the block after a drain may start at its (jerk) safe speed.
+    end_v2 = np.where(last, pl.MIN_PLANNER_SPEED_MM_S ** 2, np.inf)
+    # Look-ahead horizon: block i must be able to stop by the end of the last buffered block.
+    j_end = np.minimum(np.arange(n) + blocks - 1, seg_last[seg])
+    horizon = pl.MIN_PLANNER_SPEED_MM_S ** 2 + (P_glob[j_end + 1] - P_glob[:-1])
+    J = np.minimum(J, horizon)
+    del horizon, j_end, junction, start_v
+    Jp = np.where(last, np.minimum(J, end_v2 + dd), J)
+    del J
+    Jp += P
+    B = pl._seg_cummin(Jp, seg, reverse=True)             # reverse pass: entry^2 (+ P)
+    del Jp
+    B -= 2.0 * P
+    F = pl._seg_cummin(B, seg, reverse=False)              # forward pass: entry^2 (- P)
+    del B
+    F += P
+    np.maximum(F, 0.0, out=F)
+    v_in = np.sqrt(F)
+    exit2 = np.empty(n)
+    exit2[:-1] = F[1:]
+    if n:
+        exit2[-1] = 0.0
+    exit2 = np.where(last, np.minimum(F + dd, end_v2), exit2)
+    v_out = np.sqrt(np.maximum(exit2, 0.0))
+    v_in = np.minimum(v_in, v_nom)
+    v_out = np.minimum(v_out, v_nom)
+    return v_in, v_out, v_nom
+
+
 def _statics(rng, n):
     st = np.zeros(n, dtype=pl.STATIC_DTYPE)
     st["length_mm"] = rng.choice([0.0, 0.001, 0.05, 0.5, 2.0, 20.0], n, p=[0.03, 0.05, 0.2, 0.3, 0.3, 0.12])
@@ -39,7 +124,7 @@ def test_stream_planner_is_the_whole_file_plan(seed, slow):
     st = _statics(rng, n)
     drain = rng.random(n) < 0.01
     blocks = 16
-    v_in, v_out, v_nom = pl.plan(st, drain, blocks, slow)
+    v_in, v_out, v_nom = _whole_file_plan(st, drain, blocks, slow)
     dur = pl.trapezoid_times(st["length_mm"], st["accel_mm_s2"], v_in, v_out, v_nom) + st["fixed_s"]
     sp = pl.StreamPlanner(blocks, slow)
     got = [[], [], [], []]
@@ -60,6 +145,9 @@ def test_stream_planner_is_the_whole_file_plan(seed, slow):
     np.testing.assert_allclose(got[1] ** 2, v_out ** 2, rtol=1e-7, atol=1e-3)
     np.testing.assert_allclose(got[2], v_nom, rtol=1e-12)
     np.testing.assert_allclose(got[3], dur, rtol=1e-6, atol=1e-5)
+    # plan() is the stream planner fed once
+    for x, y in zip(pl.plan(st, drain, blocks, slow), (v_in, v_out, v_nom)):
+        np.testing.assert_allclose(x ** 2, y ** 2, rtol=1e-7, atol=1e-3)
 
 
 @pytest.fixture(scope="module")
