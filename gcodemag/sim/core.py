@@ -136,6 +136,49 @@ class _Duties:
         return np.array(self.values, dtype=np.float64)[self.codes.view[a:b]] if b > a else np.zeros(0)
 
 
+class _Counts:
+    """A multiset of floats as (distinct value, count): the exact median of many values that take
+    few distinct ones (the resolution of a domain depends on the feedrate at its start)."""
+
+    def __init__(self):
+        self.vals = np.zeros(0)
+        self.counts = np.zeros(0, dtype=np.int64)
+        self.buf: list[np.ndarray] = []
+        self.n_buf = 0
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum()) + self.n_buf
+
+    def add(self, v) -> None:
+        v = np.asarray(v, dtype=np.float64)
+        self.buf.append(v)
+        self.n_buf += len(v)
+        if self.n_buf > 65536:
+            self._merge()
+
+    def _merge(self) -> None:
+        if not self.buf:
+            return
+        allv = np.concatenate([self.vals] + self.buf)
+        allc = np.concatenate([self.counts, np.ones(self.n_buf, dtype=np.int64)])
+        self.vals, inv = np.unique(allv, return_inverse=True)
+        self.counts = np.bincount(inv.ravel(), weights=allc, minlength=len(self.vals)).astype(np.int64)
+        self.buf, self.n_buf = [], 0
+
+    def median(self) -> float:
+        self._merge()
+        cum = np.cumsum(self.counts)
+        n = int(cum[-1])
+
+        def nth(i):  # the i-th smallest (0-based)
+            return float(self.vals[int(np.searchsorted(cum, i + 1))])
+
+        if n % 2:
+            return nth(n // 2)
+        return (nth(n // 2 - 1) + nth(n // 2)) / 2.0
+
+
 class _TopN:
     """The N best rows by ``key`` (smallest first), ties by arrival order; rows are dicts."""
 
@@ -362,7 +405,7 @@ class Core:
         self.b_worst = _TopN()
         self.short_count = 0
         self.short_worst = _TopN()
-        self.res_vals = _Grow(np.float64)        # resolution of every inner run (for the median)
+        self.res_vals = _Counts()                # resolution of every inner run (for the median)
         self.kept_rows: list[np.ndarray] = []
         self.kept_splits: dict[int, list] = {}
 
@@ -970,7 +1013,7 @@ class Core:
             if gap_s > 0:
                 short |= (t_b - t_a) < gap_s
             self.short_count += int(short.sum())
-            self.res_vals.extend(res)
+            self.res_vals.add(res)
             idx = np.nonzero(short)[0]
             runs = bnd[:n_run + 1]
             self.short_worst.add((inner - res)[idx], lambda i: {
@@ -1036,7 +1079,7 @@ class Core:
                                    "worst": worst}
             if self.res_vals.n:
                 place["short_domains"] = {"count": self.short_count,
-                                          "resolution_mm": float(np.median(self.res_vals.view)),
+                                          "resolution_mm": self.res_vals.median(),
                                           "worst": list(self.short_worst.rows)}
             else:
                 place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
