@@ -999,8 +999,7 @@ class Core:
             "distance_mm": float(dist[i]) if np.isfinite(dist[i]) else None,
             "_landed": bool(landed[i]), "_d": float(dist[i])})
         # Runs that start and end at a boundary: domains too short to resolve.
-        nxt = cnt if final else cnt   # run i needs boundary i + 1
-        n_run = min(nxt, nb - 1)
+        n_run = min(cnt, nb - 1)      # run i needs boundary i + 1
         if n_run > 0:
             coil = self.profile["coil"]
             gap_s = self.min_interval_s if self.sync == "inline" else 0.0
