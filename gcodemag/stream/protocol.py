@@ -529,6 +529,7 @@ class LinkProtocol:
         self._safety_ns: set[int] = set()  # out-of-band lines: they keep jumping the window after a rewind
         self._hold_from: int | None = None  # resync: entries from here wait for the barrier
         self._resync_n: int | None = None  # the M110 line of a resync
+        self._last_resend: int | None = None
         self._floor = 1  # lowest number a resend may go back to
         self._inflight: deque[_Tx] = deque()
         self._epoch = 0
@@ -747,14 +748,8 @@ class LinkProtocol:
         self._note_transmit(now_s)
         # unnumbered (Klipper) lines still carry n internally, as an id in send order
         self._inflight.append(_Tx(n, entry, self._epoch, now_s))
-        out = [Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
-                        n if self.numbered else None, entry.command, entry.kind, again)]
-        if n == self._resync_n:
-            # the barrier goes out unnumbered so that it cannot move the firmware's line number
-            barrier = _Entry(POLL_COMMAND, "resync", None, False, True)
-            self._inflight.append(_Tx(None, barrier, self._epoch, now_s))
-            out.append(Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "resync", again))
-        return out
+        return [Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
+                         n if self.numbered else None, entry.command, entry.kind, again)]
 
     def _note_transmit(self, now_s: float) -> None:
         if not self._inflight:
@@ -978,13 +973,15 @@ class LinkProtocol:
         # below the floor (after a resync) the firmware still counts in the old numbering, and the
         # M110 at the floor is taken whatever number it expects
         r = max(resend.line, self._floor)
+        self._last_resend = r
         if r > self._high_water:
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line}, but only lines up to "
                                 f"{self._high_water - 1} were sent")
         if r not in self._history and r < self._next_n:
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line}, which is no longer in "
                                 "the resend history")
-        if self.advanced_ok and r <= self._acked_n:
+        if self.advanced_ok and r <= self._acked_n and not (self._floor > 1 and r > self._floor):
+            # (after a resync, executing the M110 can make Marlin ask for the barrier once more)
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line} after acknowledging line "
                                 f"{self._acked_n}; was it reset?")
         ahead = [tx for tx in self._inflight if tx.n is not None and tx.n >= r]
@@ -1052,21 +1049,28 @@ class LinkProtocol:
 
     def resync(self, now_s: float) -> None:
         """Leave a broken numbering behind (after a resend loop): ``N<j> M110 N<j>`` with a fresh j,
-        then an unnumbered ``M105`` barrier; lines submitted afterwards wait for the barrier.
+        then ``N<j+1> M105`` as a barrier; lines submitted afterwards wait for the barrier's answer.
 
         ``M110`` is exempt from Marlin's sequence check, so it is taken whatever line the firmware
-        expects. Marlin sets the number again when it *executes* the M110, so a numbered line read
-        before that would be counted twice; hence the unnumbered barrier and the hold.
+        expects, and the numbered barrier can only be taken after it. Marlin sets the number once
+        more when it *executes* the M110; lines held until the barrier has run cannot be counted
+        twice by that: at worst the first of them is refused and sent again.
         """
         self.aborting = True
         j = self._next_n
         stale = sum(1 for tx in self._inflight if tx.n is not None)
+        # the firmware never took the line it kept asking for, nor anything after it: those numbers
+        # are abandoned, and must not count as acknowledged when the barrier answers
+        abandon_from = self._last_resend if self._last_resend is not None else self._send_ptr
+        for n in range(max(abandon_from, self._acked_n + 1), j):
+            self._history.pop(n, None)
         self._inflight.clear()
         self._send_ptr = j
         self._floor = j
         self._resync_n = j
         self.submit(f"M110 N{j}", None, kind="resync", oob=True)
-        self._hold_from = j + 1
+        self.submit(POLL_COMMAND, None, kind="resync", oob=True)
+        self._hold_from = j + 2
         self._epoch += 1
         self._rewind_n = j
         self._stale = stale

@@ -391,17 +391,32 @@ def test_advanced_ok_ignores_bare_oks():
     assert acked_tags(proto.receive("ok N1 P15 B3", 0.2)) == ["A1"]
 
 
-def test_resync_moves_past_a_poisoned_line_with_m110_and_an_unnumbered_barrier():
+def test_resync_moves_past_a_poisoned_line_with_m110_and_a_numbered_barrier():
     proto = ready()
     send(proto, ["A1", "A2"])
     proto.resync(1.0)
     proto.submit("M5", "off", kind="safety", oob=True)
     out = proto.due(1.0)
-    assert [o.text for o in out] == ["N3 M110 N3*" + str(checksum(b"N3 M110 N3")), "M105"]
+    assert [o.text for o in out] == [f"N3 M110 N3*{checksum(b'N3 M110 N3')}", f"N4 M105*{checksum(b'N4 M105')}"]
     proto.receive("ok", 1.1)  # an ok for something before the resync: ignored
     assert proto.due(1.1) == []
     proto.receive("ok T:20.0 /0.0", 1.2)
-    assert [o.text.split("*")[0] for o in proto.due(1.2)] == ["N4 M5"]
+    assert [o.text.split("*")[0] for o in proto.due(1.2)] == ["N5 M5"]
+
+
+def test_after_a_resync_marlin_may_ask_for_the_barrier_again():
+    # the M110 ran after the barrier was read and set the number back: N5 is refused, N4 wanted
+    proto = ready(first_ok="ok N0 P15 B3")
+    send(proto, ["A1", "A2"])
+    proto.resync(1.0)
+    proto.submit("M5", "off", kind="safety", oob=True)
+    proto.due(1.0)
+    proto.receive("ok N3 P15 B3", 1.1)
+    proto.receive("ok T:20.0 /0.0", 1.1)
+    assert [o.n for o in proto.due(1.1)] == [5]
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 3", 1.2)
+    proto.receive("Resend: 4", 1.2)
+    assert [o.n for o in proto.due(1.2)] == [4, 5]
 
 
 def test_resync_resends_the_m110_when_the_old_numbering_comes_back():
@@ -533,6 +548,7 @@ def test_every_line_is_taken_exactly_once_in_order(data, advanced, ok_after_rese
     draw = data.draw
     held = 0  # steps in a row the link delivered nothing while it had something
     fault = None
+    acked: list[str] = []
     try:
         for _ in range(4000):
             # the wire delivers some lines, a few corrupted
@@ -557,7 +573,7 @@ def test_every_line_is_taken_exactly_once_in_order(data, advanced, ok_after_rese
             printer.out.clear()
             answers = len(back) if fair and held >= 20 else draw(st.integers(0, len(back)), label="answers")
             for _ in range(answers):
-                proto.receive(back.popleft(), clock)
+                acked += [a.tag for a in proto.receive(back.popleft(), clock).acked if a.tag]
             while proto.ready_for_new():
                 command = next(source, None)
                 if command is None:
@@ -574,6 +590,69 @@ def test_every_line_is_taken_exactly_once_in_order(data, advanced, ok_after_rese
         fault = stop
     taken = [body for _, body in printer.accepted if body != "M105" and not body.startswith("M110")]
     assert taken == lines[: len(taken)], "a line was taken twice or out of order"
+    if fault is None:
+        assert set(acked) <= set(taken), "a line the printer never took was reported acknowledged"
     if fair:
         assert fault is None, fault
         assert taken == lines
+
+
+SAFETY = ["M5", "M104 S0", "G91", "G1 Z5", "G90", "M84"]
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.large_base_example, HealthCheck.data_too_large])
+@given(data=st.data(), advanced=st.booleans(), ok_after_resend=st.booleans(), window=st.sampled_from([1, 3]))
+def test_after_a_resend_loop_the_safety_lines_are_taken_once_in_order(data, advanced, ok_after_resend, window):
+    """The 12th file line is corrupted every time: the resend loop ends the job, the numbering is
+    moved past it with M110, and the coil-off and cancel lines reach the printer once each, in order;
+    no refused line is reported as acknowledged."""
+    lines = [f"G1 X{i}" for i in range(30)]
+    proto = LinkProtocol(ProtocolConfig(window=window, ack_timeout_s=1.0, resend_settle_s=0.2, resend_limit=4,
+                                        max_timeouts=50))
+    printer = MarlinModel(4, advanced, ok_after_resend)
+    wire: deque[str] = deque(o.data.decode().rstrip("\n") for o in proto.begin(0.0))
+    back: deque[str] = deque()
+    clock, source, aborted, lost, acked = 0.0, iter(lines), False, 0, []
+    draw = data.draw
+    for step in range(4000):
+        force = step % 20 == 19  # fairness: now and then the link and the printer catch up fully
+        for _ in range(len(wire) if force else draw(st.integers(0, len(wire)), label="deliver")):
+            line = wire.popleft()
+            if " G1 X11*" in line:
+                line = corrupt(line, draw(st.integers(0, 200), label="where"))
+            printer.rx.append(line)
+        printer.intake()
+        for _ in range(len(printer.ring) if force else draw(st.integers(0, 2), label="execute")):
+            lose = not force and lost < 3 and draw(st.integers(0, 39), label="lose") == 0
+            lost += lose
+            printer.execute(lose_ok=lose)
+            printer.intake()
+        back.extend(printer.out)
+        printer.out.clear()
+        try:
+            for _ in range(len(back) if force else draw(st.integers(0, len(back)), label="answers")):
+                acked += [a.tag for a in proto.receive(back.popleft(), clock).acked if a.tag]
+            while not aborted and proto.ready_for_new():
+                command = next(source, None)
+                if command is None:
+                    break
+                proto.submit(command, command)
+            outs = proto.due(clock)
+        except ProtocolFault as fault:
+            assert fault.kind == "resend_loop" and not aborted, fault
+            aborted = True
+            proto.resync(clock)
+            for command in SAFETY:
+                proto.submit(command, command, kind="safety", oob=command == "M5")
+            outs = proto.due(clock)
+        wire.extend(o.data.decode().rstrip("\n") for o in outs)
+        quiet = not wire and not back and not printer.rx and not printer.ring
+        if aborted and quiet and proto.idle:
+            break
+        deadline = proto.deadline_s()
+        clock = max(clock + 0.01, deadline) if quiet and deadline is not None else clock + 0.01
+    taken = [body for _, body in printer.accepted if body != "M105" and not body.startswith("M110")]
+    assert aborted
+    assert taken == lines[:11] + SAFETY
+    assert "G1 X11" not in acked and set(acked) <= set(taken)

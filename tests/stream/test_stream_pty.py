@@ -68,7 +68,8 @@ def test_ping_pong_delivers_every_line_once_in_order(make_printer):
     assert run.result.completed and run.result.aborted is None
     assert delivered(printer) == commands(lines)
     assert run.result.lines_acked == len(commands(lines))
-    assert _max_unacked_after_handshake(run.wire) == 1
+    # one line in flight; a poll joins it only if a stall of the loaded test machine set one off
+    assert _max_unacked_after_handshake(run.wire) == (1 if run.result.timeouts == 0 else 2)
     assert printer.stats().max_in_flight <= 2  # the handshake sends M110 and its M105 together
     assert printer.coil_state == "off"
     assert {"N", "S"} <= set(coil_states(printer)) and coil_states(printer)[-1] == "off"
