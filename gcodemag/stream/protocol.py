@@ -607,11 +607,11 @@ class LinkProtocol:
         """Start the handshake: ``N0 M110 N0`` (Marlin) or ``M110 N0`` (Klipper), then ``M105``.
 
         The M110 goes alone, so that an ADVANCED_OK answer's ``B`` counts nothing else. Its ``ok`` is
-        followed by an unnumbered M105, and the handshake ends on that ``ok T:``: it proves the M110
-        has run, so no numbered line can be read before Marlin sets the line number a second time
-        (it does so when it executes M110, even for a late duplicate). An attempt that draws an
-        error is repeated once the link has gone quiet, so late answers to it (the ``ok`` some
-        firmware sends after a resend request) cannot finish the next one.
+        followed by ``N1 M105``, and the handshake ends on that ``ok T:``: line 1 can only be taken
+        after the M110, and its answer proves the M110 has run, so no file line can be read before
+        Marlin sets the line number a second time (it does so when it executes M110). An attempt
+        that draws an error is repeated once the link has gone quiet, so late answers to it (the
+        ``ok`` some firmware sends after a resend request) cannot finish the next one.
         """
         self.state = "handshake"
         self._handshake_tries = 0
@@ -641,9 +641,14 @@ class LinkProtocol:
         if response.temperatures and self._handshake_barrier:
             self.state = "ready"
             self._inflight.clear()
-            if self.numbered and self._handshake_b is not None:
-                self.advanced_ok = True
-                self.capacity = self._handshake_b + 1
+            if self.numbered:
+                # line 1 was the barrier: it stays in the history in case Marlin asks for it again
+                self._history[1] = _Entry(POLL_COMMAND, "poll", None, False, True)
+                self._next_n = self._send_ptr = self._high_water = 2
+                self._acked_n = 1
+                if self._handshake_b is not None:
+                    self.advanced_ok = True
+                    self.capacity = self._handshake_b + 1
             self._last_activity_s = now_s
             return Received(response, note="handshake complete")
         if not self._handshake_barrier:
@@ -658,6 +663,8 @@ class LinkProtocol:
     def _handshake_due(self, now_s: float) -> list[Outgoing]:
         if self._barrier_due:
             self._barrier_due = False
+            if self.numbered:
+                return [Outgoing(format_numbered(1, POLL_COMMAND), 1, POLL_COMMAND, "handshake")]
             return [Outgoing(format_plain(POLL_COMMAND), None, POLL_COMMAND, "handshake")]
         # compared as sums, exactly as deadline_s computes them, so a wake-up at the deadline acts
         quiet = self._handshake_failed and now_s >= self._handshake_rx_s + self._handshake_quiet_s
@@ -980,8 +987,11 @@ class LinkProtocol:
         if r not in self._history and r < self._next_n:
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line}, which is no longer in "
                                 "the resend history")
-        if self.advanced_ok and r <= self._acked_n and not (self._floor > 1 and r > self._floor):
-            # (after a resync, executing the M110 can make Marlin ask for the barrier once more)
+        if self.advanced_ok and r <= self._acked_n and any(
+                self._history[k].kind not in ("poll", "resync") for k in range(r, self._acked_n + 1)
+                if k in self._history):
+            # sending taken commands again would run them twice. (Asking again for a poll or an M110
+            # is harmless: executing an M110 late sets Marlin's number back by the lines read since.)
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line} after acknowledging line "
                                 f"{self._acked_n}; was it reset?")
         ahead = [tx for tx in self._inflight if tx.n is not None and tx.n >= r]

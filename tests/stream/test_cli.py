@@ -34,7 +34,7 @@ def test_stream_command_sends_a_file_and_logs_the_wire(tmp_path):
     assert "progress 100.0%" in result.output  # not a terminal: plain progress lines
     assert taken[0] == "G28" and taken[-1] == "M5"
     text = log.read_text()
-    assert " > N1 G28*" in text and " < ok" in text
+    assert " > N2 G28*" in text and " < ok" in text  # N1 is the handshake's M105
 
 
 def test_stream_command_rejects_a_too_long_line_before_opening_the_port(tmp_path):

@@ -152,7 +152,7 @@ def ready(config=None, first_ok="ok"):
     assert [o.data for o in out] == [b"N0 M110 N0*125\n"]
     proto.receive(first_ok, 0.0)
     assert proto.state == "handshake", "the M110's own ok must not end the handshake"
-    assert [o.data for o in proto.due(0.0)] == [b"M105\n"]
+    assert [o.data for o in proto.due(0.0)] == [format_numbered(1, "M105")]
     proto.receive("ok T:20.0 /0.0 B:20.0 /0.0", 0.0)
     assert proto.state == "ready"
     return proto
@@ -194,9 +194,9 @@ def test_window_fills_and_ok_n_acks_everything_up_to_n():
         if proto.ready_for_new():
             proto.submit(f"G1 X{i}", i)
     out = proto.due(0.0)
-    assert [o.n for o in out] == [1, 2, 3, 4]
+    assert [o.n for o in out] == [2, 3, 4, 5]
     assert not proto.ready_for_new()
-    got = proto.receive("ok N3 P15 B0", 0.1)  # the oks of 1 and 2 were lost: 3 covers them
+    got = proto.receive("ok N4 P15 B0", 0.1)  # the oks of 2 and 3 were lost: 4 covers them
     assert acked_tags(got) == [0, 1, 2] and proto.in_flight == 1
 
 
@@ -211,44 +211,44 @@ def test_plain_oks_are_counted_in_order():
 def test_resend_rewinds_and_retransmits_in_order_then_a_barrier():
     proto = ready(ProtocolConfig(window=3, command_buffer=4))
     send(proto, ["A1", "A2", "A3"])
-    proto.receive("Error:checksum mismatch, Last Line: 1", 0.1)
-    note = proto.receive("Resend: 2", 0.1).note
-    assert "resending from line 2" in note
+    proto.receive("Error:checksum mismatch, Last Line: 2", 0.1)
+    note = proto.receive("Resend: 3", 0.1).note
+    assert "resending from line 3" in note
     out = proto.due(0.1)
-    assert [(o.n, o.retransmission) for o in out] == [(2, True), (3, True), (4, False)]
+    assert [(o.n, o.retransmission) for o in out] == [(3, True), (4, True), (5, False)]
     assert out[-1].command == "M105"  # plain oks carry no number: the count is settled by a barrier
 
 
 def test_echo_of_a_line_already_in_flight_is_not_resent():
     proto = ready(ProtocolConfig(window=3, command_buffer=4, resend_settle_s=0.5), first_ok="ok N0 P15 B3")
     send(proto, ["A1", "A2", "A3"])
-    proto.receive("Error:checksum mismatch, Last Line: 0", 0.1)
-    proto.receive("Resend: 1", 0.1)
-    assert [o.n for o in proto.due(0.1)] == [1, 2, 3]
-    # lines 2 and 3 were still on the wire at the error: each earns a line-number error
-    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 0", 0.2)
-    got = proto.receive("Resend: 1", 0.2)
+    proto.receive("Error:checksum mismatch, Last Line: 1", 0.1)
+    proto.receive("Resend: 2", 0.1)
+    assert [o.n for o in proto.due(0.1)] == [2, 3, 4]
+    # lines 3 and 4 were still on the wire at the error: each earns a line-number error
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 1", 0.2)
+    got = proto.receive("Resend: 2", 0.2)
     assert "not repeated" in got.note
     assert proto.due(0.2) == []
-    assert acked_tags(proto.receive("ok N3 P15 B3", 0.3)) == ["A1", "A2", "A3"]
+    assert acked_tags(proto.receive("ok N4 P15 B3", 0.3)) == ["A1", "A2", "A3"]
     assert proto.suppressed_resends == 1
 
 
 def test_echo_whose_copy_was_flushed_is_settled_by_a_probe():
     proto = ready(ProtocolConfig(window=3, command_buffer=4, resend_settle_s=0.5), first_ok="ok N0 P15 B3")
     send(proto, ["A1", "A2", "A3"])
-    proto.receive("Error:checksum mismatch, Last Line: 0", 0.1)
-    proto.receive("Resend: 1", 0.1)
+    proto.receive("Error:checksum mismatch, Last Line: 1", 0.1)
+    proto.receive("Resend: 2", 0.1)
     proto.due(0.1)
-    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 0", 0.2)
-    proto.receive("Resend: 1", 0.2)
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 1", 0.2)
+    proto.receive("Resend: 2", 0.2)
     assert proto.deadline_s() == pytest.approx(0.7)
     probe = proto.due(0.7)
-    assert [o.command for o in probe] == ["M105"] and probe[0].n == 4
-    # the copies were flushed: the probe is refused and the printer asks for line 1 again
-    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 0", 0.8)
-    assert "resending" in proto.receive("Resend: 1", 0.8).note
-    assert [o.n for o in proto.due(0.8)] == [1, 2, 3, 4]
+    assert [o.command for o in probe] == ["M105"] and probe[0].n == 5
+    # the copies were flushed: the probe is refused and the printer asks for line 2 again
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 1", 0.8)
+    assert "resending" in proto.receive("Resend: 2", 0.8).note
+    assert [o.n for o in proto.due(0.8)] == [2, 3, 4, 5]
 
 
 def test_resend_loop_is_a_fault():
@@ -256,17 +256,17 @@ def test_resend_loop_is_a_fault():
     send(proto, ["A1"])
     with pytest.raises(ProtocolFault) as fault:
         for i in range(3):
-            proto.receive("Error:checksum mismatch, Last Line: 0", i)
-            proto.receive("Resend: 1", i)
+            proto.receive("Error:checksum mismatch, Last Line: 1", i)
+            proto.receive("Resend: 2", i)
             proto.due(i)
-    assert fault.value.kind == "resend_loop" and "line 1" in fault.value.message
+    assert fault.value.kind == "resend_loop" and "line 2" in fault.value.message
 
 
 def test_resend_of_a_line_never_sent_is_a_fault():
     proto = ready()
     send(proto, ["A1"])
     with pytest.raises(ProtocolFault) as fault:
-        proto.receive("Resend: 9", 0.1)
+        proto.receive("Resend: 10", 0.1)
     assert fault.value.kind == "protocol"
 
 
@@ -312,7 +312,7 @@ def test_timeout_polls_with_a_numbered_m105_and_gives_up_after_max_timeouts():
     send(proto, ["A1"], now=0.0)
     assert proto.deadline_s() == pytest.approx(1.0)
     poll = proto.due(1.0)
-    assert [(o.n, o.command) for o in poll] == [(2, "M105")]
+    assert [(o.n, o.command) for o in poll] == [(3, "M105")]
     assert proto.due(2.0)[0].command == "M105"
     with pytest.raises(ProtocolFault) as fault:
         proto.due(3.0)
@@ -353,8 +353,8 @@ def test_wait_means_poll_now():
 
 def _resend_line_1(proto):
     send(proto, ["A1"])
-    proto.receive("Error:checksum mismatch, Last Line: 0", 0.1)
-    proto.receive("Resend: 1", 0.1)
+    proto.receive("Error:checksum mismatch, Last Line: 1", 0.1)
+    proto.receive("Resend: 2", 0.1)
 
 
 def test_marlin_1_ok_after_resend_is_not_counted():
@@ -388,7 +388,7 @@ def test_advanced_ok_ignores_bare_oks():
     _resend_line_1(proto)
     assert proto.receive("ok", 0.1).acked == ()
     assert [o.command for o in proto.due(0.1)] == ["A1"]  # no barrier needed: oks name their line
-    assert acked_tags(proto.receive("ok N1 P15 B3", 0.2)) == ["A1"]
+    assert acked_tags(proto.receive("ok N2 P15 B3", 0.2)) == ["A1"]
 
 
 def test_resync_moves_past_a_poisoned_line_with_m110_and_a_numbered_barrier():
@@ -397,26 +397,43 @@ def test_resync_moves_past_a_poisoned_line_with_m110_and_a_numbered_barrier():
     proto.resync(1.0)
     proto.submit("M5", "off", kind="safety", oob=True)
     out = proto.due(1.0)
-    assert [o.text for o in out] == [f"N3 M110 N3*{checksum(b'N3 M110 N3')}", f"N4 M105*{checksum(b'N4 M105')}"]
+    assert [o.text for o in out] == [f"N4 M110 N4*{checksum(b'N4 M110 N4')}", f"N5 M105*{checksum(b'N5 M105')}"]
     proto.receive("ok", 1.1)  # an ok for something before the resync: ignored
     assert proto.due(1.1) == []
     proto.receive("ok T:20.0 /0.0", 1.2)
-    assert [o.text.split("*")[0] for o in proto.due(1.2)] == ["N5 M5"]
+    assert [o.text.split("*")[0] for o in proto.due(1.2)] == ["N6 M5"]
 
 
 def test_after_a_resync_marlin_may_ask_for_the_barrier_again():
-    # the M110 ran after the barrier was read and set the number back: N5 is refused, N4 wanted
+    # the M110 ran after the barrier was read and set the number back: N6 is refused, N5 wanted
     proto = ready(first_ok="ok N0 P15 B3")
     send(proto, ["A1", "A2"])
     proto.resync(1.0)
     proto.submit("M5", "off", kind="safety", oob=True)
     proto.due(1.0)
-    proto.receive("ok N3 P15 B3", 1.1)
+    proto.receive("ok N4 P15 B3", 1.1)
     proto.receive("ok T:20.0 /0.0", 1.1)
-    assert [o.n for o in proto.due(1.1)] == [5]
-    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 3", 1.2)
-    proto.receive("Resend: 4", 1.2)
-    assert [o.n for o in proto.due(1.2)] == [4, 5]
+    assert [o.n for o in proto.due(1.1)] == [6]
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 4", 1.2)
+    proto.receive("Resend: 5", 1.2)
+    assert [o.n for o in proto.due(1.2)] == [5, 6]
+
+
+def test_asking_again_for_the_handshake_barrier_is_harmless():
+    # the M110 ran only after N1 M105 had been read: Marlin wants line 1 again, a poll
+    proto = ready(first_ok="ok N0 P15 B3")
+    send(proto, ["A1"])
+    proto.receive("Error:Line Number is not Last Line Number+1, Last Line: 0", 0.1)
+    proto.receive("Resend: 1", 0.1)
+    assert [o.command for o in proto.due(0.1)] == ["M105", "A1"]
+
+
+def test_asking_again_for_an_acknowledged_command_is_a_fault():
+    proto = ready(first_ok="ok N0 P15 B3")
+    send(proto, ["A1", "A2"])
+    proto.receive("ok N3 P15 B3", 0.1)
+    with pytest.raises(ProtocolFault, match="was it reset"):
+        proto.receive("Resend: 2", 0.2)
 
 
 def test_resync_resends_the_m110_when_the_old_numbering_comes_back():
@@ -424,9 +441,9 @@ def test_resync_resends_the_m110_when_the_old_numbering_comes_back():
     send(proto, ["A1"])
     proto.resync(1.0)
     proto.due(1.0)
-    proto.receive("Error:checksum mismatch, Last Line: 0", 1.1)
-    proto.receive("Resend: 1", 1.1)  # below the M110: the M110 (and barrier) go again
-    assert [o.command for o in proto.due(1.1)] == ["M110 N2", "M105"]
+    proto.receive("Error:checksum mismatch, Last Line: 1", 1.1)
+    proto.receive("Resend: 2", 1.1)  # below the M110: the M110 (and barrier) go again
+    assert [o.command for o in proto.due(1.1)] == ["M110 N3", "M105"]
 
 
 def test_klipper_lines_go_out_bare_and_resends_are_ignored():

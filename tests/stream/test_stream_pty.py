@@ -43,13 +43,17 @@ def _max_unacked_after_handshake(wire: str) -> int:
 
 
 def _max_unacked_advanced(wire: str) -> int:
-    """From an ADVANCED_OK wire log: most numbered lines sent beyond the last ``ok N``."""
-    sent, acked, worst = 0, 0, 0
+    """From an ADVANCED_OK wire log: most numbered lines sent beyond the last ``ok N``, counted from
+    the end of the handshake (whose N1 M105 barrier is answered by ``ok T:``, without a number)."""
+    sent, acked, worst, started = 1, 1, 0, False
     for line in wire.splitlines():
         fields = re.match(r"^\S+\s+\S+ (.) (.*)$", line)
         if fields is None:
             continue
         arrow, text = fields.groups()
+        if not started:
+            started = arrow == "<" and text.startswith("ok T:")
+            continue
         if arrow == ">" and text.startswith("N"):
             sent = max(sent, int(text[1:].split(" ", 1)[0]))
             worst = max(worst, sent - acked)
@@ -144,7 +148,7 @@ def test_lost_ok_recovers_through_the_m105_poll(make_printer):
 
 def test_lost_ok_of_the_last_line_under_advanced_ok(make_printer):
     lines = job(layers=1, segments=10)
-    last = len(commands(lines))
+    last = len(commands(lines)) + 1  # file lines start at N2: N1 is the handshake's M105
     printer = make_printer(advanced_ok=True, faults=Faults(lose_ok_lines=frozenset({last})))
     run = stream_to(printer, lines)
     assert run.result.completed and run.result.timeouts >= 1
@@ -292,13 +296,13 @@ def test_cancel_with_a_full_buffer_sends_the_coil_off_at_once(make_printer):
 
 def _in_flight_when_sent(wire: str, marker: str) -> int:
     """From an ADVANCED_OK wire log: lines unacknowledged when the line containing marker was sent."""
-    sent, acked = 0, 0
+    sent, acked = 1, 1  # N1 is the handshake's barrier, answered before the job starts
     for line in wire.splitlines():
         fields = re.match(r"^\S+\s+\S+ (.) (.*)$", line)
         if fields is None:
             continue
         arrow, text = fields.groups()
-        if arrow == ">" and text.startswith("N"):
+        if arrow == ">" and text.startswith("N") and not text.startswith(("N0 ", "N1 ")):
             number = int(text[1:].split(" ", 1)[0])
             if marker in text:
                 return sent - acked
@@ -330,8 +334,11 @@ def test_resend_loop_aborts_safely_with_the_coil_off(make_printer):
     numbers = [a for a in printer.accepted() if a.command.startswith("M110 N") and a.n and a.n > 0]
     assert numbers, "no M110 resync"
     taken = delivered(printer)
-    assert taken[:29] == commands(lines)[:29]
-    assert taken[29:] == SAFETY_TAIL
+    file_part = taken[:-len(SAFETY_TAIL)]
+    assert taken[-len(SAFETY_TAIL):] == SAFETY_TAIL
+    # N30 is the 29th file line (N1 is the handshake's); a poll, if load set one off, comes earlier
+    assert file_part == commands(lines)[:len(file_part)] and len(file_part) <= 28
+    assert len(file_part) == 28 or run.result.timeouts > 0
 
 
 def test_resend_loop_advanced_ok(make_printer):
@@ -521,7 +528,7 @@ def test_wire_log_has_timestamps_both_directions_and_events(make_printer):
     run = stream_to(printer, ["G28", "G1 X1 ; c", "M5"])
     first = run.wire.splitlines()[0].split()
     assert first[0][:4].isdigit() and "T" in first[0] and float(first[1]) >= 0
-    assert "> N1 G28*" in run.wire and "< ok N1 P" in run.wire and " # " in run.wire
+    assert "> N2 G28*" in run.wire and "< ok N2 P" in run.wire and " # " in run.wire
 
 
 def test_progress_reports_layer_coil_and_an_eta(make_printer):
