@@ -200,6 +200,16 @@ def test_window_fills_and_ok_n_acks_everything_up_to_n():
     assert acked_tags(got) == [0, 1, 2] and proto.in_flight == 1
 
 
+def test_out_of_band_lines_jump_a_full_window():
+    proto = ready(first_ok="ok N0 P15 B3")
+    send(proto, ["G1 X1", "G1 X2", "G1 X3", "G1 X4"])
+    assert proto.in_flight == 4 and not proto.ready_for_new()
+    proto.submit("M104 S0", "cancel", kind="safety")
+    assert proto.due(0.1) == []  # an ordinary line waits for room
+    proto.submit("M5", "off", kind="safety", oob=True)
+    assert [o.command for o in proto.due(0.1)] == ["M104 S0", "M5"]  # everything up to the oob line goes
+
+
 def test_plain_oks_are_counted_in_order():
     proto = ready(ProtocolConfig(window=2))
     out = send(proto, ["G1 X1", "G1 X2"])

@@ -284,14 +284,14 @@ def test_cancel_with_a_full_buffer_sends_the_coil_off_at_once(make_printer):
 
     def cancel_when_full(streamer):
         holder["s"] = streamer
-        when(printer, lambda p: p.stats().max_in_flight >= 4 and len(p.executed()) >= 3,
-             lambda: streamer.cancel("stop now"))
+        when(printer, executed_count(10), lambda: streamer.cancel("stop now"))
 
     run = stream_to(printer, lines, on_start=cancel_when_full)
     assert run.result.aborted == "stop now"
     assert printer.coil_log()[-1].state == "off" and run.result.coil_off_confirmed
-    # the coil-off went out while the window was full, without waiting for an ok
-    assert _in_flight_when_sent(run.wire, " M5*") >= 4
+    # the coil-off went out with the window (4) full or all but full (an ok may have been read in
+    # the same wake-up as the cancel), without waiting for room
+    assert _in_flight_when_sent(run.wire, " M5*") >= 3
 
 
 def _in_flight_when_sent(wire: str, marker: str) -> int:
