@@ -219,8 +219,9 @@ def add_commands(group: click.Group, *,
             printer.stop()
         log = printer.coil_log()
         stats = printer.stats()
-        click.echo(f"gcodemag: took {stats.lines_accepted} lines, {stats.errors} errors, coil switched "
-                   f"{len(log) - 1} times, ends {log[-1].state}", err=True)
+        switches = sum(1 for event in log if event.reason == "command")
+        click.echo(f"gcodemag: took {stats.lines_accepted} lines, {stats.errors} errors, {stats.boots} boots, "
+                   f"coil switched {switches} times, ends {log[-1].state}", err=True)
         if coil_log_path:
             with open(coil_log_path, "w", encoding="utf-8") as fh:
                 fh.write("t_s\tstate\tline\tcommand\treason\n")

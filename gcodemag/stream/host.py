@@ -906,6 +906,7 @@ class Streamer:
             eta, eta_source = (now - self._first_send_s) * (total - done) / done, "bytes"
         if self._state == "done":
             eta = 0.0
+            percent = None if percent is None else 100.0  # trailing comments are never acknowledged
         return Progress(
             state=self._state, lines_sent=self._lines_sent, lines_acked=self._lines_acked, bytes_done=done,
             total_bytes=total, percent=percent, line=None if src is None else src.index + 1,
