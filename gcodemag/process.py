@@ -634,13 +634,14 @@ class Processor:
             f_word = " F" + words["F"] if "F" in words else ""
             if len(cols) == 2:  # X and Y, the usual move
                 cx, cy = cols
-                texts = [f"{head} {cx[q]} {cy[q]} E{es[q]} {mark}{q + 1}/{n}{end}" for q in range(n)]
+                texts = [f"{head} {cx[0]} {cy[0]} E{es[0]}{f_word} {mark}1/{n} of: {body}{end}"]
+                texts += [f"{head} {cx[q]} {cy[q]} E{es[q]} {mark}{q + 1}/{n}{end}"
+                          for q in range(1, n)]
             else:
-                texts = [" ".join([head] + [c[q] for c in cols]) + f" E{es[q]} {mark}{q + 1}/{n}{end}"
-                         for q in range(n)]
-            first = texts[0]
-            cut = first.rfind(f" {mark}1/")
-            texts[0] = f"{first[:cut]}{f_word} {mark}1/{n} of: {body}{end}"
+                texts = [" ".join([head] + [c[0] for c in cols])
+                         + f" E{es[0]}{f_word} {mark}1/{n} of: {body}{end}"]
+                texts += [" ".join([head] + [c[q] for c in cols]) + f" E{es[q]} {mark}{q + 1}/{n}{end}"
+                          for q in range(1, n)]
             if not nl:
                 texts[-1] = texts[-1][: -len(end)]
             out[r] = texts
