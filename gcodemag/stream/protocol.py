@@ -520,7 +520,7 @@ class LinkProtocol:
         self.advanced_ok = False
         self.capacity: int | None = None  # learned from B: BUFSIZE as the firmware reports it
         self.aborting = False
-        # line numbers: history[n] for n in [history_floor, next_n); send_ptr is the next to transmit
+        # history[n]: what line n says (pruned below the acknowledged lines); send_ptr: next to transmit
         self._history: dict[int, _Entry] = {}
         self._next_n = 1
         self._send_ptr = 1
@@ -538,7 +538,7 @@ class LinkProtocol:
         self._settle_at_s: float | None = None
         self._resend_log: deque[tuple[int, float]] = deque()
         self._pending_error: CommError | None = None
-        self._resend_ok: Literal["clear", "ambiguous"] | None = None
+        self._after_resend = False  # a resend request came and its ok (if any) has not been seen
         self._barrier_after_resend = False
         self._m105_has_temps = False
         self._acked_n = 0
@@ -742,10 +742,10 @@ class LinkProtocol:
                     break
                 if n > self._force_until and len(self._inflight) >= self.window:
                     break
-                out.extend(self._transmit(n, now_s))
+                out.append(self._transmit(n, now_s))
         return out
 
-    def _transmit(self, n: int, now_s: float) -> list[Outgoing]:
+    def _transmit(self, n: int, now_s: float) -> Outgoing:
         entry = self._history[n]
         again = n < self._high_water
         if again:
@@ -755,8 +755,8 @@ class LinkProtocol:
         self._note_transmit(now_s)
         # unnumbered (Klipper) lines still carry n internally, as an id in send order
         self._inflight.append(_Tx(n, entry, self._epoch, now_s))
-        return [Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
-                         n if self.numbered else None, entry.command, entry.kind, again)]
+        return Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
+                        n if self.numbered else None, entry.command, entry.kind, again)
 
     def _note_transmit(self, now_s: float) -> None:
         if not self._inflight:
@@ -843,14 +843,14 @@ class LinkProtocol:
         response = parse_response(text)
         if self.state == "handshake":
             return self._handshake_receive(response, now_s)
-        resend_ok, self._resend_ok = self._resend_ok, None
+        after_resend, self._after_resend = self._after_resend, False
         if isinstance(response, Ok):
             if response.line is not None or response.temperatures:
-                self._resend_ok = resend_ok  # not a bare ok: the resend's own may still come
-                return self._on_ok(response, now_s, None)
-            return self._on_ok(response, now_s, resend_ok)
-        if resend_ok is not None and not isinstance(response, Resend):
-            self._resend_ok = resend_ok  # keep waiting for the next bare ok
+                self._after_resend = after_resend  # not a bare ok: the resend's own may still come
+                return self._on_ok(response, now_s, False)
+            return self._on_ok(response, now_s, after_resend)
+        if after_resend and not isinstance(response, Resend):
+            self._after_resend = True  # keep waiting for the next bare ok
         if isinstance(response, Resend):
             return self._on_resend(response, now_s)
         if isinstance(response, CommError):
@@ -882,7 +882,7 @@ class LinkProtocol:
             return Received(response, note="printer idle while lines are in flight")
         return Received(response)
 
-    def _on_ok(self, ok: Ok, now_s: float, resend_ok: str | None) -> Received:
+    def _on_ok(self, ok: Ok, now_s: float, after_resend: bool) -> Received:
         if ok.temperatures:
             self.last_temperatures = ok.temperatures
         if self.state == "new":
@@ -903,13 +903,13 @@ class LinkProtocol:
             return Received(ok, note="ok without a line number ignored")
         if self._resync_n is not None:
             return Received(ok, note="ok before the resync barrier ignored")
-        if resend_ok is not None and self._swallow_resend_ok(resend_ok):
+        if after_resend and self._swallow_resend_ok():
             return Received(ok, note="ok after the resend request")
         if self._inflight and self._inflight[0].entry.is_m105 and self._m105_has_temps:
             return Received(ok, note="extra ok ignored (M105 answers with temperatures)")
         return Received(ok, self._pop_head(now_s))
 
-    def _swallow_resend_ok(self, resend_ok: str) -> bool:
+    def _swallow_resend_ok(self) -> bool:
         # Marlin 1.1 sends an ok after "Resend:", 2.x does not, and a host cannot tell the two apart
         # for certain. Without a setting the next bare ok is taken for the resend's own: if that was
         # wrong, one ok too few was counted, which only holds the window shut until the numbered
@@ -995,11 +995,10 @@ class LinkProtocol:
             raise ProtocolFault("protocol", f"the printer asked for line {resend.line} after acknowledging line "
                                 f"{self._acked_n}; was it reset?")
         ahead = [tx for tx in self._inflight if tx.n is not None and tx.n >= r]
-        nothing_due = len(ahead) == len(self._inflight)
         if r >= self._send_ptr and not ahead:
             # it wants exactly the next line we would send: a duplicate or an echo was rejected
             self._send_ptr = max(self._send_ptr, r)
-            self._resend_ok = "clear" if not self._inflight else "ambiguous"
+            self._after_resend = True
             self._want_barrier(r)
             return Received(resend, note=f"resend of line {r} needs no action")
         kind = error.kind if error is not None else "other"
@@ -1010,11 +1009,11 @@ class LinkProtocol:
             self.suppressed_resends += 1
             if self._settle_at_s is None:
                 self._settle_at_s = now_s + self.config.resend_settle_s
-            self._resend_ok = "ambiguous"
+            self._after_resend = True
             return Received(resend, note=f"resend of line {r} caused by a line already in flight; not repeated")
         self._check_loop(r, now_s)
         self._rewind(r, stale=max(0, len(ahead) - 1))
-        self._resend_ok = "clear" if nothing_due else "ambiguous"
+        self._after_resend = True
         self._want_barrier(r)
         return Received(resend, note=f"resending from line {r}")
 
