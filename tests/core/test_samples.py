@@ -3,6 +3,7 @@ polarity (checked by an independent reader, tests/core/oracle.py), coil off at t
 
 from __future__ import annotations
 
+import pathlib
 import re
 
 import numpy as np
@@ -14,7 +15,7 @@ from gcodemag.process import MARK, is_marked
 from gcodemag.profiles import load_profile
 
 
-from .oracle import SAMPLES, points_along, walk
+from .oracle import CORPUS, SAMPLES, points_along, walk
 
 BAR = SAMPLES / "bar-snns.toml"
 CAPSULE = SAMPLES / "capsule-nssn-snns.toml"
@@ -23,6 +24,10 @@ CAPSULE8 = SAMPLES / "capsule-nssnnssn.toml"
 CASES = [(p.name, BAR if "bar" in p.name else CAPSULE) for p in sorted(SAMPLES.glob("*.gcode"))
          if "2tool" not in p.name]
 CASES.append(("prusaslicer_capsule_vase.gcode", CAPSULE8))
+# Real files from slicers Debian lacks (OrcaSlicer and BambuStudio arcs, Cura 5, ideaMaker,
+# FullControl), against stripes across the bed: arcs are split into sub-arcs.
+BED = pathlib.Path(__file__).parent / "golden" / "bed_stripes.toml"
+CASES += [("corpus/" + p.name, BED) for p in sorted(CORPUS.glob("*.gcode"))]
 
 
 def _coil(profile):
@@ -56,7 +61,7 @@ def _split_check(inp: list[str], out: list[str]) -> tuple[int, int]:
 
 @pytest.mark.parametrize("name,map_path", CASES, ids=[c[0] + ":" + c[1].stem for c in CASES])
 def test_sample_realises_map(tmp_path, name, map_path):
-    src = SAMPLES / name
+    src = (CORPUS / name[7:]) if name.startswith("corpus/") else SAMPLES / name
     out = tmp_path / "out.gcode"
     profile = load_profile()
     summary = gcodemag.process(str(src), str(map_path), output=str(out))
@@ -94,7 +99,9 @@ def test_sample_realises_map(tmp_path, name, map_path):
     lines = out_text.splitlines()
     off = coil["off"][-1]
     after = [ln for ln in lines[last_ext:] if is_marked(ln)]
-    assert after and after[0].startswith(off), "coil not switched off after the last extrusion"
+    if pout[-1][3] != "off":  # the coil was on for the last bead: the next coil line is an off
+        assert after and after[0].startswith(off), "coil not switched off after the last extrusion"
+    assert not any(ln.startswith(tuple(coil["N"] + coil["S"])) for ln in after)
     coil_lines = [ln for ln in lines if is_marked(ln) and not ln.startswith(";")]
     assert coil_lines[-1].startswith(off)
 
