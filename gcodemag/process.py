@@ -181,7 +181,6 @@ class Processor:
         if lines:
             self._last_raw = lines[-1]
         moves = chunk.moves
-        n = len(lines)
         ext = moves[moves["kind"] == Kind.EXTRUDE]
         doms = np.zeros(len(ext), dtype=np.int32)
         splits: dict[int, list] = {}
@@ -647,56 +646,6 @@ class Processor:
             out[r] = texts
         return out
 
-    def _line_piece_texts(self, raw: str, rec: tuple, pieces) -> list[str] | None:
-        """Pieces of a straight move in absolute XYZ, millimetres (the common case), in plain
-        Python; None when the line has words this path does not handle."""
-        nl = line_ending(raw)
-        body = raw[: len(raw) - len(nl)] if nl else raw
-        semi = body.find(";")
-        parts = (body[:semi] if semi >= 0 else body).split()
-        words = {}
-        for w in parts[1:]:
-            a = w[:1]
-            if a not in ("X", "Y", "Z", "E", "F") or len(w) < 2:
-                return None
-            words[a] = w[1:]
-        etext = words.get("E")
-        if etext is None or parts[0] not in ("G0", "G1", "G00", "G01"):
-            return None
-        off = self._offset_at(rec[0]) if len(self.reader.offset_log) > 1 else (0.0, 0.0, 0.0)
-        ends = [p[1] for p in pieces[:-1]]
-        cols = []
-        for ax, letter in ((0, "X"), (1, "Y"), (2, "Z")):
-            text = words.get(letter)
-            if text is None:
-                continue
-            dec = _decimals(text, 3)
-            a, b = rec[6 + ax], rec[9 + ax]
-            cols.append([letter + fmt_number(a + (b - a) * t - off[ax], dec) for t in ends]
-                        + [letter + text])
-        if rec[4] & FLAG_REL_E:
-            es = split_e_relative(etext, [p[1] - p[0] for p in pieces], min_decimals=4)
-        else:
-            dec = _decimals(etext, 4)
-            e0 = rec[13]
-            e1 = float(etext)
-            es = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends] + [etext]
-        head = parts[0]
-        n = len(pieces)
-        out = []
-        for j in range(n):
-            text = " ".join([head] + [c[j] for c in cols] + ["E" + es[j]])
-            if j == 0:
-                if "F" in words:
-                    text += " F" + words["F"]
-                text += f" {SPLIT_MARK}1/{n} of: {body}"
-            else:
-                text += f" {SPLIT_MARK}{j + 1}/{n}"
-            out.append(text + (nl or self._nl))
-        if not nl:
-            out[-1] = out[-1][: -len(self._nl)]
-        return out
-
     def _finish(self) -> list[str]:
         out: list[str] = []
         carry = self._carry
@@ -728,12 +677,7 @@ class Processor:
     # -- writing pieces ----------------------------------------------------------------------------
     def _piece_texts(self, raw: str, row, pieces) -> list[str]:
         """The G-code lines for the pieces of one split move, in the input's style."""
-        rec = row.item()  # plain floats: numpy scalar access is slow here
-        if rec[3] == 0 and not rec[4] & (FLAG_INCH | FLAG_REL_XYZ):
-            fast = self._line_piece_texts(raw, rec, pieces)
-            if fast is not None:
-                return fast
-        row = dict(zip(_NAMES, rec))
+        row = dict(zip(_NAMES, row.item()))  # plain floats: numpy scalar access is slow here
         nl = line_ending(raw)
         body = raw[: len(raw) - len(nl)] if nl else raw
         semi = body.find(";")
@@ -818,11 +762,6 @@ _NAMES = MOVE_DTYPE.names
 
 _PLAIN_LETTERS = frozenset("XYZEF")
 _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
-
-
-def _fmt(value: float, decimals: int) -> str:
-    text = f"{value:.{decimals}f}".rstrip("0").rstrip(".")
-    return "0" if text in ("-0", "") else text
 
 
 def _decimals(text: str, least: int) -> int:
