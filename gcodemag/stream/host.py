@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import IO, Literal
 
 import serial
@@ -117,14 +117,10 @@ ok_after_resend, handshake_timeout_s, handshake_attempts
 
     def protocol_config(self) -> ProtocolConfig:
         """The protocol part of this configuration (validated)."""
-        return ProtocolConfig(
-            dialect=self.dialect, window=self.window, use_advanced_ok=self.use_advanced_ok,
-            command_buffer=self.command_buffer, max_line_bytes=self.max_line_bytes,
-            long_commands=frozenset(c.upper() for c in self.long_commands), ack_timeout_s=self.ack_timeout_s,
-            long_command_timeout_s=self.long_command_timeout_s, max_timeouts=self.max_timeouts,
-            resend_limit=self.resend_limit, resend_window_s=self.resend_window_s,
-            resend_settle_s=self.resend_settle_s, ok_after_resend=self.ok_after_resend,
-            handshake_timeout_s=self.handshake_timeout_s, handshake_attempts=self.handshake_attempts)
+        # Every protocol option of the same name is passed on; the rest are the host's own.
+        shared = {f.name: getattr(self, f.name) for f in fields(ProtocolConfig) if hasattr(self, f.name)}
+        shared["long_commands"] = frozenset(c.upper() for c in self.long_commands)
+        return ProtocolConfig(**shared)
 
 
 @dataclass(frozen=True, slots=True)

@@ -136,29 +136,25 @@ def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int =
     StreamError
         For the first command that would not fit, with its file, line and text.
     """
+    seen = {"lines": 0, "bytes": 0}
+
+    def counted(it):  # the whole input, comments and trailing lines included
+        for raw in it:
+            seen["lines"] += 1
+            seen["bytes"] += len(raw.encode()) + (0 if raw.endswith("\n") else 1)
+            yield raw
+
     count = 0
-    total = 0
-    n_lines = 0
     last_layer = None
-    layers = LayerTracker()
-    for index, raw in enumerate(lines):
-        n_lines = index + 1
-        total += len(raw.encode()) + (0 if raw.endswith("\n") else 1)
-        stripped = raw.strip()
-        if stripped.startswith(";"):
-            layers.see_comment(stripped)
-            continue
-        command = strip_comment(raw)
-        if not command:
-            continue
-        layers.see_command()
+    for src in iter_commands(counted(lines)):
         count += 1
         n = count + extra_lines  # its line number can only be smaller than this
-        wire = format_numbered(n, command) if dialect == "marlin" else format_plain(command)
+        wire = format_numbered(n, src.command) if dialect == "marlin" else format_plain(src.command)
         try:
-            check_line_length(wire, max_line_bytes, command)
+            check_line_length(wire, max_line_bytes, src.command)
         except StreamError as err:
-            raise StreamError(err.message, file=file, line=index + 1, source_line=raw) from None
-        if layers.layer is not None:
-            last_layer = layers.layer
+            raise StreamError(err.message, file=file, line=src.index + 1, source_line=src.raw) from None
+        if src.layer is not None:
+            last_layer = src.layer
+    n_lines, total = seen["lines"], seen["bytes"]
     return ScanResult(count, n_lines, total, None if last_layer is None else last_layer + 1)
