@@ -3,8 +3,11 @@
     python bench/make_bench_file.py          # once: ~1.15 M lines from PrusaSlicer
     python bench/bench_process.py [FILE] [--quick]
 
-Each figure is the best of five fresh runs, the two sides interleaved. Prints lines/s of both, their ratio (target <= 8x), the peak RSS of the process run (target <= 200 MB)
-and the peak RSS on the file repeated 4 times end to end (memory must not grow with file size).
+Each figure is the best of five fresh runs, the sides interleaved: the bare loop, `process` as it runs
+by default (two processes where the machine has a second CPU) and `process` with jobs=1 (one process).
+Prints lines/s, the ratio to the bare loop (target <= 8x), CPU time, the peak RSS of the process run
+(writer + analysis worker, target <= 200 MB) and the peak RSS on the file repeated 4 times end to end
+(memory must not grow with file size).
 Each measurement runs in a fresh subprocess so RSS is its own.
 """
 
@@ -49,12 +52,15 @@ if mode == "split":
             n += 1
 else:
     import gcodemag
-    s = gcodemag.process(path, map_path, output=out)
+    # "process": the default (two processes on a machine with a second CPU); "process1": jobs=1
+    s = gcodemag.process(path, map_path, output=out, jobs=1 if mode == "process1" else None)
     n = s.lines_in
 dt = time.perf_counter() - t
 ru = resource.getrusage(resource.RUSAGE_SELF)
+rc = resource.getrusage(resource.RUSAGE_CHILDREN)  # the analysis worker, when process forks one
 print(json.dumps({"lines": n, "s": dt, "cpu_s": ru.ru_utime + ru.ru_stime - cpu0,
-                  "rss_mb": ru.ru_maxrss / 1024}))
+                  "child_cpu_s": rc.ru_utime + rc.ru_stime,
+                  "rss_mb": ru.ru_maxrss / 1024, "child_rss_mb": rc.ru_maxrss / 1024}))
 """
 
 
@@ -81,13 +87,14 @@ def main() -> None:
         map_path = tmp / "checker.toml"
         map_path.write_text("\n".join(MAP) + "\n")
         out = tmp / "out.gcode"
-        # Interleaved, best of five each: a busy moment then hits both sides alike.
-        base = proc = None
+        # Interleaved, best of five each: a busy moment then hits all sides alike.
+        best: dict[str, dict] = {}
         for _ in range(5):
-            b = run("split", path, map_path, out, repeat=1)
-            p = run("process", path, map_path, out, repeat=1)
-            base = b if base is None or b["s"] < base["s"] else base
-            proc = p if proc is None or p["s"] < proc["s"] else proc
+            for mode in ("split", "process", "process1"):
+                r = run(mode, path, map_path, out, repeat=1)
+                if mode not in best or r["s"] < best[mode]["s"]:
+                    best[mode] = r
+        base, proc, one = best["split"], best["process"], best["process1"]
         if quick:
             proc4 = proc
         else:
@@ -98,16 +105,21 @@ def main() -> None:
                     f.write(data)
             proc4 = run("process", big, map_path, out, repeat=1)
         ratio = proc["s"] / base["s"]
-        cpu_ratio = proc["cpu_s"] / base["cpu_s"]
         print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")
         print(f"bare split loop : {base['s']:.2f} s  {base['lines'] / base['s']:,.0f} lines/s")
         print(f"gcodemag process: {proc['s']:.2f} s  {proc['lines'] / proc['s']:,.0f} lines/s  "
               f"ratio {ratio:.2f}x (target <= 8x)")
-        print(f"CPU time        : split {base['cpu_s']:.2f} s, process {proc['cpu_s']:.2f} s, "
-              f"ratio {cpu_ratio:.2f}x (less sensitive to other load on the machine)")
-        print(f"peak RSS process: {proc['rss_mb']:.0f} MB (target <= 200 MB); file x4: "
-              f"{proc4['rss_mb']:.0f} MB in {proc4['s']:.1f} s")
-        ok = ratio <= 8 and proc["rss_mb"] <= 200 and proc4["rss_mb"] <= proc["rss_mb"] * 1.25
+        print(f"  in one process (jobs=1): {one['s']:.2f} s, ratio {one['s'] / base['s']:.2f}x")
+        cpu = proc["cpu_s"] + proc["child_cpu_s"]
+        print(f"CPU time        : split {base['cpu_s']:.2f} s; process {cpu:.2f} s "
+              f"({proc['cpu_s']:.2f} s writing + {proc['child_cpu_s']:.2f} s in the analysis worker); "
+              f"jobs=1 {one['cpu_s']:.2f} s, ratio {one['cpu_s'] / base['cpu_s']:.2f}x")
+        rss = proc["rss_mb"] + proc["child_rss_mb"]
+        rss4 = proc4["rss_mb"] + proc4["child_rss_mb"]
+        print(f"peak RSS process: {proc['rss_mb']:.0f} MB + worker {proc['child_rss_mb']:.0f} MB = "
+              f"{rss:.0f} MB (target <= 200 MB); jobs=1 {one['rss_mb']:.0f} MB; "
+              f"file x4: {rss4:.0f} MB in {proc4['s']:.1f} s")
+        ok = ratio <= 8 and rss <= 200 and rss4 <= rss * 1.25
         print("PASS" if ok else "FAIL")
 
 

@@ -50,7 +50,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             profile: str | Profile | None = None, output: str | None = None, in_place: bool = False,
             report: str | None = None, coil_off_on_travel_mm: float | None = None,
             annotate_moves: bool = False, reprocess: bool = False,
-            poles_from_tools: str | None = None, thermal_guard: bool = False) -> ProcessSummary:
+            poles_from_tools: str | None = None, thermal_guard: bool = False,
+            jobs: int | None = None) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
@@ -77,6 +78,10 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     poles_from_tools : str, optional
         Painted poles, e.g. ``"T0=N,T1=S"``: where no map region applies, each tool's extrusions get
         that polarity (a map, if also given, overrides it in its regions).
+    jobs : int, optional
+        1: run in this process. 2: a forked worker process reads and splits the moves while this
+        one writes (same output, about 1.5x faster on a large file). Default: 2 where there is a
+        second CPU and no other thread in this process (e.g. not in a Jupyter kernel), else 1.
 
     Returns
     -------
@@ -123,23 +128,35 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                   " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
-                                 tool_polarity=tool_polarity)
+                                 tool_polarity=tool_polarity, jobs=jobs)
         proc = Processor(pmap, prof, options, file=name)
         guard = None
+
+        def cleaned(lines):
+            if tool_polarity is None:
+                return lines, None
+            # one nozzle: drop what a second extruder would need
+            cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
+                                        firmware=prof.firmware)
+            return cleaner.run(lines), cleaner
+
+        def reopen():  # the same lines again, for a second pipeline process
+            with open_gcode_lines(input_path) as again:
+                yield from cleaned(again)[0]
+
+        if input_path == "-":
+            reopen = None  # stdin can be read once only
         with open_gcode_lines(input_path) as lines:
-            if tool_polarity is not None:  # one nozzle: drop what a second extruder would need
-                cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
-                                            firmware=prof.firmware)
-                lines = cleaner.run(lines)
+            lines, cleaner = cleaned(lines)
             if thermal_guard:
                 # The guard simulates the whole processed file, then inserts cool-down dwells (or
                 # lowers the duty): the file is held in memory for that, and written once at the end.
                 from .sim.guard import apply_thermal_guard
-                processed = "".join(proc.run(lines)).splitlines(keepends=True)
+                processed = "".join(proc.run(lines, reopen=reopen)).splitlines(keepends=True)
                 guarded, guard = apply_thermal_guard(processed, prof, pmap)
                 atomic_write(output, guarded)
             else:
-                atomic_write(output, proc.run(lines))
+                atomic_write(output, proc.run(lines, reopen=reopen))
         summary = proc.summary
         if guard is not None:
             summary.thermal_guard = {

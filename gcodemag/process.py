@@ -14,14 +14,17 @@ next extrusion, and switched off right after the last extrusion.
 from __future__ import annotations
 
 import bisect
-from itertools import islice
+import os
+import threading
+import traceback
 from dataclasses import asdict, dataclass, field
-from typing import Iterable, Iterator
+from itertools import islice
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
 from . import __version__
-from .errors import InputError
+from .errors import GcodemagError, InputError
 from .gcode.lexer import lex, number_decimals
 from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind
 from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
@@ -29,8 +32,8 @@ from .polemap.model import PoleMap
 from .profiles import Profile
 from .split import arc_geometry, arc_pieces, arc_point, line_pieces
 
-__all__ = ["ProcessOptions", "ProcessSummary", "DomainStats", "Processor", "process_lines",
-           "PAUSE_CODES", "MARK", "HEADER_PREFIX", "is_marked", "part_offset", "NON_OBJECT_FEATURES"]
+__all__ = ["ProcessOptions", "ProcessSummary", "DomainStats", "Processor", "ChunkAnalysis",
+           "process_lines", "PAUSE_CODES", "MARK", "HEADER_PREFIX", "is_marked", "part_offset", "NON_OBJECT_FEATURES"]
 
 PAUSE_CODES = frozenset({"M0", "M1", "M25", "M125", "M226", "M600", "M601", "PAUSE"})
 MARK = "; gcodemag"                      # every line gcodemag inserts carries this comment
@@ -51,6 +54,11 @@ class ProcessOptions:
     reprocess: bool = False
     header: str = ""             # text after HEADER_PREFIX in the header line
     chunk_lines: int = 16384
+    #: Processes: 1 runs the pipeline in this process; 2 forks a worker that reads and splits the
+    #: moves while this process writes (a two-stage pipeline: more than 2 is the same as 2). None
+    #: chooses: 2 where the machine has a second CPU and this process runs no other threads
+    #: (forking a threaded process, e.g. a Jupyter kernel, is not safe), otherwise 1.
+    jobs: int | None = None
     #: Painted poles: ((tool, polarity), ...). Where no map region applies, a move takes the polarity
     #: of the tool that prints it; T commands are then not passed to the printer.
     tool_polarity: tuple[tuple[int, str], ...] | None = None
@@ -96,6 +104,133 @@ class ProcessSummary:
         d = asdict(self)
         d["frame_offset_mm"] = list(self.frame_offset_mm)
         return d
+
+
+@dataclass(slots=True)
+class ChunkAnalysis:
+    """What the analysis stage found in one chunk: all the emitter needs, and small enough to pass
+    between processes (no lines; full move records only for the split moves)."""
+
+    n_lines: int
+    first_line: int                 # file line number of the chunk's first line
+    idx: np.ndarray                 # (rows,) line index in the chunk of every extrusion move
+    doms: np.ndarray                # (rows,) int32 domain of each row (split rows: see splits)
+    splits: dict[int, list]         # row -> [(t0, t1, domain), ...] where the domain changes
+    split_keys: np.ndarray          # the rows of `splits`, in its order
+    split_recs: np.ndarray          # their MOVE_DTYPE records, same order
+    length_mm: np.ndarray           # (rows,) length of each move
+    e_mm: np.ndarray                # (rows,) filament of each move
+    specials: list[tuple[int, int]]  # (line index, 2 pause | 3 line to drop)
+    travel_idx: np.ndarray | None   # with coil_off_on_travel_mm: line index of every travel move
+    travel_mm: np.ndarray | None    # and its length
+    offsets_added: list             # G92/G28 offset changes read in this chunk (reader.offset_log)
+
+
+#: Summary fields the analysis stage fills (the worker sends them back at the end).
+_ANALYSIS_FIELDS = ("tool_changes_removed",)
+
+
+def _chunks(lines: Iterable[str], size: int) -> Iterator[tuple[list[str], bool]]:
+    """(chunk, is first) over the lines; an empty input still gives one (empty) first chunk. Both
+    pipeline stages cut the lines here, so they agree on every chunk."""
+    it = iter(lines)
+    first = True
+    while True:
+        chunk = list(islice(it, size))
+        full = len(chunk) == size  # before the consumer edits the chunk (the header check pops)
+        if not chunk and not first:
+            return
+        yield chunk, first
+        first = False
+        if not full:
+            return
+
+
+def _use_two_processes(jobs: int | None) -> bool:
+    if jobs is not None:
+        return jobs >= 2 and _can_fork()
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cpus = os.cpu_count() or 1
+    return cpus >= 2 and _can_fork() and threading.active_count() == 1
+
+
+def _can_fork() -> bool:
+    import multiprocessing
+    return "fork" in multiprocessing.get_all_start_methods()
+
+
+class _AnalysisWorker:
+    """The analysis stage in a forked process: it reads the input again through ``reopen`` and
+    sends a :class:`ChunkAnalysis` per chunk down a pipe. The pipe's buffer is the queue, so the
+    worker runs at most a chunk or two ahead and memory stays bounded. Errors it meets (a bad line)
+    come back as the same exception, raised here at the same chunk."""
+
+    def __init__(self, proc: "Processor", reopen: Callable[[], Iterable[str]]) -> None:
+        import multiprocessing
+        import sys
+        ctx = multiprocessing.get_context("fork")
+        for stream in (sys.stdout, sys.stderr):  # the child flushes them: no buffered text twice
+            stream.flush()
+        self._recv, send = ctx.Pipe(duplex=False)
+        # Forked now, before any line is read: the child starts from this processor's fresh state.
+        self._child = ctx.Process(target=_analysis_main, args=(proc, reopen, send),
+                                  name="gcodemag-analysis", daemon=True)
+        self._child.start()
+        send.close()
+
+    def _get(self):
+        try:
+            return self._recv.recv()
+        except EOFError:
+            code = self._child.exitcode
+            raise GcodemagError("the analysis worker process ended unexpectedly"
+                                + (f" (exit code {code})" if code is not None else "")
+                                + "; run again with jobs=1 (--jobs 1) to process in one process"
+                                ) from None
+
+    def next(self) -> ChunkAnalysis:
+        kind, value = self._get()
+        if kind == "chunk":
+            return value
+        self.close()
+        if kind == "error":
+            raise value
+        raise RuntimeError(f"gcodemag analysis worker failed:\n{value}")
+
+    def finish(self, summary: "ProcessSummary") -> None:
+        kind, value = self._get()
+        if kind != "done":
+            self.close()
+            raise RuntimeError(f"gcodemag analysis worker: unexpected {kind!r} at the end")
+        for name in _ANALYSIS_FIELDS:
+            setattr(summary, name, value[name])
+        self._child.join()
+        self._recv.close()
+
+    def close(self) -> None:
+        """Stop the worker (an error here, or the output abandoned): never leave it running."""
+        if self._child.is_alive():
+            self._child.kill()
+        self._child.join()
+        self._recv.close()
+
+
+def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn) -> None:
+    try:
+        for chunk, first in _chunks(reopen(), proc.opt.chunk_lines):
+            chunk = proc._prepare(chunk, first, [])
+            conn.send(("chunk", proc._analyse(chunk)))
+        conn.send(("done", {name: getattr(proc.summary, name) for name in _ANALYSIS_FIELDS}))
+    except GcodemagError as exc:
+        conn.send(("error", exc))
+    except BrokenPipeError:
+        pass  # the main process stopped reading (it failed or gave up): nothing to report
+    except BaseException:
+        conn.send(("crash", traceback.format_exc()))
+    finally:
+        conn.close()
 
 
 def is_marked(raw: str) -> bool:
@@ -149,37 +284,59 @@ class Processor:
         self._nl = "\n"
         self._last_raw = ""
         self._warned_n = False
+        #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
+        self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
 
     # -- public ------------------------------------------------------------------------------------
-    def run(self, lines: Iterable[str]) -> Iterator[str]:
-        """Yield the output text, one string per chunk of input lines."""
-        it = iter(lines)
-        first = True
-        size = self.opt.chunk_lines
-        while True:
-            chunk = list(islice(it, size))
-            full = len(chunk) == size
-            if not chunk and not first:
-                break
-            yield "".join(self._chunk(chunk, first))
-            first = False
-            if not full:
-                break
+    def run(self, lines: Iterable[str], *, reopen: Callable[[], Iterable[str]] | None = None
+            ) -> Iterator[str]:
+        """Yield the output text, one string per chunk of input lines.
+
+        ``reopen``, if given, returns a fresh iterator over the same lines (the input file opened
+        again). It lets the pipeline run in two processes when :attr:`ProcessOptions.jobs` allows:
+        a forked worker reads and splits the moves while this process writes. The output is the
+        same byte for byte either way.
+        """
+        stage = None
+        if reopen is not None and _use_two_processes(self.opt.jobs):
+            stage = _AnalysisWorker(self, reopen)
+        try:
+            for chunk, first in _chunks(lines, self.opt.chunk_lines):
+                out: list[str] = []
+                chunk = self._prepare(chunk, first, out)
+                analysis = stage.next() if stage is not None else self._analyse(chunk)
+                if analysis.n_lines != len(chunk):
+                    raise RuntimeError("gcodemag: the two pipeline stages read different lines")
+                self.summary.lines_in += len(chunk)
+                if chunk:
+                    self._last_raw = chunk[-1]
+                yield "".join(self._emit(chunk, analysis, out))
+            if stage is not None:
+                stage.finish(self.summary)
+                stage = None
+        finally:
+            if stage is not None:
+                stage.close()
         yield "".join(self._finish())
         self._regions_warnings()
 
     # -- chunk processing --------------------------------------------------------------------------
-    def _chunk(self, lines: list[str], first: bool) -> list[str]:
-        out: list[str] = []
+    def _prepare(self, lines: list[str], first: bool, out: list[str]) -> list[str]:
+        """What both pipeline stages do to a chunk's lines before reading them (--reprocess
+        restores the slicer's lines; the first chunk gets the header checks)."""
         if self.opt.reprocess:
             lines = self._restore(lines)
         if first:
             self._start(lines, out)
+        return lines
+
+    def _analyse(self, lines: list[str]) -> ChunkAnalysis:
+        """Read a chunk's moves and give every extrusion its domain, splitting it where the
+        polarity changes; tally the domains. Needs no output state, so it can run ahead in a
+        second process."""
         reader = self.reader
+        n_offsets = len(reader.offset_log)
         chunk = reader.read_chunk(lines)
-        self.summary.lines_in += len(lines)
-        if lines:
-            self._last_raw = lines[-1]
         moves = chunk.moves
         ext = moves[moves["kind"] == Kind.EXTRUDE]
         doms = np.zeros(len(ext), dtype=np.int32)
@@ -208,9 +365,16 @@ class Processor:
             elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
                 specials.append((i, 3))  # one nozzle: the printer must not switch tools
                 self.summary.tool_changes_removed += 1
-        self._stats(ext, doms, splits)
-        self._merge_same_polarity(doms, splits)
-        return self._emit(lines, moves, ext, doms, splits, specials, out)
+        keys = np.fromiter(splits, dtype=np.int64, count=len(splits))
+        travel_idx = travel_mm = None
+        if self.opt.coil_off_on_travel_mm is not None:
+            tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
+            travel_idx = tr["idx"]
+            travel_mm = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
+                                (tr["z1"] - tr["z0"]) ** 2)
+        return ChunkAnalysis(len(lines), chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
+                             _move_lengths(ext), ext["e_mm"], specials, travel_idx, travel_mm,
+                             reader.offset_log[n_offsets:])
 
     def _restore(self, lines: list[str]) -> list[str]:
         """--reprocess: give back the slicer's lines: coil lines and the header dropped, split moves
@@ -283,7 +447,7 @@ class Processor:
     def _offset_at(self, line_no: int) -> tuple[float, float, float]:
         """G92/G28 offset (machine = logical + offset) in force at a line: pieces are written back in
         the file's logical coordinates."""
-        log = self.reader.offset_log
+        log = self._offsets
         k = bisect.bisect_right(log, line_no, key=lambda item: item[0]) - 1
         return log[max(k, 0)][1]
 
@@ -328,16 +492,18 @@ class Processor:
             else:
                 splits[r] = merged
 
-    def _stats(self, ext, doms, splits) -> None:
+    def _stats(self, a: ChunkAnalysis) -> None:
         s = self.summary
-        s.extrusion_moves += len(ext)
-        if not len(ext):
+        doms, splits = a.doms, a.splits
+        n_rows = len(doms)
+        s.extrusion_moves += n_rows
+        if not n_rows:
             return
-        length = _move_lengths(ext)
-        e = ext["e_mm"]
-        lines_no = ext["line"]
+        length = a.length_mm
+        e = a.e_mm
+        lines_no = a.idx.astype(np.int64) + a.first_line
         # Whole moves, and the pieces of split moves with their share of the move: one tally.
-        rows = np.ones(len(ext), dtype=bool)
+        rows = np.ones(n_rows, dtype=bool)
         if splits:
             rows[list(splits)] = False
         rs = np.nonzero(rows)[0]
@@ -395,17 +561,21 @@ class Processor:
         self.summary.toggles += 1
         return self._coil_lines("off", why)
 
-    def _emit(self, lines, moves, ext, doms, splits, specials, out) -> list[str]:
+    def _emit(self, lines: list[str], a: ChunkAnalysis, out: list[str]) -> list[str]:
         """Write the chunk: unchanged lines are copied in slices; work is done only at the events
         (a move whose polarity differs from the coil's, a split move, a pause, a dropped line, the
         start of a long travel). Returns the text to write now; the stretch after the chunk's last
         extrusion is held back for the next chunk."""
-        n_rows = len(ext)
-        idx = ext["idx"].tolist() if n_rows else []
+        self._stats(a)  # by domain, before pieces of the same polarity are joined
+        self._merge_same_polarity(a.doms, a.splits)
+        doms, splits, specials = a.doms, a.splits, a.specials
+        self._offsets.extend(a.offsets_added)
+        n_rows = len(a.idx)
+        idx = a.idx.tolist()
         limit = self.opt.coil_off_on_travel_mm
         travel_off: list[tuple[int, float, int]] = []
         if limit is not None:  # before the carry is written: it may get an off at its start
-            travel_off = self._long_travels(moves, idx, limit)
+            travel_off = self._long_travels(a.travel_idx, a.travel_mm, idx, limit)
         if self._carry is not None:
             out.extend(self._carry)
         pol_of = self._pol_of
@@ -439,7 +609,9 @@ class Processor:
         events.extend((idx[k], 2, k) for k in need)
         events.sort()
         annotate = self.opt.annotate_moves
-        ready = self._batch_piece_texts(lines, ext, splits) if splits else {}
+        ready = self._batch_piece_texts(lines, a) if splits else {}
+        rec_at = {k: j for j, k in enumerate(a.split_keys.tolist())} if len(ready) < len(splits) \
+            else {}
         stretch = -1 if self._carry is None else 0   # position in out where the stretch starts
         offs = [(p, c) for p, c in self._carry_offs] if self._carry is not None else []
         state_at_stretch = self._stretch_state
@@ -479,7 +651,7 @@ class Processor:
                     self._switch(pol, int(doms[k]), out)
                 out.append(ann(raw, pol) if annotate else raw)
             else:
-                texts = ready.get(k) or self._piece_texts(raw, ext[k], pieces)
+                texts = ready.get(k) or self._piece_texts(raw, a.split_recs[rec_at[k]], pieces)
                 for text, (t0, t1, dom) in zip(texts, pieces):
                     pol = pol_of[dom]
                     self._switch(pol, dom, out)
@@ -520,14 +692,10 @@ class Processor:
             pol = rows.get(i)
             out.append(lines[i] if pol is None else _annotated(lines[i], pol))
 
-    def _long_travels(self, moves, idx, limit) -> list[tuple[int, float, int]]:
+    def _long_travels(self, tidx, lens, idx, limit) -> list[tuple[int, float, int]]:
         """(line where the off goes, travel mm, next row) for every gap between extrusions longer
-        than limit."""
-        tr = moves[(moves["kind"] == Kind.TRAVEL) | (moves["kind"] == Kind.WIPE)]
-        lens = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
-                       (tr["z1"] - tr["z0"]) ** 2)
+        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves."""
         cum = np.concatenate([[0.0], np.cumsum(lens)])
-        tidx = tr["idx"]
         out = []
         bounds = [-1] + list(idx)
         for k in range(len(bounds)):
@@ -550,19 +718,21 @@ class Processor:
                 out.append((a + 1, dist, k))
         return out
 
-    def _batch_piece_texts(self, lines, ext, splits) -> dict[int, list[str]]:
+    def _batch_piece_texts(self, lines, a: ChunkAnalysis) -> dict[int, list[str]]:
         """Piece lines of every simple split move of a chunk at once (straight, absolute XYZ, mm,
         words X Y Z E F only): the new numbers are computed with numpy and formatted in bulk."""
-        if len(self.reader.offset_log) > 1:
+        if len(self._offsets) > 1:
             return {}  # G92 shifts in the file: the general writer handles offsets
-        keys = np.fromiter(splits, dtype=np.int64, count=len(splits))
-        simple = (ext["arc"][keys] == 0) & ((ext["flags"][keys] & (FLAG_INCH | FLAG_REL_XYZ)) == 0)
-        keys = keys[simple]
-        if not len(keys):
+        splits, recs = a.splits, a.split_recs
+        simple = np.nonzero((recs["arc"] == 0) & ((recs["flags"] & (FLAG_INCH | FLAG_REL_XYZ)) == 0))[0]
+        if not len(simple):
             return {}
-        line_idx = ext["idx"][keys].tolist()
-        parsed = []
-        for r, i in zip(keys.tolist(), line_idx):
+        keys = a.split_keys[simple]
+        line_idx = recs["idx"][simple].tolist()
+        parsed, sel = [], []
+        for j, r, i in zip(simple.tolist(), keys.tolist(), line_idx):
+            if r not in splits:
+                continue  # its pieces were all of one polarity: joined again
             raw = lines[i]
             nl = line_ending(raw)
             body = raw[: len(raw) - len(nl)] if nl else raw
@@ -579,10 +749,10 @@ class Processor:
             else:
                 if "E" in words:
                     parsed.append((r, parts[0], body, nl, words))
+                    sel.append(j)
         if not parsed:
             return {}
-        sel = np.array([p[0] for p in parsed])
-        sub = ext[sel]
+        sub = recs[np.array(sel)]
         ts = [[pc[1] for pc in splits[r][:-1]] for r, *_ in parsed]
         counts = [len(t) for t in ts]
         owner = np.repeat(np.arange(len(parsed)), counts)
