@@ -20,6 +20,10 @@ __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "
            "resolve_profile", "write_json"]
 
 
+#: With jobs=None, files smaller than this are processed in one process.
+AUTO_JOBS_MIN_BYTES = 2_000_000
+
+
 def resolve_profile(profile: str | Profile | None) -> Profile:
     return profile if isinstance(profile, Profile) else load_profile(profile)
 
@@ -80,8 +84,9 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         that polarity (a map, if also given, overrides it in its regions).
     jobs : int, optional
         1: run in this process. 2: a forked worker process reads and splits the moves while this
-        one writes (same output, about 1.5x faster on a large file). Default: 2 where there is a
-        second CPU and no other thread in this process (e.g. not in a Jupyter kernel), else 1.
+        one writes (same output, about 1.4x faster on a large file). Default: 2 for a file over
+        2 MB where there is a second CPU and no other thread in this process (so not in a Jupyter
+        kernel, where forking is unsafe), else 1.
 
     Returns
     -------
@@ -146,6 +151,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
 
         if input_path == "-":
             reopen = None  # stdin can be read once only
+        elif jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
+            reopen = None  # a small file: a second process would cost more than it saves
         with open_gcode_lines(input_path) as lines:
             lines, cleaner = cleaned(lines)
             if thermal_guard:

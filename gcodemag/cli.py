@@ -81,8 +81,11 @@ def _echo_summary(s, output: str) -> None:
 @click.option("--reprocess", is_flag=True, help="Strip an earlier run's coil lines and redo.")
 @click.option("--thermal-guard", is_flag=True,
               help="Insert coil cool-down dwells (or lower the duty) where the coil would overheat.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Processes: 1, or 2 to read and split in a worker while writing (same output) "
+                   "[2 with a second CPU and a file over 2 MB].")
 def process(input, pole_map, poles_from_tools, profile, output, in_place, report,
-            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard):
+            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard, jobs):
     """Give every extrusion of INPUT its polarity and insert the coil commands.
 
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
@@ -94,7 +97,7 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
                   coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
                   reprocess=reprocess, poles_from_tools=poles_from_tools,
-                  thermal_guard=thermal_guard)
+                  thermal_guard=thermal_guard, jobs=jobs)
     shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
     _echo_summary(summary, shown)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import bisect
 import os
+import sys
 import threading
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -111,7 +112,6 @@ class ChunkAnalysis:
     """What the analysis stage found in one chunk: all the emitter needs, and small enough to pass
     between processes (no lines; full move records only for the split moves)."""
 
-    n_lines: int
     first_line: int                 # file line number of the chunk's first line
     idx: np.ndarray                 # (rows,) line index in the chunk of every extrusion move
     doms: np.ndarray                # (rows,) int32 domain of each row (split rows: see splits)
@@ -124,6 +124,7 @@ class ChunkAnalysis:
     travel_idx: np.ndarray | None   # with coil_off_on_travel_mm: line index of every travel move
     travel_mm: np.ndarray | None    # and its length
     offsets_added: list             # G92/G28 offset changes read in this chunk (reader.offset_log)
+    text_hash: int | None = None    # from a worker: hash of the chunk's text, to prove both read it
 
 
 #: Summary fields the analysis stage fills (the worker sends them back at the end).
@@ -149,16 +150,17 @@ def _chunks(lines: Iterable[str], size: int) -> Iterator[tuple[list[str], bool]]
 def _use_two_processes(jobs: int | None) -> bool:
     if jobs is not None:
         return jobs >= 2 and _can_fork()
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        cpus = os.cpu_count() or 1
-    return cpus >= 2 and _can_fork() and threading.active_count() == 1
+    if not sys.platform.startswith("linux"):
+        return False  # fork is not the safe default on macOS, nor there on Windows
+    return (len(os.sched_getaffinity(0)) >= 2 and _can_fork()
+            and threading.active_count() == 1)  # forking a threaded process can deadlock the child
 
 
 def _can_fork() -> bool:
     import multiprocessing
-    return "fork" in multiprocessing.get_all_start_methods()
+    # A daemonic process (e.g. a multiprocessing.Pool worker) may not have children.
+    return ("fork" in multiprocessing.get_all_start_methods()
+            and not multiprocessing.current_process().daemon)
 
 
 class _AnalysisWorker:
@@ -169,7 +171,6 @@ class _AnalysisWorker:
 
     def __init__(self, proc: "Processor", reopen: Callable[[], Iterable[str]]) -> None:
         import multiprocessing
-        import sys
         ctx = multiprocessing.get_context("fork")
         for stream in (sys.stdout, sys.stderr):  # the child flushes them: no buffered text twice
             stream.flush()
@@ -220,8 +221,10 @@ class _AnalysisWorker:
 def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn) -> None:
     try:
         for chunk, first in _chunks(reopen(), proc.opt.chunk_lines):
-            chunk = proc._prepare(chunk, first, [])
-            conn.send(("chunk", proc._analyse(chunk)))
+            text_hash = hash("".join(chunk))  # forked: the same string hash as in the parent
+            analysis = proc._analyse(proc._prepare(chunk, first, []))
+            analysis.text_hash = text_hash
+            conn.send(("chunk", analysis))
         conn.send(("done", {name: getattr(proc.summary, name) for name in _ANALYSIS_FIELDS}))
     except GcodemagError as exc:
         conn.send(("error", exc))
@@ -303,10 +306,15 @@ class Processor:
         try:
             for chunk, first in _chunks(lines, self.opt.chunk_lines):
                 out: list[str] = []
+                if stage is not None:
+                    analysis = stage.next()
+                    if analysis.text_hash != hash("".join(chunk)):
+                        raise InputError("the file changed while it was being read (the two "
+                                         "pipeline stages read different lines); run again",
+                                         file=self.file)
                 chunk = self._prepare(chunk, first, out)
-                analysis = stage.next() if stage is not None else self._analyse(chunk)
-                if analysis.n_lines != len(chunk):
-                    raise RuntimeError("gcodemag: the two pipeline stages read different lines")
+                if stage is None:
+                    analysis = self._analyse(chunk)
                 self.summary.lines_in += len(chunk)
                 if chunk:
                     self._last_raw = chunk[-1]
@@ -348,8 +356,11 @@ class Processor:
             p1 = np.column_stack([ext["x1"][lr], ext["y1"][lr], ext["z1"][lr]])
             d, sp = line_pieces(self.map, p0, p1)
             doms[lr] = d
-            for r, pieces in sp.items():
-                splits[int(lr[r])] = pieces
+            if len(lr) == len(ext):
+                splits = sp  # no arcs: the rows are the moves
+            else:
+                for r, pieces in sp.items():
+                    splits[int(lr[r])] = pieces
             if is_arc.any():
                 ar = np.nonzero(is_arc)[0]
                 d, sp = arc_pieces(self.map, ext[ar])
@@ -372,7 +383,7 @@ class Processor:
             travel_idx = tr["idx"]
             travel_mm = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
                                 (tr["z1"] - tr["z0"]) ** 2)
-        return ChunkAnalysis(len(lines), chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
+        return ChunkAnalysis(chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
                              _move_lengths(ext), ext["e_mm"], specials, travel_idx, travel_mm,
                              reader.offset_log[n_offsets:])
 

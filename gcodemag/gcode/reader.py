@@ -224,40 +224,44 @@ class GcodeReader:
         if b"G" in raw:
             return None
         # Letters and numbers apart, in C: the letters (and line ends) as byte codes, the numbers
-        # parsed by numpy. One number per letter, in order, proves every word is letter + number.
+        # split out and parsed by numpy (correctly rounded, as float() would). One number per
+        # letter, in order, proves every word is letter + number.
         codes = np.frombuffer(raw.translate(None, _NUMBER_BYTES), dtype=np.uint8)
-        try:  # unreadable numbers ("1..2", "-") raise and take the careful path
-            vals = np.fromstring(raw.translate(_LETTERS_TO_SPACE), dtype=np.float64, sep=" ")
+        try:  # unreadable numbers ("1..2", "-", "1-2") raise and take the careful path
+            vals = np.array(raw.translate(_LETTERS_TO_SPACE).split(), dtype=np.float64)
         except ValueError:
             return None
         ends = codes == 10
-        tags = codes[~ends]
+        words = ~ends
+        tags = codes[words]
         if len(vals) != len(tags):
             return None
-        n = int(ends.sum())
+        n = len(codes) - len(tags)
         if n != len(run):
             return None
-        line_of = np.cumsum(ends)[~ends]  # the line (within the run) each word belongs to
+        line_of = np.cumsum(ends)[words]
         x, y, z, e = self.pos
         rel, rel_e = self.rel_xyz, self.rel_e
-        # One table, a row per line (row 0: the state before the run), a column per letter;
-        # words scattered in with one assignment, absent words NaN.
-        table = np.full((n + 1, 6), np.nan)
-        table[0] = (x, y, z, e, np.nan, 0.0)
-        table[line_of + 1, _COLUMN_OF[tags]] = vals
-        relative = [rel, rel, rel, rel_e]
-        absolute = [k for k in range(5) if k == 4 or not relative[k]]
-        if absolute:  # modal words: the last value given holds (forward fill down the rows)
-            sub = table[:, absolute]
-            last = np.where(np.isnan(sub), 0, np.arange(n + 1)[:, None])
-            np.maximum.accumulate(last, axis=0, out=last)
-            table[:, absolute] = np.take_along_axis(sub, last, axis=0)
-        for k in range(4):
+        # One table, a row per letter, a column per line (column 0: the state before the run); words
+        # scattered in with one assignment, absent words NaN.
+        table = np.full((6, n + 1), np.nan)
+        table[:, 0] = (x, y, z, e, np.nan, 0.0)
+        table[_COLUMN_OF[tags], line_of + 1] = vals
+        relative = (rel, rel, rel, rel_e, False)
+        steps = np.arange(n + 1)
+        for k in range(5):
+            col = table[k]
             if relative[k]:  # summed in order from the start, exactly as move after move would
-                table[:, k] = np.cumsum(np.nan_to_num(table[:, k]))
-        nx, ny, nz, ne = table[1:, 0], table[1:, 1], table[1:, 2], table[1:, 3]
-        px, py, pz, pe = table[:-1, 0], table[:-1, 1], table[:-1, 2], table[:-1, 3]
-        fcol = table[1:, 4]
+                table[k] = np.cumsum(np.nan_to_num(col))
+            else:  # modal words: the last value given holds (forward fill)
+                missing = np.isnan(col)
+                if missing.any():
+                    last = np.where(missing, 0, steps)
+                    np.maximum.accumulate(last, out=last)
+                    table[k] = col[last]
+        nx, ny, nz, ne = table[0, 1:], table[1, 1:], table[2, 1:], table[3, 1:]
+        px, py, pz, pe = table[0, :-1], table[1, :-1], table[2, :-1], table[3, :-1]
+        fcol = table[4, 1:]
         feed = np.where(np.isnan(fcol), self.feed_mm_s, fcol / 60.0)
         de = ne - pe
         moved = (nx != px) | (ny != py) | (nz != pz)
