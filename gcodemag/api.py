@@ -11,6 +11,7 @@ from typing import Iterator
 
 from . import __version__
 from .errors import InputError
+from .gcode.reader import marks_features
 from .io import atomic_write, open_gcode_lines
 from .polemap import PoleMap, load_pole_map
 from .process import ProcessOptions, ProcessSummary, Processor, part_offset
@@ -111,8 +112,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     spool = None
     cleaner = None
     try:
-        if input == "-" and pmap.frame == "part":
-            # The part frame needs two passes over the file: keep stdin in a temporary file.
+        if input == "-" and (pmap.frame == "part" or tool_polarity is not None):
+            # The part frame and painted poles read the file twice: keep stdin in a temporary file.
             spool = tempfile.NamedTemporaryFile("w", delete=False, suffix=".gcode", encoding="utf-8",
                                                 errors="surrogateescape", newline="")
             with open_gcode_lines("-") as lines:
@@ -133,7 +134,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                   " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
-                                 tool_polarity=tool_polarity, jobs=jobs)
+                                 tool_polarity=tool_polarity, jobs=jobs,
+                                 features_marked=_features_marked(input_path, tool_polarity))
         proc = Processor(pmap, prof, options, file=name)
         guard = None
 
@@ -189,6 +191,15 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     return summary
 
 
+def _features_marked(path: str, tool_polarity) -> bool | None:
+    """Painted poles need to know up front whether the file marks its features (one look, which
+    stops at the first feature comment)."""
+    if tool_polarity is None:
+        return None
+    with open_gcode_lines(path) as lines:
+        return marks_features(lines)
+
+
 def _same_file(a: str, b: str) -> bool:
     try:
         return os.path.samefile(a, b)
@@ -214,8 +225,9 @@ def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,
     tools = options.pop("poles_from_tools", None)
     tool_polarity = parse_tool_poles(tools) if tools else None
     header = f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
+    marked = _features_marked(input, tool_polarity) if input != "-" else None
     proc = Processor(pmap, prof, ProcessOptions(header=header, tool_polarity=tool_polarity,
-                                                **options), file=name)
+                                                features_marked=marked, **options), file=name)
     with open_gcode_lines(input) as lines:
         if tool_polarity is not None:
             lines = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},

@@ -27,7 +27,8 @@ import numpy as np
 from . import __version__
 from .errors import GcodemagError, InputError
 from .gcode.lexer import lex, number_decimals
-from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind
+from .gcode.reader import (FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind,
+                           marks_features)
 from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
 from .polemap.model import PoleMap
 from .profiles import Profile
@@ -63,6 +64,11 @@ class ProcessOptions:
     #: Painted poles: ((tool, polarity), ...). Where no map region applies, a move takes the polarity
     #: of the tool that prints it; T commands are then not passed to the printer.
     tool_polarity: tuple[tuple[int, str], ...] | None = None
+    #: Whether the file marks its features (``;TYPE:`` comments) anywhere (see
+    #: :func:`gcodemag.gcode.reader.marks_features`). Painted poles leave the moves before the first
+    #: feature comment (the start G-code) unpainted only in a file that marks features. None: the
+    #: processor holds the first chunks back until it meets a feature comment or the end.
+    features_marked: bool | None = None
 
 
 @dataclass
@@ -176,7 +182,7 @@ class _AnalysisWorker:
             stream.flush()
         self._recv, send = ctx.Pipe(duplex=False)
         # Forked now, before any line is read: the child starts from this processor's fresh state.
-        self._child = ctx.Process(target=_analysis_main, args=(proc, reopen, send),
+        self._child = ctx.Process(target=_analysis_main, args=(proc, reopen, send, self._recv),
                                   name="gcodemag-analysis", daemon=True)
         self._child.start()
         send.close()
@@ -184,7 +190,8 @@ class _AnalysisWorker:
     def _get(self):
         try:
             return self._recv.recv()
-        except EOFError:
+        except (EOFError, OSError):  # OSError: the pipe ended in the middle of a message
+            self._child.join(timeout=1.0)
             code = self._child.exitcode
             raise GcodemagError("the analysis worker process ended unexpectedly"
                                 + (f" (exit code {code})" if code is not None else "")
@@ -218,9 +225,12 @@ class _AnalysisWorker:
         self._recv.close()
 
 
-def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn) -> None:
+def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn, parent_end) -> None:
+    # The fork copied the parent's read end of the pipe: close it, so that when the parent is gone
+    # (killed, or it stopped reading) a send fails with a broken pipe instead of blocking forever.
+    parent_end.close()
     try:
-        for chunk, first in _chunks(reopen(), proc.opt.chunk_lines):
+        for chunk, first in proc._decide_features(_chunks(reopen(), proc.opt.chunk_lines)):
             text_hash = hash("".join(chunk))  # forked: the same string hash as in the parent
             analysis = proc._analyse(proc._prepare(chunk, first, []))
             analysis.text_hash = text_hash
@@ -289,6 +299,7 @@ class Processor:
         self._warned_n = False
         #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
+        self._features_marked = self.opt.features_marked
 
     # -- public ------------------------------------------------------------------------------------
     def run(self, lines: Iterable[str], *, reopen: Callable[[], Iterable[str]] | None = None
@@ -303,8 +314,11 @@ class Processor:
         stage = None
         if reopen is not None and _use_two_processes(self.opt.jobs):
             stage = _AnalysisWorker(self, reopen)
+        chunks = _chunks(lines, self.opt.chunk_lines)
+        if stage is None:
+            chunks = self._decide_features(chunks)
         try:
-            for chunk, first in _chunks(lines, self.opt.chunk_lines):
+            for chunk, first in chunks:
                 out: list[str] = []
                 if stage is not None:
                     analysis = stage.next()
@@ -329,6 +343,24 @@ class Processor:
         self._regions_warnings()
 
     # -- chunk processing --------------------------------------------------------------------------
+    def _decide_features(self, chunks: Iterator[tuple[list[str], bool]]
+                         ) -> Iterator[tuple[list[str], bool]]:
+        """Painted poles must know whether the file marks features before painting its first
+        moves: hold chunks back until the first feature comment (or the end of the file)."""
+        if not self._tool_dom or self._features_marked is not None:
+            yield from chunks
+            return
+        held = []
+        for item in chunks:
+            held.append(item)
+            if marks_features(item[0]):
+                self._features_marked = True
+                break
+        else:
+            self._features_marked = False
+        yield from held
+        yield from chunks
+
     def _prepare(self, lines: list[str], first: bool, out: list[str]) -> list[str]:
         """What both pipeline stages do to a chunk's lines before reading them (--reprocess
         restores the slicer's lines; the first chunk gets the header checks)."""
@@ -468,7 +500,8 @@ class Processor:
         # Skirt, brim, purge and the start G-code are printed with some tool but are not the part:
         # they stay at the map's default (the coil need not heat for them).
         features = self.reader.features
-        if features:
+        marked = self._features_marked
+        if marked:
             skip = [k for k, name in enumerate(features)
                     if any(w in name.lower() for w in NON_OBJECT_FEATURES)]
             not_part = np.isin(ext["feature"], skip) | (ext["feature"] < 0)
@@ -628,8 +661,12 @@ class Processor:
         state_at_stretch = self._stretch_state
         prev = 0
         ann = _annotated
+        last_line = idx[-1] if n_rows else -1
+        after_last = -1  # where in out the line after the chunk's last extrusion goes, if copied
         for line, order, what in events:
             if line > prev:
+                if prev <= last_line < line:
+                    after_last = len(out) + last_line - prev + 1
                 if annotate:
                     self._copy_annotated(lines, prev, line, idx, first_pol, out)
                 else:
@@ -673,15 +710,16 @@ class Processor:
             offs = []
             state_at_stretch = self._actual
         if prev < len(lines):
+            if prev <= last_line:
+                after_last = len(out) + last_line - prev + 1
             if annotate:
                 self._copy_annotated(lines, prev, len(lines), idx, first_pol, out)
             else:
                 out.extend(lines[prev:])
         if n_rows:
             # Rows after the last event row were copied in bulk: the stretch starts after the last row.
-            last_line = idx[-1]
             if not need or max(idx[k] for k in need) < last_line:
-                stretch = self._position_after(out, lines, last_line, prev, idx)
+                stretch = after_last
                 offs = [(p, c) for p, c in offs if p >= stretch]
                 state_at_stretch = last_pol[-1]
         if stretch < 0:
@@ -690,10 +728,6 @@ class Processor:
         self._carry_offs = [(p - stretch, c) for p, c in offs if p >= stretch]
         self._stretch_state = state_at_stretch
         return out[:stretch]
-
-    def _position_after(self, out, lines, last_line, prev, idx) -> int:
-        # The lines after the chunk's last extrusion were copied verbatim at the end of out.
-        return len(out) - (len(lines) - last_line - 1)
 
     def _copy_annotated(self, lines, a, b, idx, pols, out) -> None:
         arr = np.asarray(idx)
@@ -720,9 +754,10 @@ class Processor:
                 dist += self._carry_travel_mm
                 self._carry_travel_mm = 0.0
                 if dist > limit and self._carry is not None and self._stretch_state != "off":
-                    # the travel began in the previous chunk: switch off at the held-back start
+                    # The travel began in the previous chunk: switch off at the held-back start.
+                    # Pause coil-offs held back after it are then moot (as within one chunk).
+                    self._drop_carry_offs()
                     self._carry[:0] = self._off_lines(f"travel of {dist:.1f} mm")
-                    self._carry_offs = [(p + len(self._coil["off"]), c) for p, c in self._carry_offs]
                     self._stretch_state = "off"
                 continue
             if dist > limit:
@@ -827,6 +862,14 @@ class Processor:
             out[r] = texts
         return out
 
+    def _drop_carry_offs(self) -> None:
+        """Remove the pause coil-offs from the held-back stretch (an off at its start replaces them)."""
+        for p, c in sorted(self._carry_offs, reverse=True):
+            del self._carry[p:p + c]
+            self.summary.toggles -= 1
+            self.summary.coil_commands -= 1
+        self._carry_offs = []
+
     def _finish(self) -> list[str]:
         out: list[str] = []
         carry = self._carry
@@ -835,10 +878,7 @@ class Processor:
                 out.append(self._nl)  # the file's last line had no newline; our off line follows it
             if self._stretch_state != "off":
                 # Off right after the last extrusion; pause offs later in the stretch are then moot.
-                for p, c in sorted(self._carry_offs, reverse=True):
-                    del carry[p:p + c]
-                    self.summary.toggles -= 1
-                    self.summary.coil_commands -= 1
+                self._drop_carry_offs()
                 self._actual = self._stretch_state
                 out.extend(self._off_lines("after the last extrusion"))
             out.extend(carry)
@@ -991,30 +1031,30 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
     feature comments. Returns (offset (3,), warnings).
     """
     reader = GcodeReader(file=file, g90_sets_e=firmware != "reprapfirmware")
-    lo = np.full(2, np.inf)
-    hi = np.full(2, -np.inf)
+    # Two boxes: moves with a feature that is the object, and moves before any feature comment.
+    # Which one is the part is known only at the end: the second where the file marks no features
+    # at all, otherwise the first (what comes before the first comment is start G-code).
+    box = {True: [np.full(2, np.inf), np.full(2, -np.inf)],
+           False: [np.full(2, np.inf), np.full(2, -np.inf)]}
     chunk: list[str] = []
-    marked = False
 
-    def take(ch):
-        nonlocal lo, hi, marked
-        c = reader.read_chunk(ch)
-        m = c.moves[c.moves["kind"] == Kind.EXTRUDE]
-        if reader.features:
-            marked = True
-        if not len(m):
-            return
-        if reader.features:
-            bad = [k for k, name in enumerate(reader.features)
-                   if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
-            # Moves before the first feature comment (start G-code) are not the object either.
-            m = m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)]
+    def grow(key, m):
         if not len(m):
             return
         xs = np.concatenate([m["x0"], m["x1"]])
         ys = np.concatenate([m["y0"], m["y1"]])
-        lo = np.minimum(lo, [xs.min(), ys.min()])
-        hi = np.maximum(hi, [xs.max(), ys.max()])
+        lo, hi = box[key]
+        box[key] = [np.minimum(lo, [xs.min(), ys.min()]), np.maximum(hi, [xs.max(), ys.max()])]
+
+    def take(ch):
+        c = reader.read_chunk(ch)
+        m = c.moves[c.moves["kind"] == Kind.EXTRUDE]
+        if not len(m):
+            return
+        bad = [k for k, name in enumerate(reader.features)
+               if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
+        grow(True, m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)])
+        grow(False, m[m["feature"] < 0])
 
     for raw in lines:
         chunk.append(raw)
@@ -1022,6 +1062,8 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
             take(chunk)
             chunk = []
     take(chunk)
+    marked = bool(reader.features)
+    lo, hi = box[marked]
     warnings = []
     if not np.all(np.isfinite(lo)):
         raise InputError("frame = \"part\": the file has no extrusion moves to place the map on",

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Iterable
 
 import numpy as np
 
 from ..errors import ParseError
 from .lexer import lex
 
-__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
+__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "marks_features", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
 
 
 class Kind:
@@ -75,6 +76,12 @@ for _k, _c in enumerate(b"XYZEF"):
 _LETTERS_TO_SPACE = bytes.maketrans(b"GXYZEF\n\r", b"        ")
 
 _LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
+
+
+def marks_features(lines: Iterable[str]) -> bool:
+    """True if any line is a slicer feature comment (``;TYPE:``, ``;FEATURE:``); reads only up to
+    the first one."""
+    return any(raw.startswith(_FEATURE_PREFIXES) for raw in lines)
 
 
 @dataclass(slots=True)
