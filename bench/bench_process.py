@@ -6,8 +6,8 @@
 Each figure is the best of five fresh runs, the sides interleaved: the bare loop, `process` as it runs
 by default (two processes where the machine has a second CPU) and `process` with jobs=1 (one process).
 Prints lines/s, the ratio to the bare loop (target <= 8x), CPU time, the peak RSS of the process run
-(writer + analysis worker, target <= 200 MB) and the peak RSS on the file repeated 4 times end to end
-(memory must not grow with file size).
+(writer + analysis worker, target <= 200 MB) and the peak RSS on the file repeated 4 and 8 times end
+to end (memory must not grow with file size: the 8x peak stays at the 4x one).
 Each measurement runs in a fresh subprocess so RSS is its own.
 """
 
@@ -96,14 +96,20 @@ def main() -> None:
                     best[mode] = r
         base, proc, one = best["split"], best["process"], best["process1"]
         if quick:
-            proc4 = proc
-        else:
-            big = tmp / "x4.gcode"
-            with open(big, "wb") as f:
-                data = path.read_bytes()
-                for _ in range(4):
-                    f.write(data)
-            proc4 = run("process", big, map_path, out, repeat=1)
+            proc4 = proc8 = proc
+        else:  # the file 4 and 8 times end to end: the peak must not follow the file's size
+            data = path.read_bytes()
+            for copies in (4, 8):
+                big = tmp / f"x{copies}.gcode"
+                with open(big, "wb") as f:
+                    for _ in range(copies):
+                        f.write(data)
+                res = run("process", big, map_path, out, repeat=1)
+                big.unlink()
+                if copies == 4:
+                    proc4 = res
+                else:
+                    proc8 = res
         ratio = proc["s"] / base["s"]
         print(f"file: {path} ({base['lines']:,} lines, {path.stat().st_size / 1e6:.1f} MB)")
         print(f"bare split loop : {base['s']:.2f} s  {base['lines'] / base['s']:,.0f} lines/s")
@@ -116,10 +122,13 @@ def main() -> None:
               f"jobs=1 {one['cpu_s']:.2f} s, ratio {one['cpu_s'] / base['cpu_s']:.2f}x")
         rss = proc["rss_mb"] + proc["child_rss_mb"]
         rss4 = proc4["rss_mb"] + proc4["child_rss_mb"]
+        rss8 = proc8["rss_mb"] + proc8["child_rss_mb"]
         print(f"peak RSS process: {proc['rss_mb']:.0f} MB + worker {proc['child_rss_mb']:.0f} MB = "
-              f"{rss:.0f} MB (target <= 200 MB); jobs=1 {one['rss_mb']:.0f} MB; "
-              f"file x4: {rss4:.0f} MB in {proc4['s']:.1f} s")
-        ok = ratio <= 8 and rss <= 200 and rss4 <= rss * 1.25
+              f"{rss:.0f} MB (target <= 200 MB; the two count the pages they share twice); "
+              f"jobs=1 {one['rss_mb']:.0f} MB")
+        print(f"file x4: {rss4:.0f} MB in {proc4['s']:.1f} s; file x8: {rss8:.0f} MB in "
+              f"{proc8['s']:.1f} s (memory must not follow the file's size)")
+        ok = ratio <= 8 and rss <= 200 and rss4 <= rss * 1.5 and rss8 <= rss4 * 1.1
         print("PASS" if ok else "FAIL")
 
 

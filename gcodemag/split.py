@@ -83,9 +83,8 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         ids = pmap.domain_ids(np.concatenate([ha, hb]))
         da, db = ids[:len(one)], ids[len(one):]
         diff = da != db
-        for r, tt, a_, b_ in zip(one[diff].tolist(), t1[diff].tolist(), da[diff].tolist(),
-                                 db[diff].tolist()):
-            out[r] = [(0.0, tt, a_), (tt, 1.0, b_)]
+        out.update({r: [(0.0, tt, a_), (tt, 1.0, b_)] for r, tt, a_, b_ in zip(
+            one[diff].tolist(), t1[diff].tolist(), da[diff].tolist(), db[diff].tolist())})
         same = one[~diff]
         mid[same] = da[~diff]
     for rows, ts in extra:
@@ -96,27 +95,37 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
         out.pop(r, None)
     if not cand:
         return mid, out
-    # Evaluate the domain in the middle of every interval of every candidate row at once.
+    # Evaluate the domain in the middle of every interval of every candidate row at once, then
+    # join neighbouring intervals of one domain, all rows together.
     order = sorted(cand)
-    bounds_per_row = []
-    mids = []
-    for r in order:
-        ts = _dedupe([0.0, *sorted(cand[r]), 1.0], tol_t[r])
-        bounds_per_row.append(ts)
-        a = np.asarray(ts[:-1])
-        b = np.asarray(ts[1:])
-        tm = (a + b) * 0.5
-        mids.append(p0[r] + tm[:, None] * d[r])
-    ids = pmap.domain_ids(np.concatenate(mids))
+    bounds = [_dedupe([0.0, *sorted(cand[r]), 1.0], tol_t[r]) for r in order]
+    n_int = np.fromiter((len(ts) - 1 for ts in bounds), dtype=np.int64, count=len(order))
+    flat = np.fromiter((t for ts in bounds for t in ts), dtype=np.float64,
+                       count=int(n_int.sum()) + len(order))
+    first_bound = np.concatenate([[0], np.cumsum(n_int + 1)[:-1]])   # each row's first boundary
+    first_int = np.concatenate([[0], np.cumsum(n_int)[:-1]])         # each row's first interval
+    total = int(n_int.sum())
+    row_of = np.repeat(np.arange(len(order)), n_int)
+    ia = first_bound[row_of] + (np.arange(total) - first_int[row_of])  # interval start boundary
+    ta, tb = flat[ia], flat[ia + 1]
+    rows = np.asarray(order, dtype=np.int64)[row_of]
+    ids = pmap.domain_ids(p0[rows] + ((ta + tb) * 0.5)[:, None] * d[rows])
+    last_of_row = np.zeros(total, dtype=bool)
+    last_of_row[first_int + n_int - 1] = True
+    ends = last_of_row.copy()
+    ends[:-1] |= ids[1:] != ids[:-1]                  # a piece ends where the domain changes
+    starts = np.concatenate([[True], ends[:-1]])      # ... and the next one starts after it
+    t0 = ta[starts].tolist()
+    t1 = tb[ends].tolist()
+    dom = ids[ends].tolist()
+    per_row = np.bincount(row_of[ends], minlength=len(order)).tolist()
     k = 0
-    for r, ts in zip(order, bounds_per_row):
-        n = len(ts) - 1
-        pieces = _merge(ts, ids[k:k + n].tolist())
-        k += n
-        if len(pieces) > 1:
-            out[r] = pieces
+    for r, n in zip(order, per_row):
+        if n > 1:
+            out[r] = list(zip(t0[k:k + n], t1[k:k + n], dom[k:k + n]))
         else:
-            mid[r] = pieces[0][2]
+            mid[r] = dom[k]
+        k += n
     return mid, out
 
 
