@@ -85,7 +85,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         that polarity (a map, if also given, overrides it in its regions).
     jobs : int, optional
         1: run in this process. 2: a forked worker process reads and splits the moves while this
-        one writes (same output, about 1.4x faster on a large file). Default: 2 for a file over
+        one writes (same output, about 1.3x faster on a large file). Default: 2 for a file over
         2 MB where there is a second CPU and no other thread in this process (so not in a Jupyter
         kernel, where forking is unsafe), else 1.
 

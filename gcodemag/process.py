@@ -1,9 +1,12 @@
 """The pipeline: slicer G-code lines + pole map + profile -> magnetised G-code lines.
 
-Pure: lines in, lines out (see :mod:`gcodemag.api` for files). Per chunk of lines the reader gives the
-moves, :mod:`gcodemag.split` gives every extrusion move its domain (splitting it where domains meet),
-and the emitter below writes the lines back, inserting the profile's coil commands at each change of
-target polarity. Lines that are not split are passed through as the very same strings.
+Pure: lines in, lines out (see :mod:`gcodemag.api` for files). Per chunk of lines the analysis stage
+(:meth:`Processor._analyse`) has the reader give the moves and :mod:`gcodemag.split` give every
+extrusion move its domain (splitting it where domains meet); the emitting stage
+(:meth:`Processor._emit`) writes the lines back, inserting the profile's coil commands at each change
+of target polarity. Lines that are not split are passed through as the very same strings. The
+analysis needs no output state, so with ``jobs=2`` it runs ahead in a forked worker
+(:class:`_AnalysisWorker`) that reads the input again and sends a :class:`ChunkAnalysis` per chunk.
 
 Coil policy: the coil is switched off at the start (safety), switched to a move's polarity right before
 the move, kept as it is over travel (fewest toggles) unless ``coil_off_on_travel_mm`` says otherwise,
