@@ -763,6 +763,15 @@ def _pipe_inodes(pid: int, mode: str) -> dict[int, int]:
     return out
 
 
+def _spawn_process_to_stdout(src: Path, *, new_session: bool = False) -> subprocess.Popen:
+    """`gcodemag process SRC --pole-map CAPSULE -o - --jobs 2` in a subprocess, its output piped
+    (a test that does not read it yet holds the main process mid-run)."""
+    return subprocess.Popen([sys.executable, "-m", "gcodemag.cli", "process", str(src), "--pole-map",
+                             str(CAPSULE), "-o", "-", "--jobs", "2"], cwd=ROOT, env=_env(),
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=new_session)
+
+
 def test_worker_killed_mid_message_cli(tmp_path):
     """The same through the CLI (a worker killed by the OOM killer): exit 2 with the message, no
     traceback. The main process is held before it takes the second chunk by writing its output to a
@@ -771,9 +780,7 @@ def test_worker_killed_mid_message_cli(tmp_path):
     src = tmp_path / "oom.gcode"
     src.write_bytes((SAMPLES / "prusaslicer_capsule.gcode").read_bytes())
     assert _message_sizes(src, CAPSULE, ProcessOptions().chunk_lines)[1] > _pipe_capacity()
-    p = subprocess.Popen([sys.executable, "-m", "gcodemag.cli", "process", str(src), "--pole-map",
-                          str(CAPSULE), "-o", "-", "--jobs", "2"], cwd=ROOT, env=_env(),
-                         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = _spawn_process_to_stdout(src)
     worker = None
     peeks = []
     try:
@@ -855,9 +862,7 @@ def test_main_process_terminated_leaves_no_worker(tmp_path):
     process gone its write never failed and it blocked in pipe_write forever.)"""
     src = tmp_path / "term.gcode"
     src.write_bytes((SAMPLES / "prusaslicer_capsule.gcode").read_bytes())
-    p = subprocess.Popen([sys.executable, "-m", "gcodemag.cli", "process", str(src), "--pole-map",
-                          str(CAPSULE), "-o", "-", "--jobs", "2"], cwd=ROOT, env=_env(),
-                         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p = _spawn_process_to_stdout(src)
     worker = None
     try:
         _wait_for(lambda: _children_of(p.pid), "the worker process to be forked")
@@ -886,9 +891,7 @@ def test_ctrl_c_cli_leaves_no_worker(tmp_path):
     """Ctrl-C (SIGINT to the whole process group) mid-run: exit 130, no traceback, no worker."""
     src = tmp_path / "intr.gcode"
     src.write_bytes((SAMPLES / "prusaslicer_capsule.gcode").read_bytes())
-    p = subprocess.Popen([sys.executable, "-m", "gcodemag.cli", "process", str(src), "--pole-map",
-                          str(CAPSULE), "-o", "-", "--jobs", "2"], cwd=ROOT, env=_env(),
-                         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    p = _spawn_process_to_stdout(src, new_session=True)
     worker = None
     try:
         _wait_for(lambda: _children_of(p.pid), "the worker process to be forked")
