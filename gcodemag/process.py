@@ -456,12 +456,7 @@ class Processor:
                 self.summary.split_moves += 1
                 self.summary.pieces_added += 1
                 continue
-            merged = [pieces[0]]
-            for t0, t1, dom in pieces[1:]:
-                if pol_of[dom] == pol_of[merged[-1][2]]:
-                    merged[-1] = (merged[-1][0], t1, merged[-1][2])
-                else:
-                    merged.append((t0, t1, dom))
+            merged = _joined(pieces, lambda d0, d1: pol_of[d0] == pol_of[d1])
             if len(merged) == 1:
                 del splits[r]
                 doms[r] = merged[0][2]
@@ -527,12 +522,7 @@ class Processor:
             if not_part[r]:
                 continue
             painted = [(t0, t1, dom if dom else int(lut[tools[r]])) for t0, t1, dom in pieces]
-            merged = [painted[0]]
-            for t0, t1, dom in painted[1:]:
-                if dom == merged[-1][2]:
-                    merged[-1] = (merged[-1][0], t1, dom)
-                else:
-                    merged.append((t0, t1, dom))
+            merged = _joined(painted, lambda d0, d1: d0 == d1)
             if len(merged) == 1:
                 del splits[r]
                 doms[r] = merged[0][2]
@@ -991,6 +981,17 @@ _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not 
 def _decimals(text: str, least: int) -> int:
     dot = text.find(".")
     return least if dot < 0 else max(len(text) - dot - 1, least)
+
+
+def _joined(pieces: list, same: Callable[[int, int], bool]) -> list:
+    """Neighbouring pieces whose domains are ``same`` joined into one (keeping the first's domain)."""
+    merged = [pieces[0]]
+    for t0, t1, dom in pieces[1:]:
+        if same(merged[-1][2], dom):
+            merged[-1] = (merged[-1][0], t1, merged[-1][2])
+        else:
+            merged.append((t0, t1, dom))
+    return merged
 
 
 def _move_lengths(rows) -> np.ndarray:
