@@ -564,8 +564,11 @@ class ToolChangeCleaner:
         kind = int(r["kind"])
         flags = int(r["flags"])
         k = 25.4 if flags & FLAG_INCH else 1.0
-        if self._xyz_clean is not None and kind not in (Kind.RETRACT, Kind.UNRETRACT,
-                                                         Kind.FW_RETRACT, Kind.FW_UNRETRACT):
+        # A line that moves, or that names an axis (a retract written "G1 X1 Y0 E0.5" at the spot
+        # it is already at would move, and extrude, from where the removed moves left the nozzle).
+        if self._xyz_clean is not None and (
+                kind not in (Kind.RETRACT, Kind.UNRETRACT, Kind.FW_RETRACT, Kind.FW_UNRETRACT)
+                or any(a in w for a in "XYZ")):
             named = set()
             if kind in (Kind.TRAVEL, Kind.WIPE, Kind.HOME) and not r["arc"] and not (
                     flags & FLAG_REL_XYZ):

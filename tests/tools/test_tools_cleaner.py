@@ -205,7 +205,7 @@ def test_change_after_the_last_extrusion_leaves_the_end_code_alone():
 
 # -- random slices: whatever is removed, the extrusions stay exactly as sliced ------------------------
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import example, given, settings, strategies as st  # noqa: E402
 
 _STEP = st.one_of(
     st.tuples(st.just("extrude"), st.integers(0, 40), st.integers(0, 40)),
@@ -255,6 +255,8 @@ def _slice(steps, relative_e):
 
 @settings(max_examples=80, deadline=None)
 @given(steps=st.lists(_STEP, min_size=1, max_size=40), relative_e=st.booleans())
+@example(steps=[("travel", 1, 0), ("extrude", 1, 0), ("tower", 0, 1)], relative_e=False)  # an
+# unretract naming the spot it is at, after a travel the cleaner removes
 def test_random_slices_keep_their_extrusions(steps, relative_e):
     lines = _slice(steps, relative_e)
     out, report = clean(lines, tools=(0, 1, 2))
