@@ -11,6 +11,7 @@ from typing import Iterator
 
 from . import __version__
 from .errors import InputError
+from .gcode.header import header_text
 from .gcode.reader import marks_features
 from .io import atomic_write, open_gcode_lines
 from .polemap import PoleMap, load_pole_map
@@ -130,8 +131,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                     lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
                 offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
             pmap = pmap.translated(offset)
-        header = (f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
-                  " (coil lines end in '; gcodemag'; run with --reprocess to redo)")
+        header = header_text(__version__, Path(str(pmap.source)).name, prof.name,
+                             note="coil lines end in '; gcodemag'; run with --reprocess to redo")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
                                  tool_polarity=tool_polarity, jobs=jobs,
@@ -224,7 +225,7 @@ def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,
         pmap = pmap.translated(offset)
     tools = options.pop("poles_from_tools", None)
     tool_polarity = parse_tool_poles(tools) if tools else None
-    header = f"by gcodemag {__version__}; map {Path(str(pmap.source)).name}; profile {prof.name}"
+    header = header_text(__version__, Path(str(pmap.source)).name, prof.name)
     marked = _features_marked(input, tool_polarity) if input != "-" else None
     proc = Processor(pmap, prof, ProcessOptions(header=header, tool_polarity=tool_polarity,
                                                 features_marked=marked, **options), file=name)

@@ -167,7 +167,7 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
                     coil_pols.append(_POL_CODE[ev.polarity])
         m = c.moves
         if len(reader.features) != len(part_of_feature):
-            from ..process import NON_OBJECT_FEATURES
+            from ..gcode.features import NON_OBJECT_FEATURES
             part_of_feature[:] = [not any(k in f.lower() for k in NON_OBJECT_FEATURES)
                                   for f in reader.features]
         keep = m[(m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)]
@@ -231,7 +231,7 @@ def _estimate_time_s(moves: np.ndarray) -> float:
 
 def _segments(moves: np.ndarray, is_part: np.ndarray) -> np.ndarray:
     """Move records -> segment rows; arcs are sampled into chords."""
-    from ..split import arc_geometry, arc_point
+    from ..gcode.arcs import arc_geometry, arc_point
     is_arc = moves["arc"] != 0
     straight = moves[~is_arc]
     seg = np.zeros(len(straight), dtype=SEG_DTYPE)

@@ -110,7 +110,7 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
         seg[k] = m[k][keep_idx]
     seg["f0"], seg["f1"] = 0.0, 1.0
     if res.features:
-        from ..process import NON_OBJECT_FEATURES
+        from ..gcode.features import NON_OBJECT_FEATURES
         part_of = np.array([not any(s in f.lower() for s in NON_OBJECT_FEATURES) for f in res.features]
                            + [False], dtype=bool)
         seg["part"] = part_of[m["feature"][keep_idx]]

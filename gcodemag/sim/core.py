@@ -28,7 +28,7 @@ import numpy as np
 
 from ..coilstate import CoilMatcher
 from ..gcode.reader import GcodeReader, Kind
-from ..process import NON_OBJECT_FEATURES, PAUSE_CODES
+from ..gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
 from ..profiles import Profile
 from ..split import arc_pieces, line_pieces
 from . import planner as pl

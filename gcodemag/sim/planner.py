@@ -28,7 +28,7 @@ import numpy as np
 
 from ..gcode.reader import Kind
 from ..profiles import Profile
-from ..split import arc_geometry
+from ..gcode.arcs import arc_geometry
 
 __all__ = ["Limits", "limits_from_profile", "apply_limit_command", "block_statics", "plan",
            "trapezoid_times", "distance_at", "STATIC_DTYPE", "LIMIT_CODES"]

@@ -11,7 +11,7 @@ import numpy as np
 
 from gcodemag.coilstate import CoilMatcher
 from gcodemag.gcode.reader import GcodeReader, Kind
-from gcodemag.process import NON_OBJECT_FEATURES
+from gcodemag.gcode.features import NON_OBJECT_FEATURES
 from gcodemag.profiles import load_profile
 
 SAMPLES = Path(__file__).resolve().parents[2] / "samples"
