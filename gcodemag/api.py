@@ -11,15 +11,16 @@ from typing import Iterator
 
 from . import __version__
 from .errors import InputError
-from .gcode.header import header_text
+from .frame import map_name, part_offset
+from .gcode.header import header_text, round_offset
 from .gcode.reader import marks_features
 from .io import atomic_write, open_gcode_lines
 from .polemap import PoleMap, load_pole_map
-from .process import ProcessOptions, ProcessSummary, Processor, part_offset
-from .profiles import Profile, load_profile
+from .process import ProcessOptions, ProcessSummary, Processor, restore_lines
+from .profiles import Profile, load_profile, profile_dirs
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
-           "resolve_profile", "write_json"]
+           "resolve_profile", "write_json", "profile_ref"]
 
 
 #: With jobs=None, files smaller than this are processed in one process.
@@ -125,13 +126,17 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             input_path = input
         warnings: list[str] = []
         name = "<stdin>" if input == "-" else input
+        offset = None
         if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
+                if reprocess:
+                    lines = _slicer_lines(lines)
                 if tool_polarity is not None:  # the part's place without what the cleaner removes
                     lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
                 offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+            offset = round_offset(offset)  # what the header says, so readers place it identically
             pmap = pmap.translated(offset)
-        header = header_text(__version__, Path(str(pmap.source)).name, prof.name,
+        header = header_text(__version__, map_name(pmap), profile_ref(prof), offset_mm=offset,
                              note="coil lines end in '; gcodemag'; run with --reprocess to redo")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
@@ -192,6 +197,26 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     return summary
 
 
+def profile_ref(prof: Profile) -> str:
+    """How the header names a profile so that ``check`` can load it again: a shipped profile by
+    its name, a user profile by its file's absolute path."""
+    src = Path(prof.source)
+    shipped = src.stem == prof.name and any(src.resolve().parent == d.resolve()
+                                             for d in profile_dirs())
+    return prof.name if shipped else str(src.resolve())
+
+
+def _slicer_lines(lines):
+    """A processed file's lines as the slicer wrote them (--reprocess places the map on those)."""
+    chunk: list[str] = []
+    for raw in lines:
+        chunk.append(raw)
+        if len(chunk) >= 16384:
+            yield from restore_lines(chunk)[0]
+            chunk = []
+    yield from restore_lines(chunk)[0]
+
+
 def _features_marked(path: str, tool_polarity) -> bool | None:
     """Painted poles need to know up front whether the file marks its features (one look, which
     stops at the first feature comment)."""
@@ -219,13 +244,17 @@ def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map)
     name = "<stdin>" if input == "-" else input
+    offset = None
     if pmap.frame == "part":
         with open_gcode_lines(input) as lines:
+            if options.get("reprocess"):
+                lines = _slicer_lines(lines)
             offset, _ = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+        offset = round_offset(offset)
         pmap = pmap.translated(offset)
     tools = options.pop("poles_from_tools", None)
     tool_polarity = parse_tool_poles(tools) if tools else None
-    header = header_text(__version__, Path(str(pmap.source)).name, prof.name)
+    header = header_text(__version__, map_name(pmap), profile_ref(prof), offset_mm=offset)
     marked = _features_marked(input, tool_polarity) if input != "-" else None
     proc = Processor(pmap, prof, ProcessOptions(header=header, tool_polarity=tool_polarity,
                                                 features_marked=marked, **options), file=name)

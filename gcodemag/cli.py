@@ -48,7 +48,8 @@ def _echo_summary(s, output: str) -> None:
     click.echo(f"wrote {output}" if output != "-" else "wrote <stdout>", err=err)
     if s.frame == "part":
         ox, oy, oz = s.frame_offset_mm
-        click.echo(f"frame part: map offset on the bed X{ox:+.3f} Y{oy:+.3f} Z{oz:+.3f} mm", err=err)
+        click.echo(f"frame part: map offset X{ox:+.6f} Y{oy:+.6f} Z{oz:+.6f} mm (computed from the "
+                   "part's extrusions)", err=err)
     click.echo(f"extrusion moves {s.extrusion_moves}, split {s.split_moves} (+{s.pieces_added} "
                f"pieces), coil toggles {s.toggles}, pauses {s.pauses}", err=err)
     click.echo(f"extruded length N {mm['N']:.1f} mm, S {mm['S']:.1f} mm, off {mm['off']:.1f} mm", err=err)

@@ -42,7 +42,8 @@ from .frame import part_offset
 from .split import arc_pieces, line_pieces
 
 __all__ = ["ProcessOptions", "ProcessSummary", "DomainStats", "Processor", "ChunkAnalysis",
-           "process_lines", "PAUSE_CODES", "MARK", "HEADER_PREFIX", "is_marked", "part_offset", "NON_OBJECT_FEATURES"]
+           "process_lines", "PAUSE_CODES", "MARK", "HEADER_PREFIX", "is_marked", "part_offset", "NON_OBJECT_FEATURES",
+           "restore_lines"]
 
 ANNOTATION = " ; pole="
 SPLIT_MARK = "; gcodemag-split "  # "... ; gcodemag-split 1/3 of: <original line>"
@@ -247,6 +248,35 @@ def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn,
         conn.close()
 
 
+def restore_lines(lines: Iterable[str]) -> tuple[list[str], int]:
+    """The slicer's lines of a processed file: coil lines and the header dropped, split moves
+    rejoined from the original kept on their first piece, annotations removed. Returns (lines,
+    number of lines dropped)."""
+    kept: list[str] = []
+    removed = 0
+    for raw in lines:
+        if MARK not in raw and ANNOTATION not in raw:
+            kept.append(raw)
+            continue
+        if ANNOTATION in raw:
+            raw = _strip_annotation(raw)
+        pos = raw.find(SPLIT_MARK)
+        if pos >= 0:
+            rest = raw[pos + len(SPLIT_MARK):]
+            if rest.startswith("1/") and " of: " in rest:
+                nl = line_ending(raw)
+                body = rest[rest.index(" of: ") + 5:]
+                kept.append(body[: len(body) - len(nl)] + nl if nl else body)
+            else:
+                removed += 1
+            continue
+        if MARK in raw and is_marked(raw):
+            removed += 1
+            continue
+        kept.append(raw)
+    return kept, removed
+
+
 def is_marked(raw: str) -> bool:
     """True for a line gcodemag inserted (coil command, dwell, header)."""
     return MARK in raw and (raw.startswith(HEADER_PREFIX) or raw.rstrip("\r\n").find(MARK) >= 0
@@ -421,29 +451,9 @@ class Processor:
                              reader.offset_log[n_offsets:])
 
     def _restore(self, lines: list[str]) -> list[str]:
-        """--reprocess: give back the slicer's lines: coil lines and the header dropped, split moves
-        rejoined from the original kept on their first piece, annotations removed."""
-        kept: list[str] = []
-        for raw in lines:
-            if MARK not in raw and ANNOTATION not in raw:
-                kept.append(raw)
-                continue
-            if ANNOTATION in raw:
-                raw = _strip_annotation(raw)
-            pos = raw.find(SPLIT_MARK)
-            if pos >= 0:
-                rest = raw[pos + len(SPLIT_MARK):]
-                if rest.startswith("1/") and " of: " in rest:
-                    nl = line_ending(raw)
-                    body = rest[rest.index(" of: ") + 5:]
-                    kept.append(body[: len(body) - len(nl)] + nl if nl else body)
-                else:
-                    self.summary.removed_lines += 1
-                continue
-            if MARK in raw and is_marked(raw):
-                self.summary.removed_lines += 1
-                continue
-            kept.append(raw)
+        """--reprocess: give back the slicer's lines (see :func:`restore_lines`)."""
+        kept, removed = restore_lines(lines)
+        self.summary.removed_lines += removed
         return kept
 
     def _merge_same_polarity(self, doms, splits) -> None:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Iterable
 
 __all__ = ["MARK", "HEADER_PREFIX", "Header", "header_text", "parse_header", "find_header",
-           "round_offset", "HEADER_SCAN_LINES"]
+           "round_offset", "HEADER_SCAN_LINES", "escape_value", "unescape_value"]
 
 MARK = "; gcodemag"                      # every line gcodemag inserts carries this comment
 HEADER_PREFIX = "; gcodemag-processed "  # the header line that marks a processed file
@@ -24,8 +24,22 @@ HEADER_PREFIX = "; gcodemag-processed "  # the header line that marks a processe
 HEADER_SCAN_LINES = 64
 OFFSET_DECIMALS = 6
 
-_FIELD = re.compile(r"(?:^|; )(by gcodemag|map|profile|offset) ([^;(]*?)\s*(?=;|\(|$)")
+_KEYS = ("by gcodemag", "map", "profile", "offset")
 _OFFSET = re.compile(r"^X([+-]\d+(?:\.\d+)?) Y([+-]\d+(?:\.\d+)?) Z([+-]\d+(?:\.\d+)?)$")
+# A value never holds the header's own separators ("; " between fields, " (" before the note) or a
+# line break, and keeps no space at either end: those are written %XX-escaped (and "%" itself).
+_ESCAPE = re.compile(r"[%;()\x00-\x1f\x7f\u2028\u2029\x85]|^\s|\s$")
+
+
+def escape_value(text: str) -> str:
+    """A map or profile name as the header writes it (unchanged unless it holds ``%;()``, a control
+    character or a space at either end)."""
+    return _ESCAPE.sub(lambda m: "".join(f"%{b:02X}" for b in m[0].encode("utf-8")), text)
+
+
+def unescape_value(text: str) -> str:
+    from urllib.parse import unquote
+    return unquote(text, errors="surrogateescape")
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,10 +61,10 @@ def round_offset(offset_mm) -> tuple[float, float, float]:
 def header_text(version: str, map_name: str | None, profile: str,
                 offset_mm=None, note: str = "") -> str:
     """The text after :data:`HEADER_PREFIX` (no line ending)."""
-    parts = [f"by gcodemag {version}"]
+    parts = [f"by gcodemag {escape_value(version)}"]
     if map_name:
-        parts.append(f"map {map_name}")
-    parts.append(f"profile {profile}")
+        parts.append(f"map {escape_value(map_name)}")
+    parts.append(f"profile {escape_value(profile)}")
     if offset_mm is not None:
         x, y, z = round_offset(offset_mm)
         parts.append(f"offset X{x:+.{OFFSET_DECIMALS}f} Y{y:+.{OFFSET_DECIMALS}f} "
@@ -60,11 +74,23 @@ def header_text(version: str, map_name: str | None, profile: str,
 
 
 def parse_header(raw: str, line: int = 1) -> Header | None:
-    """The header on one line, or None when the line is not a gcodemag header."""
+    """The header on one line, or None when the line is not a gcodemag header.
+
+    Fields are ``key value`` parts separated by ``"; "`` up to the note in parentheses; unknown
+    parts are skipped, the first of a repeated key counts, and an offset that is not three signed
+    decimals is taken as absent.
+    """
     if not raw.startswith(HEADER_PREFIX):
         return None
     body = raw[len(HEADER_PREFIX):].rstrip("\r\n")
-    fields = {k: v for k, v in _FIELD.findall(body)}
+    note = body.find(" (")
+    if note >= 0:
+        body = body[:note]
+    fields: dict[str, str] = {}
+    for part in body.split("; "):
+        for key in _KEYS:
+            if part.startswith(key + " ") and key not in fields:
+                fields[key] = unescape_value(part[len(key) + 1:])
     offset = None
     m = _OFFSET.match(fields.get("offset", ""))
     if m:

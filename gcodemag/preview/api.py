@@ -46,7 +46,8 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
                   profile: str | Profile | None = None) -> Toolpath:
     """Read a G-code file into a :class:`Toolpath`, with the simulator's realised polarity if present.
 
-    A frame="part" map is placed on the bed the way ``gcodemag process`` places it.
+    A frame="part" map is placed at the offset in the file's header (a file processed for that map),
+    else on the part the way ``gcodemag process`` places it (:func:`gcodemag.frame.place_map`).
     """
     from ..api import resolve_map, resolve_profile
     from ..io import open_gcode_lines
@@ -58,15 +59,17 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
     from .simlink import toolpath_from_sim
     tp = toolpath_from_sim(path, prof, pmap)
     if tp is None:
+        placement = None
         if pmap is not None and pmap.frame == "part":
-            from ..process import part_offset
+            from ..frame import place_map
             with open_gcode_lines(path) as lines:
-                offset, warns = part_offset(lines, pmap, file=path, firmware=prof.firmware)
-            pmap = pmap.translated(offset)
-            notes.extend(warns)
+                placement = place_map(lines, pmap, file=path, firmware=prof.firmware)
+            pmap = pmap.translated(placement.offset_mm)
+            notes.extend(placement.warnings)
         from .data import collect
         with open_gcode_lines(path) as lines:
             tp = collect(lines, prof, pmap, file=path)
+        tp.placement = placement
     tp.notes[:0] = notes
     return tp
 

@@ -41,6 +41,8 @@ def add_commands(group: click.Group) -> None:
             zs = ", ".join(f"{k} (Z {tp.layers_z_mm[k]:.2f})" for k in res.layers)
             click.echo(f"layers {zs} of {len(tp.layers_z_mm)}")
         click.echo(f"polarity from {tp.source}")
+        if tp.placement is not None:
+            click.echo(f"frame part: map {tp.placement.text()}")
         if tp.fidelity_r is not None:
             click.echo(f"fidelity {tp.fidelity_r:.4f} of the extruded length has the map's polarity")
         for note in res.notes:

@@ -81,6 +81,8 @@ class Toolpath:
     coil_temp_c: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: where a frame = "part" map was placed (gcodemag.frame.Placement), None for a bed map
+    placement: object | None = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property

@@ -59,6 +59,10 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         tp.seg = seg
     s = res.summary
     tp.source = f"simulator (sync model: {profile.sync})"
+    if s.get("frame_offset_mm") is not None:
+        from ..frame import Placement
+        tp.placement = Placement(tuple(s["frame_offset_mm"]), s["frame_offset_source"])
+        tp.notes.extend(w for w in s.get("warnings", []) if w not in tp.notes)
     tp.time_s = float(res.total_time_s)
     tp.toggles = int(s.get("toggles", 0))
     if s.get("fidelity_r") is not None:
@@ -66,6 +70,8 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     tp.coil_t_s = np.asarray(res.coil.get("t_s")) if res.coil.get("t_s") is not None else None
     tp.coil_temp_c = np.asarray(res.coil.get("temp_c")) if res.coil.get("temp_c") is not None else None
     extra = {}
+    if tp.placement is not None:
+        extra["map placed at"] = tp.placement.text()
     if "coil_peak_c" in s:
         at_min = s.get("coil_peak_t_s", 0) / 60
         extra["coil peak temperature"] = f"{s['coil_peak_c']:.1f} C at {at_min:.1f} min"

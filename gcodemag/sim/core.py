@@ -28,7 +28,7 @@ import numpy as np
 
 from ..coilstate import CoilMatcher
 from ..gcode.reader import GcodeReader, Kind
-from ..gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
+from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile
 from ..split import arc_pieces, line_pieces
 from . import planner as pl
@@ -36,7 +36,7 @@ from .planner import distance_at
 from .sync import Switches
 from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
 
-__all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "part_offset", "classify"]
+__all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "classify"]
 
 POL_CODE = {"off": 0, "N": 1, "S": 2}
 POL_NAME = ("off", "N", "S")
@@ -59,6 +59,10 @@ _FAN_CODES = frozenset({"M106", "M107"})
 _MISS = object()
 _TOL_S = 1e-9
 _WORST = 10
+#: Along the bead, runs of one target polarity shorter than the output's coordinate precision are
+#: not domains (float slivers where a move touches a boundary).
+DOMAIN_TOL_MM = 1e-3
+_MISSING_LISTED = 20
 _NAMES = POL_NAME
 _EMPTY_ROWS = np.zeros(0, dtype=SIM_DTYPE)
 
@@ -206,44 +210,6 @@ class _TopN:
         self.keys, self.seq = new_keys[order], new_seq[order]
         self.rows = [new_rows[i] for i in order.tolist()]
         self.count += m
-
-
-def part_offset(lines, profile: Profile, pmap, file: str) -> np.ndarray:
-    """Bed offset of a ``frame = "part"`` map: the map's extent XY centre on the centre of the part's
-    extrusions (skirt/brim left out when the file has feature comments), read in one streaming pass."""
-    from itertools import islice
-    from ..errors import InputError
-    reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
-    ext_all = [np.inf, np.inf, -np.inf, -np.inf]
-    ext_obj = [np.inf, np.inf, -np.inf, -np.inf]
-
-    def grow(box, m):
-        if len(m):
-            xs = np.concatenate([m["x0"], m["x1"]])
-            ys = np.concatenate([m["y0"], m["y1"]])
-            box[0], box[1] = min(box[0], xs.min()), min(box[1], ys.min())
-            box[2], box[3] = max(box[2], xs.max()), max(box[3], ys.max())
-
-    it = iter(lines)
-    while True:
-        chunk = list(islice(it, Core.CHUNK_LINES))
-        mv = reader.read_chunk(chunk).moves
-        m = mv[mv["kind"] == Kind.EXTRUDE]
-        grow(ext_all, m)
-        if reader.features and len(m):
-            bad = [k for k, name in enumerate(reader.features)
-                   if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
-            grow(ext_obj, m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)])
-        if len(chunk) < Core.CHUNK_LINES:
-            break
-    box = ext_obj if reader.features else ext_all
-    if not np.isfinite(box[0]):
-        raise InputError('frame = "part": the file has no extrusion moves to place the map on',
-                         file=file)
-    centre = np.array([(box[0] + box[2]) / 2.0, (box[1] + box[3]) / 2.0])
-    lo, hi = pmap.extent
-    mc = (np.asarray(lo)[:2] + np.asarray(hi)[:2]) / 2.0
-    return np.array([centre[0] - mc[0], centre[1] - mc[1], 0.0]), bool(reader.features)
 
 
 def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int
@@ -406,6 +372,14 @@ class Core:
         self.short_count = 0
         self.short_worst = _TopN()
         self.res_vals = _Counts()                # resolution of every inner run (for the median)
+        n_dom = len(pmap.domains) if pmap is not None else 0
+        self.dom_target_mm = np.zeros(n_dom)      # bead length per map domain, and with its polarity
+        self.dom_correct_mm = np.zeros(n_dom)
+        # the run of one target polarity still open at the end of the placed bead:
+        # [polarity, first domain, first line, last line, length_mm, correct_mm]
+        self.run_open: list | None = None
+        self.missing: list[dict] = []             # runs the part reaches but never realised
+        self.n_missing = 0
         self.kept_rows: list[np.ndarray] = []
         self.kept_splits: dict[int, list] = {}
 
@@ -878,6 +852,9 @@ class Core:
             tgt = _sequence(ext, s_start, L, target, tgt_flat)
             rl = _sequence(ext, s_start, L, real, _flatten(pieces_r, None) if pieces_r else None)
             self._boundaries(tgt, rl, rows, prev_line, a)
+            dom = _sequence(ext, s_start, L, rows["domain"],
+                            _flatten(splits, None) if splits else None)
+            self._domains(dom, rl, s_after, lines)
         self.s_carry = s_after
         self.last_line = int(lines[-1])
         if have_map:
@@ -918,6 +895,57 @@ class Core:
             self.undefined += float(max(min(s1[0], s_end) - s0[0], 0.0))
             s0.clear()
             s1.clear()
+
+    def _domains(self, dom, rl, s_end: float, lines: np.ndarray) -> None:
+        """Per map domain, the bead length and how much of it has the domain's polarity; and the
+        runs of one target polarity along the bead that are never realised (missing domains)."""
+        xs, length, d, q, k = _overlay(dom, rl, s_end)
+        keep = length > 0
+        xs, length, d, q, k = xs[keep], length[keep], d[keep], q[keep], k[keep]
+        if not len(xs):
+            return
+        pol = self.pol_code[d]
+        good = np.where(pol == q, length, 0.0)
+        n_dom = len(self.dom_target_mm)
+        self.dom_target_mm += np.bincount(d, weights=length, minlength=n_dom)
+        self.dom_correct_mm += np.bincount(d, weights=good, minlength=n_dom)
+        op = self.run_open
+        new = np.empty(len(pol), dtype=bool)
+        new[0] = op is None or pol[0] != op[0]
+        new[1:] = pol[1:] != pol[:-1]
+        rid = np.cumsum(new) - (1 if new[0] else 0)   # run 0 may go on from the last chunk
+        nr = int(rid[-1]) + 1
+        r_len = np.bincount(rid, weights=length, minlength=nr)
+        r_good = np.bincount(rid, weights=good, minlength=nr)
+        first = np.nonzero(new)[0]
+        if not new[0]:
+            first = np.concatenate([[0], first])
+        last = np.append(first[1:] - 1, len(pol) - 1)
+        ln = lines[k]
+        runs = [[int(pol[f]), int(d[f]), int(ln[f]), int(ln[e]), float(r_len[r]), float(r_good[r])]
+                for r, (f, e) in enumerate(zip(first.tolist(), last.tolist()))
+                if r == 0 or r == nr - 1 or self._missing(r_len[r], r_good[r])]
+        if not new[0]:   # the first run goes on from the previous chunk
+            head = runs[0]
+            op[3], op[4], op[5] = head[3], op[4] + head[4], op[5] + head[5]
+            runs[0] = op
+        elif op is not None:
+            self._close_run(op)
+        for run in runs[:-1]:
+            self._close_run(run)
+        self.run_open = runs[-1] if nr > 1 or new[0] else op
+
+    @staticmethod
+    def _missing(length_mm: float, correct_mm: float) -> bool:
+        return length_mm > DOMAIN_TOL_MM and correct_mm <= DOMAIN_TOL_MM
+
+    def _close_run(self, run: list) -> None:
+        pol, d, first, last, length, good = run
+        if self._missing(length, good):
+            self.n_missing += 1
+            if len(self.missing) < _MISSING_LISTED:
+                self.missing.append({"domain": self.pmap.domains[d].label(), "polarity": _NAMES[pol],
+                                     "first_line": first, "last_line": last, "length_mm": length})
 
     def _boundaries(self, tgt, rl, rows, prev_line, a) -> None:
         ts_, tp_, tk_ = tgt
@@ -1040,6 +1068,9 @@ class Core:
         end_extra = sum(self.extra.values())   # dwells after the last move
         total = self.t_end + end_extra
         self._undef_sum(True, self.s_carry)
+        if self.run_open is not None:
+            self._close_run(self.run_open)
+            self.run_open = None
         return self._summary(total)
 
     def _summary(self, total: float) -> dict:
@@ -1064,6 +1095,8 @@ class Core:
             "realised_e_mm": {name: acc["real"][c] for c, name in enumerate(_NAMES)},
             "worst_moves": list(self.worst.rows),
             "undefined_mm": self.undefined if self.sw_t.n and self.n_moves else 0.0,
+            "domains": self._domain_list() if have_map else [],
+            "missing_domains": {"count": self.n_missing, "listed": list(self.missing)},
         }
         if not have_map or not self.n_ext_seen():
             place["boundaries"] = {"count": 0, "landed": 0, "missing": 0, "max_mm": 0.0, "mean_mm": 0.0,
@@ -1127,6 +1160,17 @@ class Core:
         return {"summary": summary, "total": total, "switches": sw, "coil": coil_arrays,
                 "layers": self._layer_list(total), "segments": segs,
                 "line_times": ({self.line_range: self._line_range_list(total)} if self.line_range else {})}
+
+    def _domain_list(self) -> list[dict]:
+        """Every map domain the part reaches: its bead length and fidelity (correct / target)."""
+        out = []
+        for d in np.nonzero(self.dom_target_mm > DOMAIN_TOL_MM)[0].tolist():
+            dm = self.pmap.domains[d]
+            target, good = float(self.dom_target_mm[d]), float(self.dom_correct_mm[d])
+            out.append({"domain": dm.label(), "polarity": dm.polarity, "region": dm.region,
+                        "stripe": None if dm.stripe is None else dm.stripe + 1,
+                        "target_mm": target, "correct_mm": good, "fidelity_r": good / target})
+        return out
 
     def n_ext_seen(self) -> int:
         return self._n_ext
@@ -1293,14 +1337,14 @@ def _flatten(pieces: dict[int, list], pol_code):
     k = np.repeat(np.fromiter(pieces.keys(), dtype=np.int64, count=len(pieces)), counts)
     flat = np.array([q for v in pieces.values() for q in v], dtype=np.float64).reshape(-1, 3)
     ids = flat[:, 2].astype(np.int64)
-    pol = (pol_code[ids] if pol_code is not None else ids).astype(np.int8)
+    pol = pol_code[ids].astype(np.int8) if pol_code is not None else ids  # ids may exceed int8
     return k, flat[:, 0], flat[:, 1], pol
 
 
 def _sequence(ext, s_start, L, pol, flat):
     """Piece starts along the bead: (s (p,), polarity (p,), move index (p,)), in path order."""
     s = s_start[ext]
-    p = pol[ext].astype(np.int8)
+    p = pol[ext]
     k = ext
     if flat is not None:
         fk, fa, _fb, fp = flat
@@ -1313,6 +1357,19 @@ def _sequence(ext, s_start, L, pol, flat):
         order = np.lexsort((s, k))
         s, p, k = s[order], p[order], k[order]
     return s, p, k
+
+
+def _overlay(a, b, s_end: float):
+    """Two piecewise-constant sequences along the bead ((s, value, move) each, as from
+    :func:`_sequence`, starting at the same s) cut where either changes: (start s, length, value of
+    a, value of b, move of a) per stretch, the last ending at ``s_end``."""
+    sa, va, ka = a
+    sb, vb, _ = b
+    xs = np.union1d(sa, sb)
+    length = np.append(xs[1:], s_end) - xs
+    ia = np.maximum(np.searchsorted(sa, xs, side="right") - 1, 0)
+    ib = np.maximum(np.searchsorted(sb, xs, side="right") - 1, 0)
+    return xs, length, va[ia].astype(np.int64), vb[ib], ka[ia]
 
 
 def _limits_dict(lim: pl.Limits) -> dict:

@@ -36,6 +36,8 @@ class CheckReport:
     result: SimResult
     limits: list[LimitResult]
     warnings: list[str] = field(default_factory=list)
+    #: where the profile came from: "option" (given), "header" (named in the file's header), "default"
+    profile_source: str = "option"
 
     @property
     def ok(self) -> bool:
@@ -53,6 +55,7 @@ class CheckReport:
         return {
             "file": self.file,
             "ok": self.ok,
+            "profile": {"name": r.summary["profile"], "source": self.profile_source},
             "limits": [{"name": x.name, "value": _clean(x.value), "limit": x.limit, "ok": x.ok}
                        for x in self.limits],
             "summary": _clean(r.summary),
@@ -71,8 +74,13 @@ class CheckReport:
     def text(self) -> str:
         """The terminal summary."""
         s = self.summary
+        src = {"header": ", from the file's header", "option": "", "default": ", the default"}
         out = [f"{self.file}: {s['lines']} lines, {s['moves']} moves, profile {s['profile']} "
-               f"(sync {s['sync']})"]
+               f"(sync {s['sync']}{src[self.profile_source]})"]
+        if s.get("frame_offset_mm") is not None:
+            from ..frame import Placement
+            out.append("frame part: map " + Placement(tuple(s["frame_offset_mm"]),
+                                                      s["frame_offset_source"]).text())
         out.append(f"estimated time {format_time(s['total_time_s'])}"
                    + (f" (coil stops {s['stops']}, adding {_no_neg_zero(s['stops_time_added_s']):.1f} s)"
                       if s["sync"] == "stop" else ""))
@@ -84,6 +92,13 @@ class CheckReport:
             out.append(f"boundaries: {b['count']}, landed {b['landed']} (max {b['max_mm']:.2f} mm, mean "
                        f"{b['mean_mm']:.3f} mm), missing {b['missing']}; domains too short to resolve: "
                        f"{s['short_domains']['count']}")
+            doms = s.get("domains") or []
+            if doms:
+                worst = min(doms, key=lambda d: d["fidelity_r"])
+                out.append(f"domains: {len(doms)} reached, worst fidelity {worst['fidelity_r']:.5f} "
+                           f"({worst['domain']}), missing {s['missing_domains']['count']}")
+            for m in s["missing_domains"]["listed"]:
+                out.append(f"  missing domain: {_missing_text(m)}, never {m['polarity']}")
             for w in s["worst_moves"][:5]:
                 out.append(f"  line {w['line']}: target {w['target']}, realised {w['realised']}, "
                            f"{w['mismatch_mm']:.2f} mm wrong")
@@ -164,7 +179,59 @@ def evaluate_limits(summary: dict, profile: Profile, *, min_fidelity: float | No
     if f is not None:
         out.append(LimitResult("min_fidelity_r", f, f_min, f >= f_min,
                                f"fidelity {f:.5f} >= {f_min:g}"))
+        out.extend(_domain_limits(summary, f_min))
     return out
+
+
+def _domain_limits(summary: dict, f_min: float) -> list[LimitResult]:
+    """Each domain's own fidelity against the same limit (a small domain's loss must not hide in
+    the average), and no domain the part reaches left unrealised."""
+    out = []
+    doms = summary.get("domains") or []
+    if doms:
+        worst = min(doms, key=lambda d: d["fidelity_r"])
+        below = sum(d["fidelity_r"] < f_min for d in doms)
+        text = f"worst domain fidelity {worst['fidelity_r']:.5f} ({worst['domain']}) >= {f_min:g}"
+        if below:
+            text += f"; {below} of {len(doms)} domains below"
+        out.append(LimitResult("min_domain_fidelity_r", worst["fidelity_r"], f_min, not below, text))
+    miss = summary["missing_domains"]
+    n = miss["count"]
+    if n:
+        shown = "; ".join(_missing_text(m) for m in miss["listed"][:3])
+        more = f"; and {n - 3} more" if n > 3 else ""
+        text = f"{n} domain(s) the part reaches never realised: {shown}{more}"
+    else:
+        text = "every domain the part reaches is realised"
+    out.append(LimitResult("missing_domains", n, 0, n == 0, text))
+    return out
+
+
+def _missing_text(m: dict) -> str:
+    where = (f"line {m['first_line']}" if m["first_line"] == m["last_line"]
+             else f"lines {m['first_line']}-{m['last_line']}")
+    return f"{m['domain']} at {where} ({m['length_mm']:.2f} mm)"
+
+
+def _profile_for(profile, opener, name: str) -> tuple[Profile, str]:
+    """The profile to simulate with, and where it came from: the one given (``"option"``), else the
+    one the file's header names (``"header"``), else the default (``"default"``)."""
+    from ..api import resolve_profile
+    from ..errors import ProfileError
+    from ..gcode.header import find_header
+    from .timeline import _lines
+    if profile is not None:
+        return resolve_profile(profile), "option"
+    with _lines(opener) as lines:
+        header = find_header(lines)
+    if header is None or header.profile is None:
+        return resolve_profile(None), "default"
+    try:
+        return resolve_profile(header.profile), "header"
+    except ProfileError as exc:
+        raise ProfileError(f"the file's header names profile {header.profile!r}, which cannot be "
+                           f"loaded ({exc.message}); pass --profile NAME|PATH", file=name,
+                           line=header.line) from None
 
 
 def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
@@ -179,15 +246,16 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     pole_map : path or PoleMap, optional
         The intended polarities; without it placement is not judged.
     profile : name, path or Profile, optional
-        Default: gcodemag's default profile.
+        Default: the profile named in the file's header (a file ``process`` wrote), else gcodemag's
+        default profile. A header naming a profile that cannot be loaded raises
+        :class:`~gcodemag.errors.ProfileError` (pass ``profile``).
     min_fidelity : float, optional
         Overrides the profile's ``limits.min_fidelity_r``.
     line_range : int
         Lines per range of the report's ``line_ranges`` (:meth:`CheckReport.to_dict`), timed while
         the file streams by.
     """
-    from ..api import resolve_map, resolve_profile
-    prof = resolve_profile(profile)
+    from ..api import resolve_map
     pmap = resolve_map(pole_map) if pole_map is not None else None
     name = str(path)
     if name == "-":
@@ -196,6 +264,7 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
         opener = lambda: data  # noqa: E731
     else:
         opener = lambda: open_gcode_lines(name)  # noqa: E731
+    prof, profile_source = _profile_for(profile, opener, name)
     # Streaming, without per-move rows: memory does not grow with the file.
     res = run(opener, prof, pmap, file=name, keep=False, line_range=line_range)
     limits = evaluate_limits(res.summary, prof, min_fidelity=min_fidelity)
@@ -205,4 +274,4 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
                         "processed, and with this profile?)")
     if res.summary["pauses"]:
         warnings.append(f"{res.summary['pauses']} pause(s): their duration is not in the estimate")
-    return CheckReport(name, res, limits, warnings)
+    return CheckReport(name, res, limits, warnings, profile_source)

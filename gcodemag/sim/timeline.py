@@ -16,7 +16,8 @@ import numpy as np
 
 from ..polemap.model import PoleMap
 from ..profiles import Profile
-from .core import POL_CODE, POL_NAME, SIM_DTYPE, Core, part_offset
+from ..frame import Placement, place_map
+from .core import POL_CODE, POL_NAME, SIM_DTYPE, Core
 from .sync import Switches
 from .thermal import Segment
 
@@ -85,8 +86,9 @@ def simulate(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = 
     profile : Profile
         Firmware sync model, planner limits, coil and thermal figures, limits.
     pole_map : PoleMap, optional
-        Target polarities. A map with ``frame = "part"`` is placed on the part's extrusions the way
-        ``gcodemag process`` places it (centre of the object's XY extent, skirt/brim left out).
+        Target polarities. A map with ``frame = "part"`` is placed at the offset in the file's
+        header when the file was processed for it, else on the part's extrusions the way
+        ``gcodemag process`` places it (:func:`gcodemag.frame.place_map`).
     with_stop_baseline : bool
         For ``sync = "stop"``, plan the file a second time without the coil stops to report the time
         they add.
@@ -103,16 +105,11 @@ def run(open_lines, profile: Profile, pole_map: PoleMap | None = None, *, file: 
     """The core over the lines ``open_lines()`` gives (an iterable, or a context manager giving
     one; called twice for a ``frame = "part"`` map). ``keep``: keep the per-move rows and pieces."""
     pmap = pole_map
-    frame_offset = None
-    warnings: list[str] = []
+    placement: Placement | None = None
     if pmap is not None and pmap.frame == "part":
         with _lines(open_lines) as lines:
-            off, had_features = part_offset(lines, profile, pmap, file)
-        pmap = pmap.translated(off)
-        frame_offset = [float(v) for v in off]
-        if not had_features:
-            warnings.append(f"{file}: no feature comments (;TYPE:); skirt and brim could not be "
-                            "left out of the part's centre (frame = \"part\")")
+            placement = place_map(lines, pmap, file=file, firmware=profile.firmware)
+        pmap = pmap.translated(placement.offset_mm)
     core = Core(profile, pmap, file=file, keep=keep, with_stop_baseline=with_stop_baseline,
                 line_range=line_range)
     with _lines(open_lines) as lines:
@@ -124,8 +121,9 @@ def run(open_lines, profile: Profile, pole_map: PoleMap | None = None, *, file: 
                 break
     out = core.finish()
     summary = out["summary"]
-    summary["frame_offset_mm"] = frame_offset
-    summary["warnings"] = warnings
+    summary["frame_offset_mm"] = list(placement.offset_mm) if placement else None
+    summary["frame_offset_source"] = placement.source if placement else None
+    summary["warnings"] = list(placement.warnings) if placement else []
     if keep:
         moves = _join(core.kept_rows, SIM_DTYPE)
         splits = core.kept_splits
