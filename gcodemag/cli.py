@@ -123,7 +123,9 @@ def _register() -> None:
     from .stream.cli_commands import add_commands as stream_commands
     sim_commands(main)
     preview_commands(main)
-    stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta)
+    from .frame import describe_placement
+    stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
+                    describe_placement=describe_placement)
 
 
 def _stream_process(input, pole_map, profile):

@@ -22,8 +22,8 @@ from .gcode.header import HEADER_SCAN_LINES, Header, find_header, round_offset
 from .gcode.reader import GcodeReader, Kind
 from .polemap.model import PoleMap
 
-__all__ = ["part_offset", "arc_bounds", "Placement", "place_map", "map_name", "FROM_HEADER",
-           "COMPUTED"]
+__all__ = ["part_offset", "arc_bounds", "Placement", "place_map", "map_name", "describe_placement",
+           "FROM_HEADER", "COMPUTED"]
 
 FROM_HEADER = "header"
 COMPUTED = "computed"
@@ -169,3 +169,26 @@ def _other_map(header: Header, pmap: PoleMap, file: str) -> str:
     return (f"{file}:{header.line}: the file was processed for map {header.map_name!r}, not "
             f"{map_name(pmap)!r}: its header's offset is not used; {map_name(pmap)!r} is placed on "
             "the part's extrusions instead")
+
+
+def describe_placement(path: str, pole_map=None, profile=None) -> str | None:
+    """One line saying where a part-frame map goes for ``path`` (for ``stream``): with
+    ``pole_map`` (processed on the fly) the offset ``process`` computes; without, the offset in the
+    file's header. None for a bed-frame map or a file whose header has no offset."""
+    from .io import open_gcode_lines
+    if pole_map is None:
+        with open_gcode_lines(path) as lines:
+            header = find_header(lines)
+        if header is None or header.offset_mm is None:
+            return None
+        return (f"frame part: map {header.map_name} "
+                f"{Placement(header.offset_mm, FROM_HEADER).text()}")
+    from .polemap import load_pole_map
+    from .profiles import load_profile
+    pmap = pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
+    if pmap.frame != "part":
+        return None
+    firmware = load_profile(profile).firmware if not hasattr(profile, "firmware") else profile.firmware
+    with open_gcode_lines(path) as lines:
+        offset, _ = part_offset(lines, pmap, file=path, firmware=firmware)
+    return f"frame part: map {map_name(pmap)} {Placement(round_offset(offset), COMPUTED).text()}"

@@ -59,7 +59,9 @@ def _default_resolve_profile(name: str | None) -> StreamProfile:
 def add_commands(group: click.Group, *,
                  resolve_profile: Callable[[str | None], StreamProfile] | None = None,
                  process_input: Callable[[str, str, str | None], Iterable[str]] | None = None,
-                 estimate_time: Callable[[str, str | None], Callable[[int], float] | None] | None = None) -> None:
+                 estimate_time: Callable[[str, str | None], Callable[[int], float] | None] | None = None,
+                 describe_placement: Callable[[str, str | None, str | None], str | None] | None = None
+                 ) -> None:
     """Add ``stream`` and ``emulate`` to ``group``.
 
     Parameters
@@ -74,6 +76,9 @@ def add_commands(group: click.Group, *,
     estimate_time : callable, optional
         ``estimate_time(input_path, profile_name) -> time_remaining_s or None`` where
         ``time_remaining_s(line_index) -> float`` gives the simulated time after a 0-based input line.
+    describe_placement : callable, optional
+        ``describe_placement(input_path, pole_map_path, profile_name) -> line or None``: where a
+        part-frame map is placed (printed before streaming).
     """
     resolve = resolve_profile or _default_resolve_profile
 
@@ -129,6 +134,9 @@ def add_commands(group: click.Group, *,
             with _open_input(input) as fh:
                 total_bytes = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, file=input).total_bytes
             lines = _iter_file(input)
+        placed = describe_placement(input, pole_map, profile) if describe_placement is not None else None
+        if placed:
+            click.echo(f"gcodemag: {placed}", err=True)
         remaining = estimate_time(input, profile) if estimate_time is not None and pole_map is None else None
         bar = ProgressPrinter(sys.stdout)
 
