@@ -147,12 +147,18 @@ class Placement:
     def to_dict(self) -> dict:
         return {"offset_mm": list(self.offset_mm), "source": self.source}
 
+    def apply(self, pmap: PoleMap) -> PoleMap:
+        """The map at this offset (a map already moved, e.g. by ``process``, is moved the rest)."""
+        return pmap.translated(np.subtract(self.offset_mm, pmap.offset_mm))
+
 
 def place_map(lines: Iterable[str], pmap: PoleMap, *, file: str = "<input>",
               firmware: str = "marlin") -> Placement:
     """Where a ``frame = "part"`` map goes for a file: the offset in the file's header when the file
     was processed for this map (same map file name), else :func:`part_offset`, rounded as ``process``
-    rounds it. Reads only the first lines when the header has the offset."""
+    rounds it. Reads only the first lines when the header has the offset. The offset is the map's
+    total one on the bed, also for a map already moved (``pmap.offset_mm``); place it with
+    :meth:`Placement.apply`."""
     it = iter(lines)
     head = list(islice(it, HEADER_SCAN_LINES))
     header = find_header(head)
@@ -161,8 +167,8 @@ def place_map(lines: Iterable[str], pmap: PoleMap, *, file: str = "<input>",
         if header.map_name == map_name(pmap):
             return Placement(header.offset_mm, FROM_HEADER)
         warnings.append(_other_map(header, pmap, file))
-    offset, more = part_offset(chain(head, it), pmap, file=file, firmware=firmware)
-    return Placement(round_offset(offset), COMPUTED, tuple(warnings + more))
+    rest, more = part_offset(chain(head, it), pmap, file=file, firmware=firmware)
+    return Placement(round_offset(rest + pmap.offset_mm), COMPUTED, tuple(warnings + more))
 
 
 def _other_map(header: Header, pmap: PoleMap, file: str) -> str:

@@ -64,7 +64,7 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
             from ..frame import place_map
             with open_gcode_lines(path) as lines:
                 placement = place_map(lines, pmap, file=path, firmware=prof.firmware)
-            pmap = pmap.translated(placement.offset_mm)
+            pmap = placement.apply(pmap)
             notes.extend(placement.warnings)
         from .data import collect
         with open_gcode_lines(path) as lines:

@@ -195,6 +195,8 @@ def _domain_limits(summary: dict, f_min: float) -> list[LimitResult]:
         if below:
             text += f"; {below} of {len(doms)} domains below"
         out.append(LimitResult("min_domain_fidelity_r", worst["fidelity_r"], f_min, not below, text))
+    if f_min <= 0:
+        return out   # --min-fidelity 0: placement is not judged (a check for time and coil only)
     miss = summary["missing_domains"]
     n = miss["count"]
     if n:

@@ -109,7 +109,7 @@ def run(open_lines, profile: Profile, pole_map: PoleMap | None = None, *, file: 
     if pmap is not None and pmap.frame == "part":
         with _lines(open_lines) as lines:
             placement = place_map(lines, pmap, file=file, firmware=profile.firmware)
-        pmap = pmap.translated(placement.offset_mm)
+        pmap = placement.apply(pmap)
     core = Core(profile, pmap, file=file, keep=keep, with_stop_baseline=with_stop_baseline,
                 line_range=line_range)
     with _lines(open_lines) as lines:

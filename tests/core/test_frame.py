@@ -241,3 +241,18 @@ def test_stream_prints_the_offset_of_the_file_or_of_the_map(tmp_path, processed_
     assert r.exit_code == 0, r.output
     assert "frame part: map bar-snns.toml offset X+90.000000 Y+97.500000 Z+0.000000 mm (computed " \
            "from the part's extrusions)" in r.output
+
+
+def test_a_map_process_already_placed_is_not_moved_twice(processed_bar):
+    """The thermal guard simulates process's output with the map process placed: the header's
+    offset is the total one, not one more step."""
+    from gcodemag.profiles import load_profile
+    from gcodemag.sim import simulate
+    lines = processed_bar.read_text().splitlines(keepends=True)
+    bare = [raw for raw in lines if not raw.startswith(HEADER_PREFIX)]
+    placed = load_pole_map(BAR_MAP).translated([90.0, 97.5, 0.0])
+    for text in (lines, bare):
+        res = simulate(text, load_profile(None), placed)
+        assert res.pole_map.offset_mm.tolist() == [90.0, 97.5, 0.0]
+        assert res.summary["frame_offset_mm"] == [90.0, 97.5, 0.0]
+        assert res.summary["fidelity_r"] == 1.0
