@@ -922,9 +922,12 @@ class Core:
             first = np.concatenate([[0], first])
         last = np.append(first[1:] - 1, len(pol) - 1)
         ln = lines[k]
-        runs = [[int(pol[f]), int(d[f]), int(ln[f]), int(ln[e]), float(r_len[r]), float(r_good[r])]
-                for r, (f, e) in enumerate(zip(first.tolist(), last.tolist()))
-                if r == 0 or r == nr - 1 or self._missing(r_len[r], r_good[r])]
+        # Only the first run (it may go on from the last chunk), the last (still open) and the
+        # missing ones are needed one by one.
+        pick = (r_len > DOMAIN_TOL_MM) & (r_good <= DOMAIN_TOL_MM)
+        pick[0] = pick[-1] = True
+        runs = [[int(pol[first[r]]), int(d[first[r]]), int(ln[first[r]]), int(ln[last[r]]),
+                 float(r_len[r]), float(r_good[r])] for r in np.nonzero(pick)[0].tolist()]
         if not new[0]:   # the first run goes on from the previous chunk
             head = runs[0]
             op[3], op[4], op[5] = head[3], op[4] + head[4], op[5] + head[5]
