@@ -99,6 +99,13 @@ class CheckReport:
                            f"({worst['domain']}), missing {s['missing_domains']['count']}")
             for m in s["missing_domains"]["listed"]:
                 out.append(f"  missing domain: {_missing_text(m)}, never {m['polarity']}")
+            f_min = next((x.limit for x in self.limits if x.name == "min_domain_fidelity_r"), 0.0)
+            below = sorted((d for d in doms if d["fidelity_r"] < f_min), key=lambda d: d["fidelity_r"])
+            for d in below[:5]:
+                out.append(f"  domain {d['domain']}: fidelity {d['fidelity_r']:.5f} "
+                           f"({d['target_mm'] - d['correct_mm']:.2f} of {d['target_mm']:.1f} mm wrong)")
+            if len(below) > 5:
+                out.append(f"  ... {len(below) - 5} more domains below {f_min:g} (--json lists all)")
             for w in s["worst_moves"][:5]:
                 out.append(f"  line {w['line']}: target {w['target']}, realised {w['realised']}, "
                            f"{w['mismatch_mm']:.2f} mm wrong")

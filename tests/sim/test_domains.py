@@ -121,6 +121,9 @@ def test_a_small_domain_cannot_hide_its_loss_in_the_average(tmp_path):
     r = run_check(path, "--pole-map", tip_map)
     assert r.exit_code == 1
     assert '[FAIL] worst domain fidelity' in r.output and '(N, region "tip")' in r.output
+    tip = doms['N, region "tip"']
+    assert (f'  domain N, region "tip": fidelity {tip["fidelity_r"]:.5f} '
+            f'({tip["target_mm"] - tip["correct_mm"]:.2f} of {tip["target_mm"]:.1f} mm wrong)') in r.output
 
 
 # -- the profile named in the header -----------------------------------------------------------------
