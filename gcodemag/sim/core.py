@@ -12,7 +12,8 @@ One pass over the file, chunk by chunk, in four stages that each keep only a bou
    model (Klipper's minimum interval gating is a small state machine);
 4. **place**: the moves that no future switch can reach (they end before the earliest time a request
    not yet timed could switch the coil) get their realised polarity, misplaced length, their pieces
-   along the bead, the boundary matching and the short domains, into accumulators.
+   along the bead, the boundary matching and the short domains, each map domain's length and correct
+   length, and the runs of one target polarity that are never realised, into accumulators.
 
 What stays for the whole file is small: the applied switches (17 bytes each) and fan changes, the
 layers, the line-range times, the top-N worst cases. With ``keep=True`` (:func:`simulate`, for the

@@ -93,12 +93,10 @@ def arc_inputs(tmp_path):
     return [d] + [CORPUS / name for name in ARC_FILES]
 
 
-def test_reprocess_of_arc_files_gives_the_same_offset_and_bytes(tmp_path):
-    for src in arc_inputs(tmp_path):
-        first = tmp_path / (src.stem + ".mag.gcode")
-        again = tmp_path / (src.stem + ".again.gcode")
-        s1 = gcodemag.process(str(src), BAR_MAP, output=str(first), jobs=1)
-        s2 = gcodemag.process(str(first), BAR_MAP, output=str(again), reprocess=True, jobs=1)
+def test_reprocess_gives_the_same_offset_and_bytes(part_frame_runs):
+    names = {run[0].name for run in part_frame_runs}
+    assert set(ARC_FILES) | {"d_shape.gcode"} <= names
+    for src, _, [(first, s1), (again, s2)] in part_frame_runs:
         assert s1.frame_offset_mm == s2.frame_offset_mm, src.name
         assert first.read_bytes() == again.read_bytes(), src.name
 
@@ -122,18 +120,25 @@ def test_a_bed_map_header_has_no_offset(tmp_path):
 
 
 # -- check agrees with process, for every part-frame case ---------------------------------------------
-def part_frame_cases(tmp_path):
+@pytest.fixture(scope="module")
+def part_frame_runs(tmp_path_factory):
+    """Every part-frame case (each sample with its map, the corpus arc files and the D shape with the
+    bar map) processed, and processed again with --reprocess: [(source, map, [(file, summary), ...])]."""
+    tmp = tmp_path_factory.mktemp("part_frame")
     cases = [(p, map_for(p.name)) for p in sorted(SAMPLES.glob("*.gcode"))]
-    return cases + [(p, BAR_MAP) for p in arc_inputs(tmp_path)]
-
-
-def test_check_uses_the_offset_process_wrote_with_and_without_reprocess(tmp_path):
-    for src, pmap in part_frame_cases(tmp_path):
-        out = tmp_path / (src.stem + ".mag.gcode")
-        again = tmp_path / (src.stem + ".re.gcode")
+    cases += [(p, BAR_MAP) for p in arc_inputs(tmp)]
+    runs = []
+    for src, pmap in cases:
+        out, again = tmp / (src.stem + ".mag.gcode"), tmp / (src.stem + ".re.gcode")
         s = gcodemag.process(str(src), pmap, output=str(out), jobs=1)
         s_re = gcodemag.process(str(out), pmap, output=str(again), reprocess=True, jobs=1)
-        for path, summary in ((out, s), (again, s_re)):
+        runs.append((src, pmap, [(out, s), (again, s_re)]))
+    return runs
+
+
+def test_check_uses_the_offset_process_wrote_with_and_without_reprocess(part_frame_runs):
+    for src, pmap, outputs in part_frame_runs:
+        for path, summary in outputs:
             rep = check(str(path), pmap)
             assert rep.summary["frame_offset_mm"] == list(summary.frame_offset_mm), path.name
             assert rep.summary["frame_offset_source"] == "header"
@@ -141,16 +146,13 @@ def test_check_uses_the_offset_process_wrote_with_and_without_reprocess(tmp_path
             assert rep.ok, (path.name, [x.text for x in rep.limits if not x.ok])
 
 
-def test_without_the_header_check_computes_the_same_offset(tmp_path):
+def test_without_the_header_check_computes_the_same_offset(part_frame_runs, tmp_path):
     """The processed file's own extrusions give process's offset: exactly for straight moves (split
     points lie between the end points), to the written precision for arcs (sub-arcs' centres are
     rounded)."""
-    for src, pmap in part_frame_cases(tmp_path):
-        out = tmp_path / (src.stem + ".mag.gcode")
-        s = gcodemag.process(str(src), pmap, output=str(out), jobs=1)
-        text = out.read_text()
+    for src, pmap, [(out, s), _] in part_frame_runs:
         bare = tmp_path / (src.stem + ".bare.gcode")
-        bare.write_text("".join(raw for raw in text.splitlines(keepends=True)
+        bare.write_text("".join(raw for raw in out.read_text().splitlines(keepends=True)
                                 if not raw.startswith(HEADER_PREFIX)))
         rep = check(str(bare), pmap)
         assert rep.summary["frame_offset_source"] == "computed"
