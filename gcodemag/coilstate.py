@@ -13,7 +13,10 @@ from dataclasses import dataclass
 
 from .profiles import Profile
 
-__all__ = ["CoilMatcher", "CoilEvent"]
+__all__ = ["CoilMatcher", "CoilEvent", "render_coil", "POLARITY_KEYS"]
+
+#: Profile ``[coil]`` keys for each polarity.
+POLARITY_KEYS = {"N": "n", "S": "s", "off": "off"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,8 +36,23 @@ class CoilMatcher:
     """Feed code lines in file order; ``feed`` returns a :class:`CoilEvent` when a command completes."""
 
     def __init__(self, profile: Profile) -> None:
-        variables = dict(profile["variables"])
-        coil = profile["coil"]
+        self._setup({pol: tuple(profile["coil"][key]) for pol, key in POLARITY_KEYS.items()},
+                    dict(profile["variables"]))
+
+    @classmethod
+    def from_templates(cls, templates, variables=None) -> "CoilMatcher":
+        """A matcher for plain templates: ``{"N": [...], "S": [...], "off": [...]}`` (profile syntax,
+        ``{duty}``/``{duty_r}`` and ``[variables]`` names allowed), without a whole profile."""
+        self = cls.__new__(cls)
+        self._setup({pol: tuple(templates[pol]) for pol in POLARITY_KEYS}, dict(variables or {}))
+        return self
+
+    def _setup(self, templates: dict, variables: dict) -> None:
+        self.templates = templates
+        self.variables = variables
+        self._last_fed_matched = False
+        self._last_completed = False
+        coil = {key: templates[pol] for pol, key in POLARITY_KEYS.items()}
         self._seqs: list[tuple[str, list[re.Pattern]]] = []
         for pol, key in (("N", "n"), ("S", "s"), ("off", "off")):
             pats = []
@@ -52,9 +70,27 @@ class CoilMatcher:
         head = s.split(None, 1)[0].upper() if s else ""
         return head in self.first_words
 
+    def render(self, polarity: str, duty_r: float = 1.0) -> tuple[str, ...]:
+        """The lines for ``polarity`` at ``duty_r``, as the profile renders them."""
+        return render_coil(self.templates[polarity], self.variables, duty_r)
+
+    @property
+    def mid_sequence(self) -> bool:
+        """True when the last line fed starts a multi-line command that has not completed yet."""
+        if not self._last_fed_matched or self._last_completed:
+            return False
+        for _, pats in self._seqs:
+            for k in range(1, len(pats)):
+                tail = self._recent[-k:]
+                if len(tail) == k and all(p.match(text) for (text, _), p in zip(tail, pats[:k])):
+                    return True
+        return False
+
     def feed(self, code_text: str) -> CoilEvent | None:
         line = _normalise(code_text)
-        if not any(p.match(line) for _, pats in self._seqs for p in pats):
+        self._last_completed = False
+        self._last_fed_matched = any(p.match(line) for _, pats in self._seqs for p in pats)
+        if not self._last_fed_matched:
             return None
         self._recent.append((line, {}))
         del self._recent[:-self._maxlen]
@@ -84,7 +120,17 @@ class CoilMatcher:
             duty = float(groups["duty"]) / 255.0
         if pol == "off":
             duty = 0.0
+        self._last_completed = True
         return CoilEvent(pol, max(0.0, min(duty, 1.0)))
+
+
+def render_coil(templates, variables, duty_r: float = 1.0) -> tuple[str, ...]:
+    """Substitute ``{duty}`` (0-255), ``{duty_r}`` (0-1) and the variables, as
+    :meth:`gcodemag.profiles.Profile.coil_commands` does."""
+    values = dict(variables)
+    values.setdefault("duty", round(255 * duty_r))
+    values.setdefault("duty_r", round(duty_r, 3))
+    return tuple(t.format_map(values) for t in templates)
 
 
 def _compile(template: str, variables: dict) -> re.Pattern:

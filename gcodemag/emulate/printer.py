@@ -132,7 +132,10 @@ class EmulatorConfig:
     home_s, heat_s, user_wait_s : float
         Duration of homing/probing, heater waits, and user prompts (M0/M1/M600, cut short by M108).
     coil_commands : mapping
-        The coil lines to recognise ("N", "S", "off").
+        The coil line templates to recognise ("N", "S", "off"), at any duty
+        (:class:`gcodemag.coilstate.CoilMatcher` does the matching).
+    coil_variables : mapping
+        The profile's ``[variables]`` the templates use.
     link_path : str or None
         Also make a symlink to the pty here (like /dev/serial/by-id/...); it survives reconnects.
     seed : int
@@ -158,6 +161,7 @@ class EmulatorConfig:
     heat_s: float = 0.5
     user_wait_s: float = 1.0
     coil_commands: Mapping[str, Sequence[str]] = field(default_factory=lambda: dict(DEFAULT_COIL_COMMANDS))
+    coil_variables: Mapping[str, object] = field(default_factory=dict)
     link_path: str | None = None
     seed: int = 0
     faults: Faults = Faults()
@@ -183,13 +187,14 @@ class Executed:
 
 @dataclass(frozen=True, slots=True)
 class CoilEvent:
-    """The coil entering a state at ``t_s`` (seconds since start), and why."""
+    """The coil entering a state at ``t_s`` (seconds since start), and why; ``duty_r`` 0-1."""
 
     t_s: float
     state: str
     n: int | None
     command: str
     reason: Literal["command", "boot"] = "command"
+    duty_r: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -288,7 +293,7 @@ class VirtualPrinter:
         self._out_cv = threading.Condition()
         self._out: deque[tuple[float, int, bytes]] = deque()
         self._rng = random.Random(self.config.seed)
-        self._tracker = CoilTracker(self.config.coil_commands)
+        self._tracker = CoilTracker(self.config.coil_commands, self.config.coil_variables)
         self._t0 = time.monotonic()
         self._stopping = False
         self._threads: list[threading.Thread] = []
@@ -621,7 +626,7 @@ class VirtualPrinter:
         self._hung = False
         self._relative = self._relative_e = False
         self._keepalive_s = self.config.keepalive_s
-        self._tracker = CoilTracker(self.config.coil_commands)
+        self._tracker = CoilTracker(self.config.coil_commands, self.config.coil_variables)
         self._coil_log.append(CoilEvent(self._t(), "off", None, "", "boot"))
         self._booting_until = self._now() + self.config.boot_delay_s
         self._banner_at = self._booting_until
@@ -872,8 +877,9 @@ class VirtualPrinter:
             self._emit(f'echo:Unknown command: "{cmd.command}"')
         self._executed.append(Executed(cmd.n, cmd.command, self._t()))
         state = self._tracker.feed(cmd.command)
-        if state is not None and state != self._coil_log[-1].state:
-            self._coil_log.append(CoilEvent(self._t(), state, cmd.n, cmd.command))
+        last = self._coil_log[-1]
+        if state is not None and (state, self._tracker.duty_r) != (last.state, last.duty_r):
+            self._coil_log.append(CoilEvent(self._t(), state, cmd.n, cmd.command, duty_r=self._tracker.duty_r))
         faults = self.config.faults
         if cmd.index == faults.error_at_line:
             text = faults.error_text

@@ -10,12 +10,12 @@ from __future__ import annotations
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import click
 
 from gcodemag.errors import StreamError
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS
+from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS
 
 __all__ = ["StreamProfile", "add_commands", "stream_profile_from", "DEFAULT_STREAM_PROFILE"]
@@ -23,7 +23,11 @@ __all__ = ["StreamProfile", "add_commands", "stream_profile_from", "DEFAULT_STRE
 
 @dataclass(frozen=True, slots=True)
 class StreamProfile:
-    """What streaming needs from a printer profile, as plain values."""
+    """What streaming needs from a printer profile, as plain values.
+
+    ``coil_commands`` are the profile's templates (``{duty}``, ``{duty_r}``, ``[variables]`` names),
+    ``coil_variables`` its ``[variables]``; ``name`` is what the file's header calls the profile.
+    """
 
     coil_commands: Mapping[str, Sequence[str]]
     cancel_script: tuple[str, ...]
@@ -31,19 +35,24 @@ class StreamProfile:
     command_buffer: int = 4
     max_line_bytes: int = 96
     long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
+    coil_variables: Mapping[str, object] = field(default_factory=dict)
+    name: str | None = None
 
 
 DEFAULT_STREAM_PROFILE = StreamProfile(DEFAULT_COIL_COMMANDS, ("M104 S0", "M140 S0", "M107", "M84"))
 
 
 def stream_profile_from(profile) -> StreamProfile:
-    """Adapt a :class:`gcodemag.profiles.Profile` (anything with ``coil_commands(state)`` and a
-    ``["stream"]`` section holding cancel, dialect, command_buffer, max_line_bytes)."""
+    """Adapt a :class:`gcodemag.profiles.Profile` (its ``[coil]`` templates n/s/off, ``[variables]``,
+    and a ``["stream"]`` section holding cancel, dialect, command_buffer, max_line_bytes)."""
     section = profile["stream"]
+    coil = profile["coil"]
     return StreamProfile(
-        coil_commands={state: tuple(profile.coil_commands(state)) for state in ("N", "S", "off")},
+        coil_commands={state: tuple(coil[key]) for state, key in (("N", "n"), ("S", "s"), ("off", "off"))},
+        coil_variables=dict(profile["variables"]),
         cancel_script=tuple(section["cancel"]), dialect=section["dialect"],
-        command_buffer=int(section["command_buffer"]), max_line_bytes=int(section["max_line_bytes"]))
+        command_buffer=int(section["command_buffer"]), max_line_bytes=int(section["max_line_bytes"]),
+        name=getattr(profile, "name", None))
 
 
 def _default_resolve_profile(name: str | None) -> StreamProfile:
@@ -92,6 +101,19 @@ def add_commands(group: click.Group, *,
     @click.option("--no-advanced-ok", is_flag=True, help="Do not size the window from ADVANCED_OK's B.")
     @click.option("--ack-timeout", "ack_timeout_s", type=click.FloatRange(min=0.05), default=5.0,
                   show_default=True, metavar="S", help="Poll with M105 after this long without an ok.")
+    @click.option("--keepalive", "keepalive_s", type=click.FloatRange(min=0, max=60), default=2.0,
+                  show_default=True, metavar="S",
+                  help="The firmware's busy keepalive interval (Marlin M113; 0: it sends none). A long "
+                       "command (G28, M400, M109, G4...) is polled when no busy line came for this plus "
+                       "--keepalive-margin.")
+    @click.option("--keepalive-margin", "keepalive_margin_s", type=click.FloatRange(min=0), default=2.0,
+                  show_default=True, metavar="S", help="Slack on the keepalive interval.")
+    @click.option("--long-command-timeout", "long_command_timeout_s", type=click.FloatRange(min=1),
+                  default=120.0, show_default=True, metavar="S",
+                  help="Firmware that has sent no busy line: after an unanswered poll, poll a long "
+                       "command this often (--max-timeouts of them end the job).")
+    @click.option("--allow-no-coil", is_flag=True,
+                  help="Send INPUT even though it holds no coil-on command for the profile.")
     @click.option("--max-timeouts", type=click.IntRange(min=1), default=6, show_default=True,
                   help="Unanswered polls before the printer counts as unresponsive.")
     @click.option("--dtr/--no-dtr", default=None, help="Set DTR on open [pyserial's default: on].")
@@ -103,6 +125,7 @@ def add_commands(group: click.Group, *,
                   help="Record everything sent and received, time-stamped.")
     @click.option("--no-keys", is_flag=True, help="Ignore the keyboard (p pause, r resume, c cancel).")
     def stream_command(input, port, baud, profile, pole_map, dialect, window, no_advanced_ok, ack_timeout_s,
+                       keepalive_s, keepalive_margin_s, long_command_timeout_s, allow_no_coil,
                        max_timeouts, dtr, startup_wait_s, emergency_stop, log_path, no_keys):
         """Send INPUT to the printer on PORT, keeping the coil safe.
 
@@ -118,7 +141,9 @@ def add_commands(group: click.Group, *,
         config = StreamConfig(
             port=port, baud=baud, dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
             command_buffer=prof.command_buffer, max_line_bytes=prof.max_line_bytes,
-            long_commands=prof.long_commands, ack_timeout_s=ack_timeout_s, max_timeouts=max_timeouts,
+            long_commands=prof.long_commands, ack_timeout_s=ack_timeout_s, keepalive_s=keepalive_s,
+            keepalive_margin_s=keepalive_margin_s, long_command_timeout_s=long_command_timeout_s,
+            max_timeouts=max_timeouts,
             dtr=dtr, startup_wait_s=startup_wait_s, emergency_stop=emergency_stop, keyboard=not no_keys)
         total_bytes = None
         if pole_map is not None:
@@ -126,8 +151,12 @@ def add_commands(group: click.Group, *,
                 raise StreamError("--pole-map needs the processing pipeline, which is not wired in here")
             lines: Iterable[str] = process_input(input, pole_map, profile)
         else:
+            coil = CoilTracker(prof.coil_commands, prof.coil_variables)
             with _open_input(input) as fh:
-                total_bytes = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, file=input).total_bytes
+                scanned = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, file=input, coil=coil)
+            total_bytes = scanned.total_bytes
+            if coil.on_events == 0 and not allow_no_coil:
+                raise StreamError(_no_coil_message(input, profile or prof.name, scanned.header))
             lines = _iter_file(input)
         remaining = estimate_time(input, profile) if estimate_time is not None and pole_map is None else None
         bar = ProgressPrinter(sys.stdout)
@@ -138,7 +167,8 @@ def add_commands(group: click.Group, *,
 
         log = open(log_path, "w", encoding="utf-8") if log_path else None
         try:
-            result = Streamer(config, coil_commands=prof.coil_commands, cancel_script=prof.cancel_script,
+            result = Streamer(config, coil_commands=prof.coil_commands, coil_variables=prof.coil_variables,
+                              cancel_script=prof.cancel_script,
                               time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
                               on_message=message, wire_log=log).run(lines)
         finally:
@@ -147,7 +177,7 @@ def add_commands(group: click.Group, *,
                 log.close()
         click.echo(f"lines sent {result.lines_sent}, acknowledged {result.lines_acked}, resends "
                    f"{result.resends}, timeouts {result.timeouts}, {result.duration_s:.1f} s, "
-                   f"coil {result.coil_state}", err=True)
+                   f"{result.coil_report}", err=True)
         if result.completed:
             return
         where = "no line" if result.last_acked_line is None else f"line {result.last_acked_line}" + (
@@ -201,7 +231,7 @@ def add_commands(group: click.Group, *,
             planner_blocks=planner_blocks, advanced_ok=advanced_ok, ok_after_resend=not no_ok_after_resend,
             max_cmd_bytes=prof.max_line_bytes, parse_s=parse_ms / 1000.0, link_delay_s=latency_ms / 1000.0,
             time_scale=time_scale, keepalive_s=keepalive_s or None, reset_on_open=not no_reset_on_open,
-            coil_commands=prof.coil_commands, link_path=link_path, seed=seed,
+            coil_commands=prof.coil_commands, coil_variables=prof.coil_variables, link_path=link_path, seed=seed,
             faults=Faults(corrupt_rate=corrupt_rate, lost_ok_rate=lost_ok_rate,
                           resend_without_ok_rate=resend_without_ok_rate, reset_at_line=reset_at_line,
                           disconnect_at_line=disconnect_at_line, reconnect_after_s=reconnect_after_s))
@@ -224,10 +254,26 @@ def add_commands(group: click.Group, *,
                    f"coil switched {switches} times, ends {log[-1].state}", err=True)
         if coil_log_path:
             with open(coil_log_path, "w", encoding="utf-8") as fh:
-                fh.write("t_s\tstate\tline\tcommand\treason\n")
+                fh.write("t_s\tstate\tline\tcommand\treason\tduty_r\n")
                 for event in log:
                     fh.write(f"{event.t_s:.6f}\t{event.state}\t{'' if event.n is None else event.n}\t"
-                             f"{event.command}\t{event.reason}\n")
+                             f"{event.command}\t{event.reason}\t{event.duty_r:.4g}\n")
+
+
+def _no_coil_message(path: str, profile: str | None, header) -> str:
+    """Why a file with no coil command is refused, and what to do instead."""
+    chosen = f"profile {profile}" if profile else "the default profile"
+    text = f"{path} has no coil-on command for {chosen}, so nothing would be magnetised"
+    if header is not None and header.profile and header.profile != profile:
+        return (f"{text}: it was processed for profile {header.profile} (its header, line {header.line}); "
+                f"stream it with --profile {header.profile}, or process it again for {chosen} "
+                "(or pass --allow-no-coil to send it as it is)")
+    if header is not None:
+        return (f"{text}, although its header says it was processed; process it again "
+                "(or pass --allow-no-coil to send it as it is)")
+    stem = path[:-len(".gcode")] if path.endswith(".gcode") else path
+    return (f"{text}: it is not processed; stream {stem}.mag.gcode, or pass --pole-map MAP to process "
+            "it on the fly (or --allow-no-coil to send it as it is)")
 
 
 def _open_input(path: str):

@@ -62,7 +62,7 @@ class StreamConfig:
     baud : int
         Baud rate (ignored by ``socket://``).
     dialect, window, use_advanced_ok, command_buffer, max_line_bytes, long_commands, ack_timeout_s,
-    long_command_timeout_s, max_timeouts, resend_limit, resend_window_s, resend_settle_s, \
+    keepalive_s, keepalive_margin_s, long_command_timeout_s, max_timeouts, resend_limit, resend_window_s, resend_settle_s, \
 ok_after_resend, handshake_timeout_s, handshake_attempts
         See :class:`gcodemag.stream.protocol.ProtocolConfig`.
     dtr : bool or None
@@ -96,7 +96,9 @@ ok_after_resend, handshake_timeout_s, handshake_attempts
     max_line_bytes: int = 96
     long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
     ack_timeout_s: float = 5.0
-    long_command_timeout_s: float | None = None
+    keepalive_s: float = 2.0
+    keepalive_margin_s: float = 2.0
+    long_command_timeout_s: float = 120.0
     max_timeouts: int = 6
     resend_limit: int = 5
     resend_window_s: float = 30.0
@@ -186,6 +188,10 @@ class StreamResult:
         The firmware reported ADVANCED_OK.
     window : int
         Lines in flight that were allowed.
+    coil_report : str
+        What is known about the coil at the end, in words: ``"coil off, acknowledged"`` only when the
+        printer acknowledged the line that switched it off; otherwise what was sent and what was not
+        (``"coil-off sent, not acknowledged ..."``, ``"coil state unknown ..."``).
     """
 
     completed: bool
@@ -204,6 +210,7 @@ class StreamResult:
     last_acked_z_mm: float | None
     advanced_ok: bool
     window: int
+    coil_report: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -318,7 +325,10 @@ class Streamer:
     ----------
     config : StreamConfig
     coil_commands : mapping of str to sequence of str
-        The profile's coil lines for "N", "S" and "off".
+        The profile's coil line templates for "N", "S" and "off" (``{duty}``, ``{duty_r}`` and
+        variables allowed; plain lines too). Coil commands in the input are recognised at any duty.
+    coil_variables : mapping, optional
+        The profile's ``[variables]`` used by the templates (pins, ports).
     cancel_script : sequence of str
         Lines sent after the coil-off lines when a job is stopped.
     time_remaining_s : callable, optional
@@ -340,13 +350,14 @@ class Streamer:
     """
 
     def __init__(self, config: StreamConfig, *, coil_commands: Mapping[str, Sequence[str]] = DEFAULT_COIL_COMMANDS,
+                 coil_variables: Mapping[str, object] | None = None,
                  cancel_script: Sequence[str] = DEFAULT_CANCEL_SCRIPT,
                  time_remaining_s: Callable[[int], float] | None = None, total_bytes: int | None = None,
                  on_progress: Callable[[Progress], None] | None = None,
                  on_message: Callable[[str], None] | None = None, wire_log: IO[str] | None = None) -> None:
         self.config = config
         self._protocol_config = config.protocol_config()
-        self._coil = CoilTracker(coil_commands)
+        self._coil = CoilTracker(coil_commands, coil_variables)
         self.cancel_script = tuple(line for line in cancel_script if line.strip())
         self._time_remaining_s = time_remaining_s
         self.total_bytes = total_bytes
@@ -365,6 +376,7 @@ class Streamer:
         self._pause_requested = False
         self._pause_deferred = 0
         self._coil_at_pause = "off"
+        self._duty_at_pause = 0.0
         self._hurry = False
         self._lines_sent = 0
         self._lines_acked = 0
@@ -375,6 +387,7 @@ class Streamer:
         self._source_done = False
         self._ran = False
         self._coil_lost = False
+        self._coil_off_written = False  # a coil-off line of the safety sequence reached the port
         self._cancelled = False
         self._acked_roles: dict[str, int] = {}
 
@@ -553,9 +566,9 @@ class Streamer:
         if self._first_send_s is None:
             self._first_send_s = self._now()
 
-    def _submit_coil(self, state: str, role: str) -> None:
-        """The profile's lines for ``state``, out of band: they go ahead of the window."""
-        for line in self._coil.commands_for(state):
+    def _submit_coil(self, state: str, role: str, duty_r: float = 1.0) -> None:
+        """The profile's lines for ``state`` at ``duty_r``, out of band: they go ahead of the window."""
+        for line in self._coil.commands_for(state, duty_r):
             self._coil.feed(line)
             self._proto.submit(line, _Sent(role, self._coil.state), kind="safety", oob=True)
 
@@ -570,6 +583,7 @@ class Streamer:
             self._paused = True
             self._state = "paused"
             self._coil_at_pause = self._coil.state
+            self._duty_at_pause = self._coil.duty_r
             self._submit_coil("off", "pause")
             where = self._where()
             self._message(f"paused after {where}; coil off (was {self._coil_at_pause})")
@@ -584,8 +598,8 @@ class Streamer:
         self._paused = False
         self._state = "streaming"
         if self._coil_at_pause in ("N", "S"):
-            self._submit_coil(self._coil_at_pause, "resume")
-            self._message(f"resumed; coil {self._coil_at_pause} restored")
+            self._submit_coil(self._coil_at_pause, "resume", self._duty_at_pause)
+            self._message(f"resumed; coil {self._coil_at_pause} restored at duty {self._duty_at_pause:.3g}")
         else:
             self._message("resumed")
         self._progress(force=True)
@@ -734,6 +748,8 @@ class Streamer:
         except (serial.SerialException, OSError) as err:
             raise _Abort(f"link lost while writing: {err}", "reconnect", "disconnect") from None
         self._log(">", out.text)
+        if self._state == "stopping" and out.command == self._coil.commands_for("off")[-1]:
+            self._coil_off_written = True
 
     # -- stopping safely --------------------------------------------------------------------------
 
@@ -924,7 +940,21 @@ class Streamer:
             last_acked_line=None if src is None else src.index + 1,
             last_acked_layer=None if src is None else src.layer,
             last_acked_z_mm=None if src is None else src.z_mm,
-            advanced_ok=self._proto.advanced_ok, window=self._proto.window)
+            advanced_ok=self._proto.advanced_ok, window=self._proto.window,
+            coil_report=self._coil_report(aborted, confirmed))
+
+    def _coil_report(self, aborted: str | None, confirmed: bool | None) -> str:
+        # Only an acknowledgement proves the printer ran a line; say no more than is known.
+        if aborted is None:
+            return f"coil {self._coil_acked}, acknowledged"
+        if confirmed:
+            return "coil off, acknowledged"
+        if confirmed is None:
+            return f"coil {self._coil_acked}: nothing was sent"
+        if self._coil_off_written:
+            return f"coil-off sent, not acknowledged (last acknowledged coil state: {self._coil_acked})"
+        return (f"coil state unknown: no coil-off could be sent (last acknowledged coil state: "
+                f"{self._coil_acked}); switch it off at the printer")
 
     # -- signals and keyboard ---------------------------------------------------------------------
 

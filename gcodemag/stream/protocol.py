@@ -382,11 +382,25 @@ class ProtocolConfig:
     max_line_bytes : int
         Marlin MAX_CMD_SIZE: a formatted line must be shorter than this.
     long_commands : frozenset of str
-        Command words exempt from the ack timeout while in flight.
+        Command words that may keep the firmware from answering for minutes (homing, heating, dwell,
+        planner drain, user prompts): while one is in flight the ack timeout does not apply; the wait
+        follows the firmware's busy keepalive instead (see ``keepalive_s``).
     ack_timeout_s : float
         Silence (no ``ok``, resend or busy keepalive) after which the link is polled with ``M105``.
-    long_command_timeout_s : float or None
-        The same while a long command is in flight; None exempts them entirely.
+    keepalive_s : float
+        The firmware's busy keepalive interval: Marlin sends ``echo:busy: processing`` (or ``paused
+        for user``/``for input``) this often while a command blocks (``M113 S<s>``; Marlin's default
+        ``DEFAULT_KEEPALIVE_INTERVAL`` is 2 s). An ``M113 S<s>`` sent through the link updates it.
+        0: the firmware sends none.
+    keepalive_margin_s : float
+        Slack on top of ``keepalive_s``: with a long command in flight, silence longer than
+        ``keepalive_s + keepalive_margin_s`` means its ``ok`` was lost (or the printer died), and
+        the link is polled with ``M105`` and recovered like any other line.
+    long_command_timeout_s : float
+        The upper bound for a firmware that has sent no busy keepalive on this link (or when
+        ``keepalive_s`` is 0): a long command is polled once at ``keepalive_s + keepalive_margin_s``
+        (an idle printer answers at once when only the ``ok`` was lost); if that poll is not answered
+        either, the next polls come this far apart, and ``max_timeouts`` of them end the job.
     max_timeouts : int
         Consecutive polls without any ack or keepalive before the printer is declared unresponsive.
     resend_limit : int
@@ -416,7 +430,9 @@ class ProtocolConfig:
     max_line_bytes: int = 96
     long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
     ack_timeout_s: float = 5.0
-    long_command_timeout_s: float | None = None
+    keepalive_s: float = 2.0
+    keepalive_margin_s: float = 2.0
+    long_command_timeout_s: float = 120.0
     max_timeouts: int = 6
     resend_limit: int = 5
     resend_window_s: float = 30.0
@@ -437,7 +453,9 @@ class ProtocolConfig:
                 f"not {self.window}")
         if self.max_line_bytes < 8:
             raise StreamError(f"max_line_bytes must be at least 8, not {self.max_line_bytes}")
-        for name in ("ack_timeout_s", "resend_window_s", "handshake_timeout_s"):
+        if self.keepalive_s < 0 or self.keepalive_margin_s < 0:
+            raise StreamError("keepalive_s and keepalive_margin_s must not be negative")
+        for name in ("ack_timeout_s", "resend_window_s", "handshake_timeout_s", "long_command_timeout_s"):
             if getattr(self, name) <= 0:
                 raise StreamError(f"{name} must be positive, not {getattr(self, name)}")
         if self.resend_settle_s < 0:
@@ -560,6 +578,8 @@ class LinkProtocol:
         self.polls = 0
         self.last_temperatures: tuple[HeaterReading, ...] = ()
         self.last_busy: str | None = None
+        self.busy_seen = False  # the firmware has sent a busy keepalive on this link: it has the feature
+        self._keepalive_s = config.keepalive_s  # follows M113 S<s> sent through the link
 
     # -- state -------------------------------------------------------------------------------------
 
@@ -693,8 +713,10 @@ class LinkProtocol:
             If the formatted line exceeds ``max_line_bytes``.
         """
         command = command.strip()
-        entry = _Entry(command, kind, tag, command_word(command) in self.config.long_commands,
-                       command_word(command) == POLL_COMMAND)
+        word = command_word(command)
+        entry = _Entry(command, kind, tag, word in self.config.long_commands, word == POLL_COMMAND)
+        if word == "M113":
+            self._follow_m113(command)
         if self.state == "raw":
             check_line_length(format_plain(command), self.config.max_line_bytes, command)
             self._raw_queue.append(entry)
@@ -758,6 +780,12 @@ class LinkProtocol:
         return Outgoing(format_numbered(n, entry.command) if self.numbered else format_plain(entry.command),
                         n if self.numbered else None, entry.command, entry.kind, again)
 
+    def _follow_m113(self, command: str) -> None:
+        # Marlin gcode/host/M113.cpp: S<seconds> sets host_keepalive_interval, capped at 60; S0 disables
+        m = re.search(r"\bS\s*(\d+)", strip_comment(command).upper())
+        if m:
+            self._keepalive_s = float(min(int(m.group(1)), 60))
+
     def _note_transmit(self, now_s: float) -> None:
         if not self._inflight:
             self._last_activity_s = now_s  # the ack clock starts with the first line in flight
@@ -779,11 +807,7 @@ class LinkProtocol:
             return retry
         if self.state != "ready" or not self._inflight:
             return self._settle_at_s
-        if any(tx.entry.is_long for tx in self._inflight):
-            limit = self.config.long_command_timeout_s
-        else:
-            limit = self.config.ack_timeout_s
-        deadline = None if limit is None else self._last_activity_s + limit
+        deadline = self._ack_deadline()
         if self._settle_at_s is not None:
             deadline = self._settle_at_s if deadline is None else min(deadline, self._settle_at_s)
         return deadline
@@ -816,11 +840,28 @@ class LinkProtocol:
     def _ack_deadline(self) -> float | None:
         if not self._inflight:
             return None
-        if any(tx.entry.is_long for tx in self._inflight):
-            limit = self.config.long_command_timeout_s
-        else:
-            limit = self.config.ack_timeout_s
-        return None if limit is None else self._last_activity_s + limit
+        return self._last_activity_s + self._ack_limit_s()
+
+    def _ack_limit_s(self) -> float:
+        """How long the link may stay silent before it is polled.
+
+        A long command follows the firmware's busy keepalive. Marlin (gcode/gcode.cpp,
+        ``GcodeSuite::host_keepalive``) prints ``busy: processing`` / ``paused for user`` /
+        ``paused for input`` every ``host_keepalive_interval`` seconds while ``busy_state`` is not
+        ``NOT_BUSY``, i.e. while a command handler blocks (``planner.synchronize()`` for M400, homing,
+        heater waits, dwell); the interval is set by M113 (gcode/host/M113.cpp, at most 60 s). So
+        while busy lines keep coming the wait goes on (each one moves ``_last_activity_s``); once
+        none has come for an interval plus a margin, the command has ended and its ``ok`` was lost,
+        or the printer is gone: poll. A firmware that never sent a busy line may simply not have the
+        feature (HOST_KEEPALIVE_FEATURE off, Klipper): it is polled once at the same point (an idle
+        printer answers at once), then only every ``long_command_timeout_s``.
+        """
+        if not any(tx.entry.is_long for tx in self._inflight):
+            return self.config.ack_timeout_s
+        keepalive = self._keepalive_s
+        if keepalive > 0 and (self.busy_seen or self._timeouts_in_row == 0):
+            return keepalive + self.config.keepalive_margin_s
+        return self.config.long_command_timeout_s
 
     def _append_poll(self, now_s: float) -> None:
         # A numbered M105 is a probe: accepted, its "ok T:" proves every earlier line was taken;
@@ -858,6 +899,7 @@ class LinkProtocol:
             return Received(response)
         if isinstance(response, Busy):
             self.last_busy = response.reason
+            self.busy_seen = True
             self._last_activity_s = now_s
             self._timeouts_in_row = 0
             return Received(response)

@@ -14,6 +14,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 from gcodemag.errors import StreamError
+from gcodemag.gcode.header import HEADER_SCAN_LINES, Header, parse_header
 from gcodemag.stream.protocol import check_line_length, format_numbered, format_plain, strip_comment
 
 __all__ = ["SourceLine", "LayerTracker", "ScanResult", "iter_commands", "scan"]
@@ -114,10 +115,11 @@ class ScanResult:
     lines: int
     total_bytes: int
     layers: int | None
+    header: Header | None = None  # the ``; gcodemag-processed`` header, when the file has one
 
 
 def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int = 96,
-         file: str | None = None, extra_lines: int = 1000) -> ScanResult:
+         file: str | None = None, extra_lines: int = 1000, coil=None) -> ScanResult:
     """Check that every command fits the firmware's command size before anything is sent.
 
     Parameters
@@ -130,6 +132,8 @@ def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int =
         Name used in error messages.
     extra_lines : int
         Head room for line numbers taken by polls and safety lines (a number's digits count).
+    coil : CoilTracker, optional
+        Fed every command, so that the caller learns whether the file holds coil commands.
 
     Raises
     ------
@@ -137,9 +141,14 @@ def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int =
         For the first command that would not fit, with its file, line and text.
     """
     seen = {"lines": 0, "bytes": 0}
+    header: list[Header] = []
 
     def counted(it):  # the whole input, comments and trailing lines included
         for raw in it:
+            if not header and seen["lines"] < HEADER_SCAN_LINES:
+                found = parse_header(raw, seen["lines"] + 1)
+                if found is not None:
+                    header.append(found)
             seen["lines"] += 1
             seen["bytes"] += len(raw.encode()) + (0 if raw.endswith("\n") else 1)
             yield raw
@@ -156,5 +165,8 @@ def scan(lines: Iterable[str], *, dialect: str = "marlin", max_line_bytes: int =
             raise StreamError(err.message, file=file, line=src.index + 1, source_line=src.raw) from None
         if src.layer is not None:
             last_layer = src.layer
+        if coil is not None:
+            coil.feed(src.command)
     n_lines, total = seen["lines"], seen["bytes"]
-    return ScanResult(count, n_lines, total, None if last_layer is None else last_layer + 1)
+    return ScanResult(count, n_lines, total, None if last_layer is None else last_layer + 1,
+                      header[0] if header else None)

@@ -89,18 +89,16 @@ def test_emulate_command_prints_its_port_and_writes_the_coil_log(tmp_path):
                                                "--advanced-ok"])
     assert result.exit_code == 0, (result.output, result.exception)
     assert result.output.splitlines()[0].startswith("/dev/pts/")
-    assert coil_log.read_text().splitlines()[0] == "t_s\tstate\tline\tcommand\treason"
+    assert coil_log.read_text().splitlines()[0] == "t_s\tstate\tline\tcommand\treason\tduty_r"
 
 
-def test_profile_adapter_reads_the_stream_section():
-    class FakeProfile:
-        def __getitem__(self, section):
-            return {"cancel": ["M104 S0"], "dialect": "klipper", "command_buffer": 8, "max_line_bytes": 4096}
+def test_profile_adapter_reads_the_stream_section_and_the_coil_templates():
+    from gcodemag.profiles import load_profile
 
-        def coil_commands(self, state):
-            return {"N": ("A",), "S": ("B",), "off": ("C",)}[state]
-
-    prof = stream_profile_from(FakeProfile())
-    assert prof.coil_commands == {"N": ("A",), "S": ("B",), "off": ("C",)}
-    assert (prof.dialect, prof.command_buffer, prof.max_line_bytes) == ("klipper", 8, 4096)
+    prof = stream_profile_from(load_profile("klipper"))
+    assert prof.coil_commands["off"] == ("SET_PIN PIN=coil_enable VALUE=0",)
+    assert prof.coil_commands["N"][-1] == "SET_PIN PIN=coil_enable VALUE={duty_r}", "templates, not rendered"
+    assert (prof.dialect, prof.command_buffer, prof.max_line_bytes, prof.name) == ("klipper", 8, 4096, "klipper")
+    m42 = stream_profile_from(load_profile("marlin-m42"))
+    assert m42.coil_variables == {"dir_pin": 5, "enable_pin": 4}
     assert DEFAULT_STREAM_PROFILE.coil_commands["off"] == ("M5",)

@@ -345,13 +345,67 @@ def test_busy_keepalive_moves_the_deadline():
     assert proto.due(1.5) == []
 
 
-def test_long_commands_have_no_deadline():
-    proto = ready(ProtocolConfig(ack_timeout_s=1.0))
+def test_a_long_command_waits_while_busy_keepalives_come():
+    # Marlin (gcode/gcode.cpp host_keepalive) prints busy every M113 interval while a command blocks
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=2.0, keepalive_margin_s=1.0))
     send(proto, ["G28"])
-    assert proto.deadline_s() is None
-    capped = ready(ProtocolConfig(ack_timeout_s=1.0, long_command_timeout_s=60.0))
-    send(capped, ["M109 S200"])
-    assert capped.deadline_s() == pytest.approx(60.0)
+    assert proto.deadline_s() == pytest.approx(3.0), "interval + margin, not the ack timeout"
+    for t in (2.0, 4.0, 6.0, 8.0):
+        proto.receive("echo:busy: processing", t)
+        assert proto.due(t + 2.9) == [], "a busy line keeps the wait going"
+    assert proto.deadline_s() == pytest.approx(11.0)
+    assert proto.timeouts == 0
+
+
+def test_a_long_command_is_polled_when_the_keepalives_stop():
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=2.0, keepalive_margin_s=1.0))
+    send(proto, ["M400"])
+    proto.receive("echo:busy: processing", 2.0)
+    # the M400 ended, its ok was lost: no busy line after 2.0
+    out = proto.due(5.0)
+    assert [o.command for o in out] == ["M105"] and proto.timeouts == 1
+    got = proto.receive("ok T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0", 5.1)
+    assert acked_tags(got) == ["M400", None] and proto.in_flight == 0
+
+
+def test_a_long_command_on_a_firmware_without_keepalive_is_bounded():
+    # no busy line ever: one early poll (an idle printer answers at once), then the upper bound
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=2.0, keepalive_margin_s=1.0,
+                                 long_command_timeout_s=60.0, max_timeouts=2))
+    send(proto, ["M109 S200"])
+    assert proto.deadline_s() == pytest.approx(3.0)
+    assert [o.command for o in proto.due(3.0)] == ["M105"]
+    assert proto.deadline_s() == pytest.approx(63.0), "the poll is queued behind the heater wait"
+    assert proto.due(62.0) == []
+    proto.due(63.0)
+    with pytest.raises(ProtocolFault) as fault:
+        proto.due(123.0)
+    assert fault.value.kind == "timeout"
+
+
+def test_keepalive_zero_means_the_upper_bound_only():
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=0.0, long_command_timeout_s=30.0))
+    send(proto, ["G4 S10"])
+    assert proto.deadline_s() == pytest.approx(30.0)
+
+
+def test_m113_sent_through_the_link_sets_the_keepalive_interval():
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=2.0, keepalive_margin_s=1.0))
+    send(proto, ["M113 S5"])
+    proto.receive("ok", 0.1)
+    send(proto, ["G28"], now=0.2)
+    assert proto.deadline_s() == pytest.approx(0.2 + 6.0)
+    proto.receive("ok", 0.3)
+    send(proto, ["M113 S200"], now=0.4)  # Marlin caps it at 60 (gcode/host/M113.cpp)
+    proto.receive("ok", 0.5)
+    send(proto, ["M400"], now=0.6)
+    assert proto.deadline_s() == pytest.approx(0.6 + 61.0)
+
+
+def test_a_short_command_keeps_the_ack_timeout():
+    proto = ready(ProtocolConfig(ack_timeout_s=1.0, keepalive_s=2.0, keepalive_margin_s=1.0))
+    send(proto, ["G1 X1"])
+    assert proto.deadline_s() == pytest.approx(1.0)
 
 
 def test_wait_means_poll_now():
