@@ -327,6 +327,7 @@ class VirtualPrinter:
         # logs
         self._accepted: list[Accepted] = []
         self._executed: list[Executed] = []
+        self._lost_oks: list[Executed] = []
         self._coil_log: list[CoilEvent] = [CoilEvent(0.0, "off", None, "", "boot")]
         self._stats = dict(max_in_flight=0, rx_overflow_bytes=0, lines_accepted=0, errors=0, resend_requests=0,
                            oks_sent=0, oks_lost=0, corrupted=0, flushed_lines=0, boots=0, keepalives=0, links=0)
@@ -390,6 +391,11 @@ class VirtualPrinter:
         """Commands run, in order."""
         with self._cv:
             return list(self._executed)
+
+    def lost_oks(self) -> list[Executed]:
+        """Commands whose ``ok`` was dropped by fault injection, in order."""
+        with self._cv:
+            return list(self._lost_oks)
 
     def coil_log(self) -> list[CoilEvent]:
         """Coil state changes with their time; starts with the state at boot ("off")."""
@@ -900,6 +906,7 @@ class VirtualPrinter:
             self._lost_once.add(cmd.index)
         if lost or (faults.lost_ok_rate and self._rng.random() < faults.lost_ok_rate):
             self._stats["oks_lost"] += 1
+            self._lost_oks.append(Executed(cmd.n, cmd.command, self._t()))
             return
         self._stats["oks_sent"] += 1
         if self.config.dialect == "marlin" and self.config.advanced_ok:
