@@ -102,3 +102,105 @@ def test_profile_adapter_reads_the_stream_section_and_the_coil_templates():
     m42 = stream_profile_from(load_profile("marlin-m42"))
     assert m42.coil_variables == {"dir_pin": 5, "enable_pin": 4}
     assert DEFAULT_STREAM_PROFILE.coil_commands["off"] == ("M5",)
+
+
+# -- a file with no coil command for the profile is refused (issue 10, item 5) ----------------------
+
+SAMPLES = __import__("pathlib").Path(__file__).resolve().parents[2] / "samples"
+
+
+def _real_cli(args):
+    from gcodemag.cli import main
+
+    return CliRunner().invoke(main, args)
+
+
+def _untouched_printer():
+    # opening the port would reboot it (DTR): boots stays 0 only if the port was never opened
+    return VirtualPrinter(EmulatorConfig(time_scale=0, boot_delay_s=0.01, coil_commands=COIL))
+
+
+def test_an_unprocessed_file_is_refused_with_a_next_step_and_nothing_sent():
+    with _untouched_printer() as printer:
+        result = _real_cli(["stream", str(SAMPLES / "prusaslicer_bar.gcode"), "--port", printer.port,
+                            "--startup-wait", "0"])
+        assert printer.stats().boots == 0 and printer.accepted() == [], "the port was opened"
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    assert "has no coil-on command for profile sandraw-s180" in lines[0]  # the default profile
+    assert "prusaslicer_bar.mag.gcode" in lines[0] and "--pole-map" in lines[0]
+    assert "--allow-no-coil" in lines[0]
+
+
+def test_a_file_processed_for_another_profile_names_the_header_profile(tmp_path):
+    from gcodemag.api import process_iter
+
+    processed = tmp_path / "bar.mag.gcode"
+    processed.write_text("".join(process_iter(str(SAMPLES / "prusaslicer_bar.gcode"),
+                                              str(SAMPLES / "bar-snns.toml"), profile="sandraw-s180")))
+    with _untouched_printer() as printer:
+        result = _real_cli(["stream", str(processed), "--profile", "marlin-m42", "--port", printer.port])
+        assert printer.stats().boots == 0 and printer.accepted() == []
+    assert result.exit_code == 2, result.output
+    assert "processed for profile sandraw-s180" in result.output
+    assert "--profile sandraw-s180" in result.output
+
+
+def test_a_file_with_only_coil_off_is_refused_too(tmp_path):
+    gcode = tmp_path / "end.gcode"
+    gcode.write_text("G28\nG1 X1 E1\nM5\n")
+    result = CliRunner().invoke(make_group(), ["stream", str(gcode), "--port", "/nonexistent/tty"])
+    assert isinstance(result.exception, StreamError)
+    assert "no coil-on command" in str(result.exception)
+
+
+def test_allow_no_coil_sends_it_anyway(tmp_path):
+    gcode = tmp_path / "plain.gcode"
+    gcode.write_text("G28\nG1 X1 E1\nG1 X2 E1\n")
+    with VirtualPrinter(EmulatorConfig(time_scale=0, home_s=0.01, boot_delay_s=0.01, coil_commands=COIL)) as printer:
+        result = CliRunner().invoke(make_group(), ["stream", str(gcode), "--port", printer.port,
+                                                   "--startup-wait", "1", "--allow-no-coil"])
+        taken = [a.command for a in printer.accepted() if a.n and a.command != "M105"]
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert taken == ["G28", "G1 X1 E1", "G1 X2 E1"]
+
+
+def test_a_duty_rendered_coil_command_counts(tmp_path):
+    # M3 S153 (thermal guard) is a coil-on command of the templated profile: not refused
+    gcode = tmp_path / "guard.gcode"
+    gcode.write_text("G28\nM3 S153 ; gcodemag\nG1 X1 E1\nM5 ; gcodemag\n")
+    templated = StreamProfile({"N": ["M3 S{duty}"], "S": ["M4 S{duty}"], "off": ["M5"]}, ("M84",))
+
+    @click.group()
+    def main() -> None:
+        """test group"""
+
+    add_commands(main, resolve_profile=lambda name: templated)
+    with VirtualPrinter(EmulatorConfig(time_scale=0, home_s=0.01, boot_delay_s=0.01,
+                                       coil_commands=templated.coil_commands)) as printer:
+        result = CliRunner().invoke(main, ["stream", str(gcode), "--port", printer.port, "--startup-wait", "1"])
+        log = printer.coil_log()
+    assert result.exit_code == 0, (result.output, result.exception)
+    assert [(e.state, round(e.duty_r, 2)) for e in log if e.reason == "command"] == [("N", 0.6), ("off", 0.0)]
+
+
+# -- the summary says what is known about the coil (issue 11, streaming truthfulness) -------------
+
+
+def test_after_a_firmware_halt_the_summary_does_not_claim_the_coil_is_off(tmp_path):
+    from gcodemag.emulate import Faults
+
+    gcode = tmp_path / "part.gcode"
+    gcode.write_text("\n".join(job(layers=2, segments=20)) + "\n")
+    # "Error:Printer halted. kill() called!" after line 15: the firmware answers nothing any more
+    config = EmulatorConfig(time_scale=0, home_s=0.01, boot_delay_s=0.01, coil_commands=COIL,
+                            faults=Faults(error_at_line=15))
+    with VirtualPrinter(config) as printer:
+        result = CliRunner().invoke(make_group(), ["stream", str(gcode), "--port", printer.port,
+                                                   "--startup-wait", "1", "--ack-timeout", "0.1",
+                                                   "--max-timeouts", "1"])
+    assert isinstance(result.exception, StreamError) and "halted" in str(result.exception)
+    summary = [line for line in result.output.splitlines() if line.startswith("lines sent")]
+    assert summary and summary[0].endswith("coil-off sent, not acknowledged (last acknowledged coil state: N)")
+    assert "coil off, acknowledged" not in result.output
