@@ -124,3 +124,63 @@ def test_pause_and_resume_on_marlin_m42_restore_the_enable_duty(make_printer):
     assert len(resumed) == 2, "the S command at S153 went out once from the file and once on resume"
     log = [(e.state, round(e.duty_r, 3)) for e in printer.coil_log() if e.reason == "command"]
     assert log == [("S", 0.6), ("off", 0.0), ("S", 0.6), ("off", 0.0)]
+
+
+PWM_PROFILE = """
+[profile]
+name = "sandraw-pwm"
+description = "sandraw-s180 with a PWM coil driver"
+extends = "sandraw-s180"
+
+[coil]
+pwm = true
+
+[limits]
+max_coil_temp_c = 40.0
+"""
+
+
+def test_thermal_guard_output_paused_and_resumed_restores_its_duty(make_printer, tmp_path):
+    # the issue's reproducer end to end: `process --thermal-guard` on a PWM profile lowers the duty
+    # (M3 S152 here); pausing and resuming must restore that, not nothing and not S255
+    from pathlib import Path
+
+    from gcodemag.api import process
+
+    samples = Path(__file__).resolve().parents[2] / "samples"
+    profile_path = tmp_path / "pwm.toml"
+    profile_path.write_text(PWM_PROFILE)
+    out = tmp_path / "guard.mag.gcode"
+    process(str(samples / "prusaslicer_bar.gcode"), str(samples / "bar-snns.toml"), profile=str(profile_path),
+            output=str(out), thermal_guard=True)
+    lines = out.read_text().splitlines()
+    sp = stream_profile_from(load_profile(str(profile_path)))
+    on_lines = [c for c in commands(lines) if c.startswith(("M3 ", "M4 "))]
+    assert on_lines and all(c not in ("M3 S255", "M4 S255") for c in on_lines), "the guard lowered no duty"
+    printer = make_printer(coil_commands=sp.coil_commands, coil_variables=sp.coil_variables)
+
+    def control(streamer):
+        def act():
+            streamer.pause()
+            printer.wait_for(lambda p: p.coil_log()[-1].state == "off", 5.0)
+            streamer.resume()
+
+        # pause while the coil is on: the first coil-on has been run
+        when(printer, lambda p: any(e.state in ("N", "S") for e in p.coil_log()) and len(p.executed()) > 60,
+             act)
+
+    run = stream_to(printer, lines, on_start=control, coil=sp.coil_commands, deadline_s=60.0,
+                    streamer_options=dict(coil_variables=sp.coil_variables))
+    assert run.result.completed, run.result.aborted
+    paused = [m for m in run.messages if m.startswith("paused after")]
+    assert paused and not paused[0].endswith("(was off)"), paused
+    was = paused[0][-2]  # "... (was N)"
+    taken = delivered(printer)
+    file_cmds = commands(lines)
+    # the resume line is the one extra line right after the pause's M5, and it is the file's own
+    extra = [i for i in range(len(taken)) if taken[:i] == file_cmds[:i] and taken[i] != file_cmds[i]]
+    assert extra, "the pause left no trace"
+    k = extra[0]
+    assert taken[k] == "M5" and taken[k + 1] in on_lines and taken[k + 1].startswith("M3" if was == "N" else "M4")
+    assert taken[:k] + taken[k + 2:] == file_cmds
+    assert printer.coil_log()[-1].state == "off"
