@@ -61,9 +61,9 @@ class StreamConfig:
         Device path or pyserial URL.
     baud : int
         Baud rate (ignored by ``socket://``).
-    dialect, window, use_advanced_ok, command_buffer, max_line_bytes, long_commands, ack_timeout_s,
-    keepalive_s, keepalive_margin_s, long_command_timeout_s, max_timeouts, resend_limit, resend_window_s, resend_settle_s, \
-ok_after_resend, handshake_timeout_s, handshake_attempts
+    dialect, window, use_advanced_ok, command_buffer, max_line_bytes, long_commands, ack_timeout_s, \
+keepalive_s, keepalive_margin_s, long_command_timeout_s, max_timeouts, resend_limit, resend_window_s, \
+resend_settle_s, ok_after_resend, handshake_timeout_s, handshake_attempts
         See :class:`gcodemag.stream.protocol.ProtocolConfig`.
     dtr : bool or None
         Set DTR before opening; None leaves pyserial's default (asserted, which resets many boards).

@@ -131,16 +131,17 @@ def test_hung_firmware_without_keepalive_is_given_up_with_the_coil_off_unconfirm
     assert "coil off, acknowledged" not in run.result.coil_report
 
 
-@settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(rate=st.sampled_from([0.02, 0.05, 0.1, 0.2]), seed=st.integers(0, 10_000),
-       advanced_ok=st.booleans())
-def test_any_lost_oks_complete_once_in_order_with_the_coil_off(make_printer, rate, seed, advanced_ok):
+       advanced_ok=st.booleans(), window=st.sampled_from([1, 4]))
+def test_any_lost_oks_complete_once_in_order_with_the_coil_off(make_printer, rate, seed, advanced_ok, window):
+    # seeded and derandomized: the same 8 cases on every run
     lines = m42_job(layers=3)
     printer = m42_printer(make_printer, faults=Faults(lost_ok_rate=rate), seed=seed, advanced_ok=advanced_ok)
     try:
-        run = m42_stream(printer, lines, deadline_s=30.0)
+        run = m42_stream(printer, lines, deadline_s=30.0, window=window)
         _assert_complete_and_off(printer, run, lines)
-        if not advanced_ok:  # with ADVANCED_OK the next "ok N" covers a lost one
+        if not advanced_ok and window == 1:  # otherwise a later ok or one poll covers several
             assert run.result.timeouts >= len(printer.lost_oks())
     finally:
         printer.stop()
