@@ -11,6 +11,7 @@ import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import click
 
@@ -271,8 +272,9 @@ def _no_coil_message(path: str, profile: str | None, header) -> str:
     if header is not None:
         return (f"{text}, although its header says it was processed; process it again "
                 "(or pass --allow-no-coil to send it as it is)")
-    stem = path[:-len(".gcode")] if path.endswith(".gcode") else path
-    return (f"{text}: it is not processed; stream {stem}.mag.gcode, or pass --pole-map MAP to process "
+    p = Path(path)
+    processed = p.with_name(p.stem + ".mag" + (p.suffix or ".gcode"))  # where `process` writes it
+    return (f"{text}: it is not processed; stream {processed}, or pass --pole-map MAP to process "
             "it on the fly (or --allow-no-coil to send it as it is)")
 
 
