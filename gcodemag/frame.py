@@ -26,7 +26,7 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
     Skirt, brim, wipe/prime tower and purge lines are left out where the slicer marks them with
     feature comments. Returns (offset (3,), warnings).
     """
-    reader = GcodeReader(file=file, g90_sets_e=firmware != "reprapfirmware")
+    reader = GcodeReader(file=file, firmware=firmware)
     # Two boxes: moves with a feature that is the object, and moves before any feature comment.
     # Which one is the part is known only at the end: the second where the file marks no features
     # at all, otherwise the first (what comes before the first comment is start G-code).

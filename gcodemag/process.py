@@ -270,7 +270,7 @@ class Processor:
         self.profile = profile
         self.opt = options or ProcessOptions()
         self.file = file
-        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.reader = GcodeReader(file=file, firmware=profile.firmware)
         self.summary = ProcessSummary(frame=pole_map.frame,
                                       frame_offset_mm=tuple(float(v) for v in pole_map.offset_mm))
         self.summary.domains = [DomainStats(d.polarity, d.region, d.stripe, d.stripes, d.label())

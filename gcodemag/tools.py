@@ -190,7 +190,7 @@ class ToolChangeCleaner:
         self.file = file
         self.tools = set(tools)
         self.report = CleanReport()
-        self._reader = GcodeReader(file=file, g90_sets_e=firmware != "reprapfirmware")
+        self._reader = GcodeReader(file=file, firmware=firmware)
         self._nl = "\n"
         self._gap: list[_Line] = []
         self._tool = -1

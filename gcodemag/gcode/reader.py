@@ -8,8 +8,7 @@ Coordinates in the records are *machine* (bed) millimetres: G92 offsets and G20 
 pole map in bed coordinates can be evaluated on them directly. ``e_mm`` is the filament advanced by the
 move in millimetres (positive for extrusion), whatever the E mode.
 
-State tracked: G90/G91 (on Marlin and Klipper they also set the E mode until M82/M83 says otherwise),
-M82/M83, G92 on any axes, G20/G21, modal G0/G1/G2/G3 and F, G2/G3 in I/J and R forms (XY plane), G10/G11
+State tracked: G90/G91 and M82/M83 with each firmware's own E-mode rule (:class:`EMode`), G92 on any axes, G20/G21, modal G0/G1/G2/G3 and F, G2/G3 in I/J and R forms (XY plane), G10/G11
 firmware retraction, G28 homing (to 0 on the homed axes), N words and ``*`` checksums.
 """
 
@@ -24,7 +23,7 @@ import numpy as np
 from ..errors import ParseError
 from .lexer import lex
 
-__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "marks_features", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
+__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
 
 
 class Kind:
@@ -66,6 +65,7 @@ _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _PLAIN_HEADS = ("G1 ", "G0 ")
 _E_MODE = ("M82", "M83")
+_MODE_CODES = frozenset(("G90", "G91", "M82", "M83"))
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
@@ -101,6 +101,58 @@ class Chunk:
     events: list[tuple[int, str, dict[str, str]]] = field(default_factory=list)
 
 
+#: Firmwares whose E-mode rule :class:`EMode` models (a profile's ``firmware``).
+FIRMWARES = ("marlin", "klipper", "reprapfirmware")
+
+
+class EMode:
+    """G90/G91 and M82/M83, and whether E is relative, exactly as each firmware decides it.
+
+    - ``marlin`` (Marlin 2: ``Marlin/src/gcode/gcode.cpp`` sends G90/G91 to ``set_relative_mode``,
+      ``gcode.h`` defines it and ``axis_is_relative``; ``units/M82_M83.cpp``): G90/G91 overwrite
+      the whole ``axis_relative`` word, the E axis bit included, and clear the ``E_MODE_ABS`` /
+      ``E_MODE_REL`` bits that M82/M83 set. E is relative if ``E_MODE_REL``, absolute if
+      ``E_MODE_ABS``, else it follows the last G90/G91. So the later of G90/G91 and M82/M83
+      wins: ``M82 G91`` makes E relative, ``M83 G90`` makes it absolute.
+    - ``klipper`` (``klippy/extras/gcode_move.py``: ``cmd_G90``/``cmd_G91`` set ``absolute_coord``,
+      ``cmd_M82``/``cmd_M83`` set ``absolute_extrude``, ``cmd_G1`` takes E as relative when
+      ``not absolute_coord or not absolute_extrude``): G91 makes E relative whatever M82 said, G90
+      gives back the M82/M83 state, and M83 keeps E relative under G90.
+    - ``reprapfirmware`` (``src/GCodes/GCodes2.cpp``: G90/G91 set ``axesRelative`` only, M82/M83
+      set ``drivesRelative``): G90/G91 never touch E.
+
+    All three start absolute on every axis and E (Marlin's default ``AXIS_RELATIVE_MODES``).
+    """
+
+    __slots__ = ("firmware", "rel_xyz", "_e")
+
+    def __init__(self, firmware: str = "marlin") -> None:
+        if firmware not in FIRMWARES:
+            raise ValueError(f"unknown firmware {firmware!r} (one of {', '.join(FIRMWARES)})")
+        self.firmware = firmware
+        self.rel_xyz = False
+        #: marlin: None (follows G90/G91), True (E_MODE_REL) or False (E_MODE_ABS);
+        #: klipper: not absolute_extrude; reprapfirmware: drivesRelative.
+        self._e: bool | None = None if firmware == "marlin" else False
+
+    def command(self, code: str) -> None:
+        """Apply G90, G91, M82 or M83 (any other code is ignored)."""
+        if code == "G90" or code == "G91":
+            self.rel_xyz = code == "G91"
+            if self.firmware == "marlin":
+                self._e = None  # set_relative_mode() rewrites axis_relative: E_MODE bits cleared
+        elif code == "M82" or code == "M83":
+            self._e = code == "M83"
+
+    @property
+    def rel_e(self) -> bool:
+        if self.firmware == "marlin":
+            return self.rel_xyz if self._e is None else self._e
+        if self.firmware == "klipper":
+            return self.rel_xyz or bool(self._e)
+        return bool(self._e)
+
+
 class GcodeReader:
     """Reads G-code chunk by chunk, tracking the modal state between chunks.
 
@@ -108,20 +160,24 @@ class GcodeReader:
     ----------
     file : str
         Name used in error messages.
-    g90_sets_e : bool
-        Marlin/Klipper: G90/G91 also set the E mode unless M82/M83 was given. RepRapFirmware: False.
+    firmware : str
+        ``marlin``, ``klipper`` or ``reprapfirmware``: whose G90/G91/M82/M83 rule decides whether E
+        is relative (see :class:`EMode`).
+    g90_sets_e : bool, optional
+        Older spelling: False means ``reprapfirmware``, True ``marlin``.
     """
 
     #: Parse plain motion lines in bulk with numpy (tests switch it off to compare with the lexer).
     vectorised = True
 
-    def __init__(self, *, file: str = "<input>", g90_sets_e: bool = True) -> None:
+    def __init__(self, *, file: str = "<input>", firmware: str | None = None,
+                 g90_sets_e: bool | None = None) -> None:
         self.file = file
-        self.g90_sets_e = g90_sets_e
+        if firmware is None:
+            firmware = "reprapfirmware" if g90_sets_e is False else "marlin"
+        self.modes = EMode(firmware)
         self.pos = [0.0, 0.0, 0.0, 0.0]      # logical X Y Z E in mm
         self.offset = [0.0, 0.0, 0.0]        # machine = logical + offset (G92 on X/Y/Z)
-        self.rel_xyz = False
-        self.e_mode: bool | None = None      # None: follows G90/G91; True relative (M83); False (M82)
         self.inch = False
         self.motion = 1
         self.feed_mm_s = 0.0
@@ -300,8 +356,21 @@ class GcodeReader:
         return out
 
     @property
+    def firmware(self) -> str:
+        return self.modes.firmware
+
+    @property
+    def g90_sets_e(self) -> bool:
+        """Whether G90/G91 can change the E mode (Marlin, Klipper); see :class:`EMode`."""
+        return self.modes.firmware != "reprapfirmware"
+
+    @property
+    def rel_xyz(self) -> bool:
+        return self.modes.rel_xyz
+
+    @property
     def rel_e(self) -> bool:
-        return self.rel_xyz if self.e_mode is None else self.e_mode
+        return self.modes.rel_e
 
     def machine_position(self) -> tuple[float, float, float]:
         x, y, z, _ = self.pos
@@ -362,14 +431,8 @@ class GcodeReader:
             self._motion(i, line_no, raw, _MOTION[code], w.words, rows)
             return
         words = w.words
-        if code == "G90":
-            self.rel_xyz = False
-        elif code == "G91":
-            self.rel_xyz = True
-        elif code == "M82":
-            self.e_mode = False
-        elif code == "M83":
-            self.e_mode = True
+        if code in _MODE_CODES:
+            self.modes.command(code)
         elif code == "G20":
             self.inch = True
         elif code == "G21":
@@ -385,8 +448,6 @@ class GcodeReader:
             kind = Kind.FW_RETRACT if code == "G10" else Kind.FW_UNRETRACT
             rows.append((line_no, i, kind, 0, self._flags(), self.feature,
                          x, y, z, x, y, z, 0.0, self.pos[3], self.feed_mm_s, 0.0, 0.0, 0, self.tool))
-        if self.g90_sets_e is False and code in ("G90", "G91") and self.e_mode is None:
-            self.e_mode = False  # RepRapFirmware: G90/G91 never touch E; absolute until M83
         events.append((i, code, words))
 
     def _scale(self) -> float:

@@ -146,7 +146,7 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
         moves are split exactly at the map's boundaries, so unprocessed files are shown right too.
     """
     from ..coilstate import CoilMatcher
-    reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+    reader = GcodeReader(file=file, firmware=profile.firmware)
     matcher = CoilMatcher(profile)
     first_words = matcher.first_words
     parts: list[np.ndarray] = []

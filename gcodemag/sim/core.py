@@ -213,7 +213,7 @@ def part_offset(lines, profile: Profile, pmap, file: str) -> np.ndarray:
     extrusions (skirt/brim left out when the file has feature comments), read in one streaming pass."""
     from itertools import islice
     from ..errors import InputError
-    reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+    reader = GcodeReader(file=file, firmware=profile.firmware)
     ext_all = [np.inf, np.inf, -np.inf, -np.inf]
     ext_obj = [np.inf, np.inf, -np.inf, -np.inf]
 
@@ -295,7 +295,7 @@ class Core:
         self.pmap = pmap
         self.file = file
         self.keep = keep
-        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.reader = GcodeReader(file=file, firmware=profile.firmware)
         self.matcher = CoilMatcher(profile)
         self.single_line = all(len(profile["coil"][key]) == 1 for key in ("n", "s", "off"))
         self.feed_cache: dict[str, object] = {}

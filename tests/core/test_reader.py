@@ -27,6 +27,7 @@ G1 X20 E1.5
 G91
 G1 X-5 Y5 E0.5
 G90
+M83
 G92 X0 Y0
 G1 X1 Y1 E0.25
 G20
@@ -39,6 +40,7 @@ G1 E1
 G1 X3 E-0.2
 G28 X
 """
+    # (Marlin 2: the G90 cleared the first M83, so the file says M83 again; see test_emode.py)
     r, m = read(text)
     kinds = [Kind.NAMES[k] for k in m["kind"]]
     assert kinds == ["travel", "extrude", "extrude", "extrude", "extrude", "fw_retract",
@@ -57,8 +59,10 @@ def test_g90_sets_e_mode_on_marlin_not_on_rrf():
     _, m = read(text)
     assert list(m["e_mm"]) == [1, 1]  # G91 made E relative too (Marlin)
     _, m = read("M82\n" + text)
-    assert list(m["e_mm"]) == [1, 0]  # M82 says otherwise: E stays absolute
-    _, m = read(text, g90_sets_e=False)
+    assert list(m["e_mm"]) == [1, 1]  # a later G91 overrides M82 on Marlin 2 (issue 11)
+    _, m = read("M82\n" + text, firmware="klipper")
+    assert list(m["e_mm"]) == [1, 1]  # and on Klipper
+    _, m = read(text, firmware="reprapfirmware")
     assert list(m["e_mm"]) == [1, 0]  # RepRapFirmware: G91 never touches E
 
 

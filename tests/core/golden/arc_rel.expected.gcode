@@ -13,6 +13,6 @@ G3 X-0.221 Y0.131 I-5.221 J-8.529 E0.0258 ; gcodemag-split 3/4
 M4 S255 ; gcodemag: S, default
 G3 X-5 Y1.34 I-5 J-8.66 E0.5236 ; gcodemag-split 4/4
 G1 X-10 Y0 E1 ; relative
+M5 ; gcodemag: after the last extrusion
 G90
 G2 X0 Y20 R10 E1.0
-M5 ; gcodemag: after the last extrusion
