@@ -196,3 +196,21 @@ def test_klipper_gcode_move_agrees(seq):
     expect = 1.0 if TABLE[seq][1] == R else 0.0
     assert _klipper_second_move_e(seq) == expect
     assert _second_move_e(seq, "klipper") == expect
+
+
+@pytest.mark.parametrize("profile", ["sandraw-s180", "marlin-m42", "klipper"])
+def test_issue_reproducer_no_extrusion_after_the_final_off(profile):
+    """Issue 11, item 5: after ``M82`` then ``G91`` the firmware reads E as relative; the old reader
+    kept it absolute, took ``E0.5`` after ``E5`` for wipes, and put the final coil-off before two
+    moves that the printer extrudes."""
+    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.profiles import load_profile
+    pmap = gcodemag.parse_pole_map('version = 1\n[[region]]\nname = "all"\neverywhere = true\n'
+                                   'polarity = "N"\n')
+    text = "M82\nG1 X0 Y0 Z0.2\nG1 X10 E5\nG91\nG1 X1 E0.5\nG1 X1 E0.5\nG90\n"
+    it, proc = process_lines(text.splitlines(keepends=True), pmap, load_profile(profile),
+                             ProcessOptions(header="x"))
+    out = "".join(it).splitlines()
+    assert proc.summary.extrusion_moves == 3
+    last_ext = max(i for i, ln in enumerate(out) if ln.startswith("G1 X1 E0.5"))
+    assert out[last_ext + 1].endswith("; gcodemag: after the last extrusion")
