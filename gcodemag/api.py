@@ -57,7 +57,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             report: str | None = None, coil_off_on_travel_mm: float | None = None,
             annotate_moves: bool = False, reprocess: bool = False,
             poles_from_tools: str | None = None, thermal_guard: bool = False,
-            jobs: int | None = None) -> ProcessSummary:
+            jobs: int | None = None, keep_coil_commands: bool = False) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
@@ -75,8 +75,9 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         left untouched.
     report : str, optional
         Write the summary as JSON here.
-    coil_off_on_travel_mm, annotate_moves, reprocess
-        See :class:`gcodemag.ProcessOptions`.
+    coil_off_on_travel_mm, annotate_moves, reprocess, keep_coil_commands
+        See :class:`gcodemag.ProcessOptions`. A coil command already in the input is refused
+        (InputError with its file:line:col) unless ``keep_coil_commands``.
     thermal_guard : bool
         Simulate the coil (see ``gcodemag check``) and, where its temperature or duty limit would be
         exceeded, insert coil-off cool-down dwells at the next layer change (or lower the duty
@@ -136,6 +137,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
                                  annotate_moves=annotate_moves, reprocess=reprocess, header=header,
                                  tool_polarity=tool_polarity, jobs=jobs,
+                                 keep_coil_commands=keep_coil_commands,
                                  features_marked=_features_marked(input_path, tool_polarity))
         proc = Processor(pmap, prof, options, file=name)
         guard = None

@@ -50,7 +50,9 @@ def _echo_summary(s, output: str) -> None:
         ox, oy, oz = s.frame_offset_mm
         click.echo(f"frame part: map offset on the bed X{ox:+.3f} Y{oy:+.3f} Z{oz:+.3f} mm", err=err)
     click.echo(f"extrusion moves {s.extrusion_moves}, split {s.split_moves} (+{s.pieces_added} "
-               f"pieces), coil toggles {s.toggles}, pauses {s.pauses}", err=err)
+               f"pieces), coil toggles {s.toggles}, pauses {s.pauses}"
+               + (f", coil command lines kept from the input {s.input_coil_lines}"
+                  if s.input_coil_lines else ""), err=err)
     click.echo(f"extruded length N {mm['N']:.1f} mm, S {mm['S']:.1f} mm, off {mm['off']:.1f} mm", err=err)
     if s.thermal_guard is not None:
         g = s.thermal_guard
@@ -79,13 +81,16 @@ def _echo_summary(s, output: str) -> None:
               default=None, metavar="MM", help="Switch the coil off for travel longer than MM.")
 @click.option("--annotate-moves", is_flag=True, help="Append '; pole=N|S|off' to every extrusion.")
 @click.option("--reprocess", is_flag=True, help="Strip an earlier run's coil lines and redo.")
+@click.option("--keep-coil-commands", is_flag=True,
+              help="Keep coil commands found in INPUT (followed and reported; the coil is still off "
+                   "at the end). Default: refuse them.")
 @click.option("--thermal-guard", is_flag=True,
               help="Insert coil cool-down dwells (or lower the duty) where the coil would overheat.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None, metavar="N",
               help="Processes: 1, or 2 to read and split in a worker while writing (same output) "
                    "[2 with a second CPU and a file over 2 MB].")
 def process(input, pole_map, poles_from_tools, profile, output, in_place, report,
-            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard, jobs):
+            coil_off_on_travel_mm, annotate_moves, reprocess, keep_coil_commands, thermal_guard, jobs):
     """Give every extrusion of INPUT its polarity and insert the coil commands.
 
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
@@ -97,7 +102,7 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
                   coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
                   reprocess=reprocess, poles_from_tools=poles_from_tools,
-                  thermal_guard=thermal_guard, jobs=jobs)
+                  thermal_guard=thermal_guard, jobs=jobs, keep_coil_commands=keep_coil_commands)
     shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
     _echo_summary(summary, shown)
 

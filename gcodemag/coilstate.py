@@ -45,12 +45,58 @@ class CoilMatcher:
         self._recent: list[tuple[str, dict]] = []
         self.first_words = frozenset(_normalise(t).split(" ", 1)[0] for key in ("n", "s", "off")
                                      for t in coil[key])
+        # A template line found in the N, S and off commands alike (marlin-m42's M400) does not
+        # say anything about the coil; every other template line can change it.
+        common = set.intersection(*({p.pattern for p in pats} for _, pats in self._seqs))
+        self._active = [p for _, pats in self._seqs for p in pats if p.pattern not in common]
+        self.profile_name = profile.name
+        # Looser, for safety: a line with the head of an active template line and all its address
+        # words (all but the last, value word: "M42 P5", "SET_PIN PIN=coil_dir", or just "M3")
+        # drives the coil too, whatever its value or extra words ("M3" alone, "M42 P5 S1").
+        self._loose: list[tuple[str, frozenset[str]]] = []
+        for key in ("n", "s", "off"):
+            for tmpl in coil[key]:
+                if _compile(tmpl, variables).pattern in common:
+                    continue
+                words = _substitute(tmpl, variables).upper().split()
+                if words:
+                    self._loose.append((words[0], frozenset(w for w in words[1:-1] if "{" not in w)))
+        off_own = [p for p in self._seqs[2][1] if p.pattern not in common]
+        self._off_alone = off_own[0] if len(off_own) == 1 else None
 
     def is_candidate(self, code_text: str) -> bool:
         """Cheap test: could this line be part of a coil command?"""
         s = code_text.lstrip()
         head = s.split(None, 1)[0].upper() if s else ""
         return head in self.first_words
+
+    def affects_coil(self, code_text: str) -> bool:
+        """True if this line alone can switch or change the coil: it matches a line of the
+        profile's N, S or off command (at any duty) other than one the three share."""
+        line = _normalise(_strip_line_number(code_text))
+        if any(p.match(line) for p in self._active):
+            return True
+        words = line.split(" ")
+        head, rest = words[0], set(words[1:])
+        return any(head == h and address <= rest for h, address in self._loose)
+
+    def note(self, code_text: str) -> None:
+        """Feed a line that is not a coil command by itself but may be part of one (M400)."""
+        self.feed(_strip_line_number(code_text))
+
+    def state_after(self, code_text: str) -> str:
+        """Feed one line that :meth:`affects_coil` and say what the coil is known to do after it:
+        "N" or "S" when it completes the profile's command for that polarity at full duty, "off"
+        when it completes the off command, at duty 0, or is the one line of the off command that
+        the others do not share (``M42 P{enable_pin} S0``), else "?" (on, or not known)."""
+        text = _strip_line_number(code_text)
+        event = self.feed(text)
+        if event is None:
+            off = self._off_alone
+            return "off" if off is not None and off.match(_normalise(text)) else "?"
+        if event.polarity == "off" or event.duty_r == 0.0:
+            return "off"
+        return event.polarity if event.duty_r == 1.0 else "?"
 
     def feed(self, code_text: str) -> CoilEvent | None:
         line = _normalise(code_text)
@@ -85,6 +131,24 @@ class CoilMatcher:
         if pol == "off":
             duty = 0.0
         return CoilEvent(pol, max(0.0, min(duty, 1.0)))
+
+
+_LINE_NUMBER = re.compile(r"^\s*[Nn]\d+\s+")
+_CHECKSUM = re.compile(r"\*\d+\s*$")
+
+
+def _strip_line_number(code: str) -> str:
+    """A line without its ``N`` word and ``*`` checksum (the host protocol's wrapping)."""
+    semi = code.find(";")
+    if semi >= 0:
+        code = code[:semi]
+    return _CHECKSUM.sub("", _LINE_NUMBER.sub("", code))
+
+
+def _substitute(template: str, variables: dict) -> str:
+    """The template with its ``[variables]`` filled in (duty fields kept as they are)."""
+    return re.sub(r"\{(\w+)\}", lambda m: m.group(0) if m.group(1) in ("duty", "duty_r")
+                  else str(variables[m.group(1)]), template)
 
 
 def _compile(template: str, variables: dict) -> re.Pattern:

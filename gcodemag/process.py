@@ -12,6 +12,14 @@ Coil policy: the coil is switched off at the start (safety), switched to a move'
 the move, kept as it is over travel (fewest toggles) unless ``coil_off_on_travel_mm`` says otherwise,
 switched off before every pause (M0, M1, M25, M125, M226, M600, M601, PAUSE) and restored before the
 next extrusion, and switched off right after the last extrusion.
+
+Coil commands already in the input (a line that matches the profile's N, S or off command at any
+duty, see :class:`gcodemag.coilstate.CoilMatcher`: an ``M3`` in a start script written for a
+spindle, a hand edit) are refused with their file:line:col, unless ``keep_coil_commands``: they are
+then passed through, counted, and followed (after an input ``M3 S255`` the coil is N; after one
+whose effect is not exactly one of the profile's states the coil counts as unknown, so the next
+extrusion switches it again), and the final coil-off goes after the last of them that can switch
+the coil on.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from .profiles import Profile
 from .gcode.arcs import arc_geometry, arc_point
 from .gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
 from .gcode.header import HEADER_PREFIX, MARK
+from .coilstate import CoilMatcher
 from .frame import part_offset
 from .split import arc_pieces, line_pieces
 
@@ -70,6 +79,9 @@ class ProcessOptions:
     #: feature comment (the start G-code) unpainted only in a file that marks features. None: the
     #: processor holds the first chunks back until it meets a feature comment or the end.
     features_marked: bool | None = None
+    #: Coil commands found in the input: False refuses them (an InputError at the first one);
+    #: True keeps them, follows the coil state they set and reports them.
+    keep_coil_commands: bool = False
 
 
 @dataclass
@@ -98,6 +110,7 @@ class ProcessSummary:
     toggles: int = 0
     coil_commands: int = 0
     pauses: int = 0
+    input_coil_lines: int = 0  # coil commands of the input's own, kept (keep_coil_commands)
     removed_lines: int = 0
     tool_changes_removed: int = 0
     length_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
@@ -132,6 +145,8 @@ class ChunkAnalysis:
     travel_mm: np.ndarray | None    # and its length
     offsets_added: list             # G92/G28 offset changes read in this chunk (reader.offset_log)
     text_hash: int | None = None    # from a worker: hash of the chunk's text, to prove both read it
+    #: line index -> coil state after each of the input's own coil commands ("N", "S", "off", "?")
+    coil_in: dict[int, str] = field(default_factory=dict)
 
 
 #: Summary fields the analysis stage fills (the worker sends them back at the end).
@@ -288,6 +303,8 @@ class Processor:
         self._switch_cache: dict[int, list[str]] = {}
         self._pol_code = np.array([{"N": 1, "S": 2, "off": 0}[p] for p in pols], dtype=np.int8)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
+        self._matcher = CoilMatcher(profile)
+        #: "N", "S", "off", or "?" (an input coil command left it in no state of the profile's)
         self._actual = "off"
         # Output since the last extrusion is held back (the "stretch"): the coil-off after the last
         # extrusion of the file, or before a long travel, goes at its start. None before any extrusion.
@@ -295,6 +312,7 @@ class Processor:
         self._carry_offs: list[tuple[int, int]] = []  # (position, lines) of pause coil-offs in it
         self._carry_travel_mm = 0.0
         self._stretch_state = "off"
+        self._stretch_why = _AFTER_LAST
         self._nl = "\n"
         self._last_raw = ""
         self._warned_n = False
@@ -402,13 +420,25 @@ class Processor:
                     splits[int(ar[r])] = pieces
             if self._tool_dom:
                 self._paint(ext, doms, splits)
-        specials: list[tuple[int, int]] = []   # (line index, 2 pause | 3 drop)
+        specials: list[tuple[int, int]] = []   # (line index, 2 pause | 3 drop | 4 input coil)
+        coil_in: dict[int, str] = {}
+        matcher = self._matcher
+        heads = matcher.first_words
         for i, code, _ in chunk.events:
             if code in PAUSE_CODES:
                 specials.append((i, 2))
             elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
                 specials.append((i, 3))  # one nozzle: the printer must not switch tools
                 self.summary.tool_changes_removed += 1
+            elif code in heads:
+                raw = lines[i]
+                if not matcher.affects_coil(raw):
+                    matcher.note(raw)  # a line all three commands share (M400): part of one
+                    continue
+                if not self.opt.keep_coil_commands:
+                    raise self._refuse_coil_command(raw, chunk.first_line + i)
+                coil_in[i] = matcher.state_after(raw)
+                specials.append((i, 4))
         keys = np.fromiter(splits, dtype=np.int64, count=len(splits))
         travel_idx = travel_mm = None
         if self.opt.coil_off_on_travel_mm is not None:
@@ -418,7 +448,22 @@ class Processor:
                                 (tr["z1"] - tr["z0"]) ** 2)
         return ChunkAnalysis(chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
                              _move_lengths(ext), ext["e_mm"], specials, travel_idx, travel_mm,
-                             reader.offset_log[n_offsets:])
+                             reader.offset_log[n_offsets:], coil_in=coil_in)
+
+    def _refuse_coil_command(self, raw: str, line_no: int) -> InputError:
+        body = raw.rstrip("\r\n")
+        col = len(body) - len(body.lstrip()) + 1
+        head = body.split(";")[0].split()
+        if head and head[0][:1] in "Nn" and head[0][1:].isdigit() and len(head) > 1:
+            col = body.find(head[1], col - 1) + 1  # point at the command, past its line number
+        return InputError(
+            f"the input already switches the coil: this line is a coil command of profile "
+            f"{self.profile.name!r} (N: {' / '.join(self._coil['N'])}; S: {' / '.join(self._coil['S'])}; "
+            f"off: {' / '.join(self._coil['off'])}; at any duty). gcodemag switches the coil itself; "
+            "a start script written for a spindle or a hand edit would leave it on. Remove the line, "
+            "or pass --keep-coil-commands to keep it (gcodemag then follows the state it sets and "
+            "still switches the coil off at the end)",
+            file=self.file, line=line_no, col=col, source_line=body)
 
     def _restore(self, lines: list[str]) -> list[str]:
         """--reprocess: give back the slicer's lines: coil lines and the header dropped, split moves
@@ -439,9 +484,11 @@ class Processor:
                     kept.append(body[: len(body) - len(nl)] + nl if nl else body)
                 else:
                     self.summary.removed_lines += 1
+                    _end_without_newline(raw, kept)
                 continue
             if MARK in raw and is_marked(raw):
                 self.summary.removed_lines += 1
+                _end_without_newline(raw, kept)
                 continue
             kept.append(raw)
         return kept
@@ -650,6 +697,8 @@ class Processor:
         stretch = -1 if self._carry is None else 0   # position in out where the stretch starts
         offs = [(p, c) for p, c in self._carry_offs] if self._carry is not None else []
         state_at_stretch = self._stretch_state
+        why = self._stretch_why
+        on_line = -1  # the last input coil command that can leave the coil on, in this chunk
         prev = 0
         ann = _annotated
         last_line = idx[-1] if n_rows else -1
@@ -666,6 +715,21 @@ class Processor:
                 if self._actual != "off":
                     out.extend(self._off_lines(f"travel of {travel_off[-1 - what][1]:.1f} mm"))
                 prev = line
+                continue
+            if order == 1 and what == 4:  # the input's own coil command: followed, kept
+                out.append(lines[line])
+                state = a.coil_in[line]
+                self._actual = state
+                self.summary.input_coil_lines += 1
+                self._note_input_coil(a.first_line + line, lines[line], state)
+                if state != "off":
+                    # It can leave the coil on: the stretch (where the final off goes) starts after it.
+                    stretch = len(out)
+                    offs = []
+                    state_at_stretch = state
+                    why = f"after the input's own coil command on line {a.first_line + line}"
+                    on_line = line
+                prev = line + 1
                 continue
             if order == 1:
                 raw = lines[line]
@@ -700,6 +764,7 @@ class Processor:
             stretch = len(out)
             offs = []
             state_at_stretch = self._actual
+            why = _AFTER_LAST
         if prev < len(lines):
             if prev <= last_line:
                 after_last = len(out) + last_line - prev + 1
@@ -709,15 +774,17 @@ class Processor:
                 out.extend(lines[prev:])
         if n_rows:
             # Rows after the last event row were copied in bulk: the stretch starts after the last row.
-            if not need or max(idx[k] for k in need) < last_line:
+            if (not need or max(idx[k] for k in need) < last_line) and on_line < last_line:
                 stretch = after_last
                 offs = [(p, c) for p, c in offs if p >= stretch]
                 state_at_stretch = last_pol[-1]
+                why = _AFTER_LAST
         if stretch < 0:
             return out
         self._carry = out[stretch:]
         self._carry_offs = [(p - stretch, c) for p, c in offs if p >= stretch]
         self._stretch_state = state_at_stretch
+        self._stretch_why = why
         return out[:stretch]
 
     def _copy_annotated(self, lines, a, b, idx, pols, out) -> None:
@@ -865,19 +932,41 @@ class Processor:
         out: list[str] = []
         carry = self._carry
         if carry is not None:
-            if not carry and self._last_raw and not line_ending(self._last_raw):
-                out.append(self._nl)  # the file's last line had no newline; our off line follows it
             if self._stretch_state != "off":
-                # Off right after the last extrusion; pause offs later in the stretch are then moot.
+                # Off right after the last extrusion (or the input's last coil command that can
+                # leave the coil on); pause offs later in the stretch are then moot.
                 self._drop_carry_offs()
-                self._actual = self._stretch_state
-                out.extend(self._off_lines("after the last extrusion"))
+                if not carry:
+                    out.extend(self._no_newline_fix())
+                out.extend(self._off_lines(self._stretch_why))
             out.extend(carry)
             self._carry = None
         if self._actual != "off":
+            out.extend(self._no_newline_fix(out))
             out.extend(self._coil_lines("off", "end of file"))
             self._actual = "off"
+        last = self._last_raw
+        if out and last and not line_ending(last) and line_ending(out[-1]):
+            # The input ends without a newline, so does the output: --reprocess then gives the
+            # input back byte for byte (see _restore).
+            out[-1] = out[-1][: -len(line_ending(out[-1]))]
         return out
+
+    def _no_newline_fix(self, out: list[str] | None = None) -> list[str]:
+        """A line ending to write before our lines when the text so far ends without one (the
+        file's last line had no newline)."""
+        last = next((t for t in reversed(out or []) if t), None)
+        if last is None:
+            last = self._last_raw
+        return [self._nl] if last and not line_ending(last) else []
+
+    def _note_input_coil(self, line_no: int, raw: str, state: str) -> None:
+        if self.summary.input_coil_lines == 1:
+            self.summary.warnings.append(
+                f"{self.file}:{line_no}: the input's own coil command {raw.split(';')[0].strip()!r} "
+                "was kept (--keep-coil-commands); gcodemag followed the state it sets"
+                + ("" if state != "?" else " (not one of the profile's full-power states: the "
+                   "coil counts as unknown until gcodemag switches it)"))
 
     def _regions_warnings(self) -> None:
         hit = {d.region for d in self.summary.domains if d.moves and d.region is not None}
@@ -970,6 +1059,7 @@ class Processor:
 
 
 _NAMES = MOVE_DTYPE.names
+_AFTER_LAST = "after the last extrusion"
 
 
 _PLAIN_LETTERS = frozenset("XYZEF")
@@ -1004,6 +1094,13 @@ def _move_lengths(rows) -> np.ndarray:
                                      r["arc"] == 2, int(r["turns"]))
         length[j] = float(np.hypot(abs(sweep) * rad, dz[j]))
     return length
+
+
+def _end_without_newline(removed: str, kept: list[str]) -> None:
+    """A removed line of ours without a line ending was the file's last: the input's last line had
+    no newline either (``_finish`` writes it so), so the restored text ends without one."""
+    if not line_ending(removed) and kept:
+        kept[-1] = kept[-1][: len(kept[-1]) - len(line_ending(kept[-1]))]
 
 
 def _annotated(raw: str, pol: str) -> str:

@@ -61,7 +61,13 @@ def test_crlf_kept_and_no_final_newline(tmp_path):
     gcodemag.process(str(src), str(GOLDEN / "bar_abs.toml"), output=str(out))
     data = out.read_bytes()
     assert b"\n" not in data.replace(b"\r\n", b"")
-    assert data.endswith(b"M5 ; gcodemag: after the last extrusion\r\n")
+    # no final newline in, none out (it used to add one, and --reprocess did not give the input back)
+    assert data.endswith(b"G1 X20 Y0 E0.5 ; gcodemag-split 3/3\r\nM5 ; gcodemag: after the last extrusion")
+    again = tmp_path / "again.gcode"
+    gcodemag.process(str(out), str(GOLDEN / "bar_abs.toml"), output=str(again), reprocess=True)
+    assert again.read_bytes() == data
+    # (with a final newline restored, the second run would end in one: again == data proves the
+    # restore gave the input back byte for byte)
     assert b"G1 X5 Y0 E0.5 ; gcodemag-split 1/3 of: G1 X20 Y0 E2\r\n" in data
 
 

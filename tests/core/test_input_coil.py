@@ -1,0 +1,191 @@
+"""Coil commands already in the input (issue 11, item 3).
+
+A slicer file that holds the profile's own coil command (``M3 S255`` in a start script written for a
+spindle, a hand edit) is refused with its file:line:col; with ``keep_coil_commands`` it is passed
+through and followed, and the coil is off at the end of the output whatever the input did.
+
+The final state of every output is read back independently of the processor: line by line with a
+fresh :class:`CoilMatcher` (and, on the M3/M4/M5 profile, from the text alone).
+"""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+from click.testing import CliRunner
+
+import gcodemag
+from gcodemag.cli import main
+from gcodemag.coilstate import CoilMatcher
+from gcodemag.errors import InputError
+from gcodemag.process import ProcessOptions, process_lines
+from gcodemag.profiles import list_profiles, load_profile
+
+from .test_golden import GOLDEN
+
+BAR = str(GOLDEN / "bar_abs.toml")
+PROFILES = list_profiles()
+
+HEAD = "G90\nM82\n"
+BODY = "G1 X0 Y0 Z0.2 F1200\nG1 X20 Y0 E2\nG1 X20 Y1\nG1 X0 Y1 E4\n"
+TAIL = "G1 X0 Y10\nM104 S0\n"
+
+
+def _input(where: str, cmd: list[str]) -> str:
+    block = "".join(c + "\n" for c in cmd)
+    if where == "start":
+        return HEAD + block + BODY + TAIL
+    if where == "mid":
+        first, rest = BODY.split("G1 X20 Y1\n")
+        return HEAD + first + "G1 X20 Y1\n" + block + rest + TAIL
+    if where == "after_last":
+        return HEAD + BODY + block + TAIL
+    if where == "last_no_newline":
+        return HEAD + BODY + TAIL + block.rstrip("\n")
+    raise ValueError(where)
+
+
+WHERE = ("start", "mid", "after_last", "last_no_newline")
+
+
+def _run(text: str, profile: str, **opts):
+    pmap = gcodemag.load_pole_map(BAR)
+    it, proc = process_lines(text.splitlines(keepends=True), pmap, load_profile(profile),
+                             ProcessOptions(header="x", **opts))
+    return "".join(it), proc.summary
+
+
+def _state_at_end(text: str, profile: str) -> str:
+    """Coil state after the last line, read back line by line."""
+    m = CoilMatcher(load_profile(profile))
+    state = "off"
+    for raw in text.splitlines():
+        if m.affects_coil(raw):
+            state = m.state_after(raw)
+        elif m.is_candidate(raw):
+            m.note(raw)
+    return state
+
+
+def _extrusion_lines(text: str) -> list[int]:
+    return [i for i, ln in enumerate(text.splitlines()) if re.match(r"G1 .*E\d", ln)]
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("where", WHERE)
+def test_refused_by_default_with_its_place(profile, where):
+    cmd = list(load_profile(profile).coil_commands("N"))
+    text = _input(where, cmd)
+    with pytest.raises(InputError) as info:
+        _run(text, profile)
+    err = info.value
+    m = CoilMatcher(load_profile(profile))
+    first = next(k for k, ln in enumerate(text.splitlines(), 1) if m.affects_coil(ln))
+    assert (err.line, err.col) == (first, 1)
+    assert "--keep-coil-commands" in str(err) and profile in str(err)
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("where", WHERE)
+@pytest.mark.parametrize("pol", ["N", "S", "off"])
+def test_kept_and_coil_off_at_the_end(profile, where, pol):
+    prof = load_profile(profile)
+    cmd = list(prof.coil_commands(pol))
+    text = _input(where, cmd)
+    out, s = _run(text, profile, keep_coil_commands=True)
+    assert s.input_coil_lines == sum(CoilMatcher(prof).affects_coil(c) for c in cmd) >= 1
+    assert _state_at_end(out, profile) == "off"
+    lines = out.splitlines()
+    # every input line is there, in order, unchanged (the moves are split, so compare the rest)
+    kept = [ln for ln in lines if "gcodemag" not in ln]
+    assert [ln for ln in text.splitlines() if ln in kept] == [ln for ln in kept if ln in text.splitlines()]
+    for c in cmd:
+        assert c in lines
+    # the output ends with a newline exactly when the input does, after what was added
+    assert out.endswith("\n") == text.endswith("\n")
+    if pol != "off":
+        # the final off comes after the input's command, which could leave the coil on
+        last_cmd = max(i for i, ln in enumerate(lines) if ln == cmd[-1])
+        offs = [i for i, ln in enumerate(lines) if "; gcodemag: after" in ln]
+        assert offs and offs[-1] > last_cmd
+
+
+def test_reproducer_cli(tmp_path):
+    """The issue's case: ``M3 S255`` in the start script gave exit 0, "coil toggles 0", no warning."""
+    src = tmp_path / "spindle.gcode"
+    src.write_text(HEAD + "M3 S255 ; spindle on\n" + BODY + TAIL)
+    out = tmp_path / "o.gcode"
+    r = CliRunner().invoke(main, ["process", str(src), "--pole-map", BAR, "-o", str(out)])
+    assert r.exit_code == 2
+    assert f"{src}:3:1: the input already switches the coil" in r.output
+    assert "Traceback" not in r.output and not out.exists()
+    r = CliRunner().invoke(main, ["process", str(src), "--pole-map", BAR, "-o", str(out),
+                                  "--keep-coil-commands"])
+    assert r.exit_code == 0, r.output
+    assert "coil command lines kept from the input 1" in r.output
+    assert f"{src}:3: the input's own coil command" in r.output
+    text = out.read_text()
+    assert _state_at_end(text, "sandraw-s180") == "off"
+    assert [ln for ln in text.splitlines() if re.match(r"M[345]\b", ln)][-1].startswith("M5")
+
+
+def test_processor_follows_the_input_state():
+    """After an input M5 the coil is off: the next N extrusion switches it on again; after an
+    input M3 S255 it is N already (no second M3); after M3 at another duty it is unknown."""
+    pmap = gcodemag.parse_pole_map('version = 1\n[[region]]\nname = "all"\neverywhere = true\n'
+                                   'polarity = "N"\n')
+    prof = load_profile("sandraw-s180")
+
+    def run(middle):
+        text = "G90\nM83\nG1 X0 Y0 Z0.2\nG1 X1 E1\n" + middle + "G1 X2 E1\n"
+        it, proc = process_lines(text.splitlines(keepends=True), pmap, prof,
+                                 ProcessOptions(header="x", keep_coil_commands=True))
+        lines = "".join(it).splitlines()
+        return lines[lines.index(middle.strip()) + 1]
+
+    assert run("M5\n").startswith("M3 S255 ; gcodemag: N")     # switched on again
+    assert run("M3 S255\n") == "G1 X2 E1"                      # already N
+    assert run("M4 S255\n").startswith("M3 S255 ; gcodemag: N")
+    assert run("M3 S100\n").startswith("M3 S255 ; gcodemag: N")  # another duty: switched again
+    assert run("M3\n").startswith("M3 S255 ; gcodemag: N")       # bare M3 drives the coil too
+
+
+def test_partial_and_loose_commands_are_coil_commands():
+    """marlin-m42: one M42 on the enable pin without the M400 is a coil command; M400 alone and an
+    M42 on another pin are not."""
+    text = HEAD + BODY + "M400\nM42 P9 S255\n" + TAIL
+    _run(text, "marlin-m42")  # accepted
+    with pytest.raises(InputError) as info:
+        _run(HEAD + BODY + "M42 P4 S255\n" + TAIL, "marlin-m42")
+    assert info.value.line == 7
+    with pytest.raises(InputError) as info:
+        _run(HEAD + "N12 M3 S255*99\n" + BODY, "sandraw-s180")
+    assert (info.value.line, info.value.col) == (3, 5)  # the command, past its line number
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 5])
+@pytest.mark.parametrize("where", WHERE)
+def test_chunks_do_not_change_it(where, size):
+    text = _input(where, ["M3 S255"])
+    whole, _ = _run(text, "sandraw-s180", keep_coil_commands=True)
+    parts, _ = _run(text, "sandraw-s180", keep_coil_commands=True, chunk_lines=size)
+    assert parts == whole
+
+
+def test_two_processes_refuse_the_same(tmp_path):
+    src = tmp_path / "in.gcode"
+    src.write_text(HEAD + BODY * 2000 + "M4 S255\n" + BODY + TAIL)
+    errs = []
+    for jobs in (1, 2):
+        with pytest.raises(InputError) as info:
+            gcodemag.process(str(src), BAR, output=str(tmp_path / "o.gcode"), jobs=jobs)
+        errs.append(info.value)
+    assert (errs[0].line, errs[0].col, str(errs[0])) == (errs[1].line, errs[1].col, str(errs[1]))
+    assert errs[0].line == 3 + 4 * 2000
+    outs = []
+    for jobs in (1, 2):
+        o = tmp_path / f"o{jobs}.gcode"
+        gcodemag.process(str(src), BAR, output=str(o), jobs=jobs, keep_coil_commands=True)
+        outs.append(o.read_bytes())
+    assert outs[0] == outs[1]
