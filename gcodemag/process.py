@@ -256,8 +256,13 @@ def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn,
         conn.send(("error", exc))
     except BrokenPipeError:
         pass  # the main process stopped reading (it failed or gave up): nothing to report
+    except KeyboardInterrupt:
+        pass  # Ctrl-C reaches the whole process group: the main process reports it
     except BaseException:
-        conn.send(("crash", traceback.format_exc()))
+        try:
+            conn.send(("crash", traceback.format_exc()))
+        except OSError:  # the main process is gone already (a broken pipe): nobody to tell
+            pass
     finally:
         conn.close()
 
@@ -266,6 +271,18 @@ def is_marked(raw: str) -> bool:
     """True for a line gcodemag inserted (coil command, dwell, header)."""
     return MARK in raw and (raw.startswith(HEADER_PREFIX) or raw.rstrip("\r\n").find(MARK) >= 0
                             and _inserted(raw))
+
+
+def _is_ours(raw: str) -> bool:
+    """A line only gcodemag writes: its header, a split piece, or a command ending in
+    ``; gcodemag: why`` or ``; gcodemag`` (a user's comment that merely mentions gcodemag is not)."""
+    if raw.startswith(HEADER_PREFIX):
+        return True
+    body = raw.rstrip("\r\n")
+    if body.endswith(MARK) or (MARK + ":") in body:
+        return True
+    pos = body.find(SPLIT_MARK)
+    return pos >= 0 and body[pos + len(SPLIT_MARK):pos + len(SPLIT_MARK) + 1].isdigit()
 
 
 def _inserted(raw: str) -> bool:
@@ -319,6 +336,7 @@ class Processor:
         #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
         self._features_marked = self.opt.features_marked
+        self._lines_prepared = 0  # input lines seen by _prepare (file line numbers before --reprocess)
 
     # -- public ------------------------------------------------------------------------------------
     def run(self, lines: Iterable[str], *, reopen: Callable[[], Iterable[str]] | None = None
@@ -385,9 +403,33 @@ class Processor:
         restores the slicer's lines; the first chunk gets the header checks)."""
         if self.opt.reprocess:
             lines = self._restore(lines)
+        else:
+            self._refuse_processed(lines)
         if first:
             self._start(lines, out)
         return lines
+
+    def _refuse_processed(self, lines: list[str]) -> None:
+        """A file gcodemag already processed (its header, or any line it inserts, anywhere: lines
+        may have been prepended) is refused at the first such line, before the output is renamed
+        into place; the input is read once, as it streams."""
+        first = self._lines_prepared + 1
+        self._lines_prepared += len(lines)
+        if MARK not in "".join(lines):  # the common case, in C
+            return
+        painted = bool(self._tool_dom)
+        for k, raw in enumerate(lines):
+            if MARK in raw and _is_ours(raw) and not (
+                    # Painted poles: the tool-change cleaner ran first and marks its own edits
+                    # "; gcodemag: ..."; a processed file still shows its header, split pieces and
+                    # coil lines, which the cleaner never writes.
+                    painted and not raw.startswith(HEADER_PREFIX) and SPLIT_MARK not in raw
+                    and not self._matcher.is_candidate(raw)):
+                raise InputError(
+                    f"this file was already processed by gcodemag (line {first + k}); run on the "
+                    "slicer's original, or pass --reprocess to strip the coil commands and redo it",
+                    file=self.file, line=first + k, col=raw.find(MARK) + 1 if
+                    not raw.startswith(HEADER_PREFIX) else 1, source_line=raw.rstrip("\r\n"))
 
     def _analyse(self, lines: list[str]) -> ChunkAnalysis:
         """Read a chunk's moves and give every extrusion its domain, splitting it where the
@@ -513,13 +555,6 @@ class Processor:
     def _start(self, lines: list[str], out: list[str]) -> None:
         if lines:
             self._nl = line_ending(lines[0]) or "\n"
-        for k, raw in enumerate(lines[:12]):
-            if raw.startswith(HEADER_PREFIX) or (MARK + ":") in raw:
-                if not self.opt.reprocess:
-                    raise InputError(
-                        f"this file was already processed by gcodemag (line {k + 1}); run on the "
-                        "slicer's original, or pass --reprocess to strip the coil commands and redo it",
-                        file=self.file, line=k + 1, source_line=raw)
         header = HEADER_PREFIX + (self.opt.header or f"by gcodemag {__version__}") + self._nl
         pre: list[str] = []
         if lines and lines[0].startswith(";") and not lines[0].startswith(HEADER_PREFIX):

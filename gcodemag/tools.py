@@ -31,7 +31,7 @@ from typing import Iterable, Iterator
 
 from .errors import InputError
 from .gcode.lexer import lex, number_decimals
-from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, GcodeReader, Kind
+from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, EMode, GcodeReader, Kind
 from .gcode.writer import fmt_number, line_ending
 from .process import HEADER_PREFIX, MARK
 
@@ -199,8 +199,7 @@ class ToolChangeCleaner:
         self._tower_slicer = "prusaslicer"
         self._tower_by_marker = False
         self._tower_ranges: dict[str, list[int]] = {}  # slicer -> [first, last] line of its towers
-        self._e_mode: bool | None = None
-        self._rel_xyz = False
+        self._modes = EMode(firmware)  # the firmware's own G90/G91/M82/M83 rule, as the reader's
         self._last_row = None          # (moves, index) or (record, None): the last move read
         self._r_normal_mm = 0.0        # an ordinary retraction's length, learnt from the file
         self._seen_tools: set[int] = set()
@@ -296,19 +295,15 @@ class ToolChangeCleaner:
                 ln.change = self._tool >= 0 and new != self._tool
                 self._tool = new
                 self._seen_tools.add(new)
-            elif code in ("M82", "M83"):
-                self._e_mode = code == "M83"
-            elif code in ("G90", "G91"):
-                self._rel_xyz = code == "G91"
-                if self._e_mode is None and not self._reader.g90_sets_e:
-                    self._e_mode = False
+            elif code in ("M82", "M83", "G90", "G91"):
+                self._modes.command(code)
             elif code == "G92" and self._last_row is not None:
                 m, k = self._last_row
                 r = m if k is None else m[k]
                 ln.pos = (float(r["x1"]), float(r["y1"]), float(r["z1"]))
         ln.tool = self._tool
-        ln.rel_xyz = self._rel_xyz
-        ln.rel_e = self._rel_xyz if self._e_mode is None else self._e_mode
+        ln.rel_xyz = self._modes.rel_xyz
+        ln.rel_e = self._modes.rel_e
         if ln.row is not None:
             self._last_row = (ln.row, None)
 

@@ -189,3 +189,42 @@ def test_two_processes_refuse_the_same(tmp_path):
         gcodemag.process(str(src), BAR, output=str(o), jobs=jobs, keep_coil_commands=True)
         outs.append(o.read_bytes())
     assert outs[0] == outs[1]
+
+
+# -- already processed: marks anywhere (issue 11, "Already-processed detection") ----------------------
+
+@pytest.mark.parametrize("prepend", [13, 20000])
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_processed_file_with_lines_prepended_is_refused(tmp_path, prepend, jobs):
+    """It looked at the first 12 lines only: 13 prepended lines and every coil command doubled."""
+    src = tmp_path / "in.gcode"
+    src.write_text(HEAD + BODY + TAIL)
+    done = tmp_path / "done.gcode"
+    gcodemag.process(str(src), BAR, output=str(done))
+    doubled = tmp_path / "doubled.gcode"
+    doubled.write_text("; a comment a tool prepended\n" * prepend + done.read_text())
+    out = tmp_path / "o.gcode"
+    with pytest.raises(InputError, match="already processed") as info:
+        gcodemag.process(str(doubled), BAR, output=str(out), jobs=jobs)
+    assert info.value.line == prepend + 1  # the header
+    assert not out.exists()
+    # --reprocess strips the marks and gives the same coil commands, once
+    gcodemag.process(str(doubled), BAR, output=str(out), reprocess=True, jobs=jobs)
+    body = lambda t: [ln for ln in t.splitlines() if not ln.startswith(";")]  # noqa: E731
+    assert body(out.read_text()) == body(done.read_text())
+
+
+@pytest.mark.parametrize("line", ["M3 S255 ; gcodemag: N, region \"bar\"\n", "M42 P4 S0 ; gcodemag\n",
+                                  "G1 X1 E1 ; gcodemag-split 2/3\n",
+                                  "; gcodemag-processed by gcodemag 0.1.0\n"])
+def test_one_marked_line_deep_in_the_file_is_refused(line):
+    text = HEAD + BODY * 5000 + line + BODY
+    with pytest.raises(InputError, match="already processed") as info:
+        _run(text, "sandraw-s180", chunk_lines=1000)
+    assert info.value.line == 2 + 4 * 5000 + 1
+
+
+def test_a_comment_that_mentions_gcodemag_is_not_a_mark():
+    text = HEAD + "; gcodemag rocks\nG1 X0 Y0 ; gcodemag is run later\n" + BODY + TAIL
+    out, _ = _run(text, "sandraw-s180")
+    assert "; gcodemag rocks\n" in out

@@ -153,8 +153,8 @@ def test_before_the_first_tool_line_the_first_tool_prints():
     assert out[1:] == ["T1\n", "G1 X1 E1\n"]
 
 
-RELATIVE_E = """M83
-G90
+RELATIVE_E = """G90
+M83
 T0
 ;TYPE:Perimeter
 G1 X10 Y0 E1 F1200
