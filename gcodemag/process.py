@@ -38,7 +38,7 @@ import numpy as np
 from . import __version__
 from .errors import GcodemagError, InputError
 from .gcode.lexer import lex, number_decimals
-from .gcode.reader import (FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind,
+from .gcode.reader import (BOM, FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind,
                            marks_features)
 from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
 from .polemap.model import PoleMap
@@ -336,6 +336,7 @@ class Processor:
         #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
         self._features_marked = self.opt.features_marked
+        self._bom = ""
         self._lines_prepared = 0  # input lines seen by _prepare (file line numbers before --reprocess)
 
     # -- public ------------------------------------------------------------------------------------
@@ -401,6 +402,10 @@ class Processor:
     def _prepare(self, lines: list[str], first: bool, out: list[str]) -> list[str]:
         """What both pipeline stages do to a chunk's lines before reading them (--reprocess
         restores the slicer's lines; the first chunk gets the header checks)."""
+        if first and lines and lines[0][:1] == BOM:
+            # A byte-order mark is read past, and written back first in the output (_start).
+            lines = [lines[0][1:]] + lines[1:]
+            self._bom = BOM
         if self.opt.reprocess:
             lines = self._restore(lines)
         else:
@@ -561,6 +566,11 @@ class Processor:
             pre.append(lines.pop(0))
             self.reader.line_no += 1  # that line is passed through without being read as G-code
             self.summary.lines_in += 1
+        if self._bom:
+            if pre:
+                pre[0] = self._bom + pre[0]
+            else:
+                header = self._bom + header
         out.extend(pre)
         out.append(header)
         out.extend(self._coil_lines("off", "start, coil off before the first extrusion"))
@@ -882,8 +892,8 @@ class Processor:
                 continue
             words = {}
             for w in parts[1:]:
-                if w[:1] not in _PLAIN_LETTERS or len(w) < 2:
-                    break
+                if w[:1] not in _PLAIN_LETTERS or len(w) < 2 or not _plain_number(w[1:]):
+                    break  # "E0.5e1": the lexer reads that as two words; the general writer does too
                 words[w[:1]] = w[1:]
             else:
                 if "E" in words:
@@ -1099,6 +1109,12 @@ _AFTER_LAST = "after the last extrusion"
 
 _PLAIN_LETTERS = frozenset("XYZEF")
 _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
+
+
+def _plain_number(text: str) -> bool:
+    """Digits with at most one point and a sign: nothing the lexer would read differently."""
+    body = text[1:] if text[:1] in "+-" else text
+    return body.isascii() and body.replace(".", "", 1).isdigit()
 
 
 def _decimals(text: str, least: int) -> int:

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import ParseError
 from .lexer import lex
 
-__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
+__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "BOM", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
 
 
 class Kind:
@@ -62,6 +62,7 @@ MOVE_DTYPE = np.dtype([
 ])
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
+BOM = "\ufeff"  # UTF-8 byte-order mark, as Python decodes it
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _PLAIN_HEADS = ("G1 ", "G0 ")
 _E_MODE = ("M82", "M83")
@@ -193,6 +194,10 @@ class GcodeReader:
     def read_chunk(self, lines: list[str]) -> Chunk:
         """Read the next chunk of lines (in file order). Raises :class:`ParseError` on a bad line."""
         first = self.line_no + 1
+        raw_lines = lines
+        if first == 1 and lines and lines[0][:1] == BOM:
+            # A byte-order mark (an editor's) is no part of the first line's command.
+            lines = [lines[0][1:]] + lines[1:]
         segments: list[np.ndarray] = []
         rows: list[tuple] = []           # records of the careful path, in order
         events: list[tuple[int, str, dict[str, str]]] = []
@@ -248,7 +253,7 @@ class GcodeReader:
             moves = np.zeros(0, dtype=MOVE_DTYPE)
         else:
             moves = segments[0] if len(segments) == 1 else np.concatenate(segments)
-        return Chunk(lines, first, moves, events)
+        return Chunk(raw_lines, first, moves, events)
 
     def _flush_run(self, lines, ranges, feature_at, start_feature, first, rows, segments) -> None:
         """Read a run of plain motion lines (``ranges`` of line indices); ``feature_at`` are the
