@@ -308,7 +308,9 @@ class Processor:
         self.summary.domains = [DomainStats(d.polarity, d.region, d.stripe, d.stripes, d.label())
                                 for d in pole_map.domains]
         pols = list(pole_map.polarity_of)
-        self._labels = [d.label() for d in pole_map.domains]
+        # Names are data: written into comments, so never as a line break (a map built in Python
+        # skips the loader's check).
+        self._labels = [_one_line(d.label()) for d in pole_map.domains]
         self._tool_dom: dict[int, int] = {}
         for tool, pol in (self.opt.tool_polarity or ()):
             self._tool_dom[tool] = len(pols)
@@ -522,8 +524,10 @@ class Processor:
                 continue
             if ANNOTATION in raw:
                 raw = _strip_annotation(raw)
-            pos = raw.find(SPLIT_MARK)
-            if pos >= 0:
+            # A split piece's comment is its first one: a split mark further on (in a region name
+            # quoted on a coil line, in a user's comment) restores nothing.
+            pos = raw.find(";")
+            if raw.startswith(SPLIT_MARK, pos):
                 rest = raw[pos + len(SPLIT_MARK):]
                 if rest.startswith("1/") and " of: " in rest:
                     nl = line_ending(raw)
@@ -560,7 +564,7 @@ class Processor:
     def _start(self, lines: list[str], out: list[str]) -> None:
         if lines:
             self._nl = line_ending(lines[0]) or "\n"
-        header = HEADER_PREFIX + (self.opt.header or f"by gcodemag {__version__}") + self._nl
+        header = HEADER_PREFIX + _one_line(self.opt.header or f"by gcodemag {__version__}") + self._nl
         pre: list[str] = []
         if lines and lines[0].startswith(";") and not lines[0].startswith(HEADER_PREFIX):
             pre.append(lines.pop(0))
@@ -1109,6 +1113,15 @@ _AFTER_LAST = "after the last extrusion"
 
 _PLAIN_LETTERS = frozenset("XYZEF")
 _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
+
+
+def _one_line(text: str) -> str:
+    """Text for a comment: control characters and line/paragraph separators escaped
+    (``\\n``, ``\\x0b``, ``\\u2028``), so it can never become a line of its own."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() or c == " " else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
 
 
 def _plain_number(text: str) -> bool:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import string
+import unicodedata
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -304,10 +306,50 @@ def _check_semantics(d: dict, source: str) -> None:
         for k in keys:
             if d[section][k] <= 0:
                 raise err(f"[{section}] {k} must be > 0")
-    variables = dict(d["variables"], duty=255, duty_r=1.0)
+    # The longest values the fields take (duty 0-255, duty_r 0-1 with 3 decimals).
+    variables = dict(d["variables"], duty=255, duty_r=0.333)
+    limit = d["stream"]["max_line_bytes"] - 1  # what the firmware keeps of a line (MAX_CMD_SIZE - 1)
     for k in ("n", "s", "off"):
         for cmd in d["coil"][k]:
-            _render(cmd, variables, source)
+            _check_template(cmd, k, source)
+            line = _render(cmd, variables, source)
+            bad = _control_char(line)
+            if bad is not None:
+                raise err(f"[coil] {k}: command {cmd!r} becomes {line!r}, which holds {bad}: a "
+                          "command must be one line of text ([variables] values too)")
+            if len(line.encode("utf-8")) > limit:
+                raise err(f"[coil] {k}: command {cmd!r} is {len(line.encode('utf-8'))} bytes long; "
+                          f"the firmware keeps {limit} ([stream] max_line_bytes "
+                          f"{d['stream']['max_line_bytes']})")
+
+
+def _control_char(text: str) -> str | None:
+    """A description of the first control, format or line/paragraph separator character, or None."""
+    for k, c in enumerate(text):
+        if unicodedata.category(c)[0] == "C" or unicodedata.category(c) in ("Zl", "Zp"):
+            return f"the control character {c!r} at position {k + 1}"
+    return None
+
+
+def _check_template(cmd: str, key: str, source: str) -> None:
+    """One line, and fields that are plain ``{name}``: no format spec (``{duty:>100000000}`` would
+    write a 100 MB line), conversion, index or attribute."""
+    bad = _control_char(cmd)
+    if bad is not None:
+        raise ProfileError(f"[coil] {key}: command {cmd!r} holds {bad}; a command is one line "
+                           "(give several lines as several list items)", file=source)
+    try:
+        fields = list(string.Formatter().parse(cmd))
+    except ValueError as exc:
+        raise ProfileError(f"[coil] {key}: command {cmd!r}: {exc}", file=source) from None
+    for _, name, spec, conversion in fields:
+        if name is None:
+            continue
+        if not name.isidentifier() or spec or conversion is not None:
+            whole = "{" + name + ("!" + conversion if conversion else "") + (":" + spec if spec else "") + "}"
+            raise ProfileError(f"[coil] {key}: command {cmd!r}: field {whole!r} must be a plain "
+                               "{name} ({duty}, {duty_r} or a [variables] name), without a format, "
+                               "index or conversion", file=source)
 
 
 def _axes_table(planner: dict, key: str, err) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
+import unicodedata
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +63,15 @@ def parse_pole_map(text: str, *, source: str = "<map>", base_dir: Path | None = 
         raise MapError(f"TOML syntax error: {msg}", file=source, line=line, col=col,
                        source_line=src) from None
     return _Builder(source, base_dir or Path(".")).build(data)
+
+
+def _control_char(text: str) -> str | None:
+    """The first control, format or line/paragraph separator character, described, or None."""
+    for k, c in enumerate(text):
+        cat = unicodedata.category(c)
+        if cat[0] == "C" or cat in ("Zl", "Zp"):
+            return f"the control character {c!r} at position {k + 1}"
+    return None
 
 
 class _Builder:
@@ -144,6 +154,11 @@ class _Builder:
         if "name" in table:
             if not isinstance(table["name"], str) or not table["name"]:
                 raise self.fail(label, "key 'name' must be a non-empty string")
+            bad = _control_char(table["name"])
+            if bad is not None:
+                # Names are written into G-code comments: a line break would start a G-code line.
+                raise self.fail(label, f"key 'name' {table['name']!r} holds {bad}; a name is one "
+                                       "line of text")
             label = f'region "{table["name"]}"'
         name = table.get("name", f"region{i + 1}")
         self.check_keys(table, _REGION_KEYS, label)
