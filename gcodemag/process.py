@@ -339,6 +339,7 @@ class Processor:
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
         self._features_marked = self.opt.features_marked
         self._bom = ""
+        self._no_final_newline = False  # --reprocess: the processed file's last line was ours, unended
         self._lines_prepared = 0  # input lines seen by _prepare (file line numbers before --reprocess)
 
     # -- public ------------------------------------------------------------------------------------
@@ -535,11 +536,11 @@ class Processor:
                     kept.append(body[: len(body) - len(nl)] + nl if nl else body)
                 else:
                     self.summary.removed_lines += 1
-                    _end_without_newline(raw, kept)
+                    self._no_final_newline |= _end_without_newline(raw, kept)
                 continue
             if MARK in raw and is_marked(raw):
                 self.summary.removed_lines += 1
-                _end_without_newline(raw, kept)
+                self._no_final_newline |= _end_without_newline(raw, kept)
                 continue
             kept.append(raw)
         return kept
@@ -995,7 +996,8 @@ class Processor:
             out.extend(self._coil_lines("off", "end of file"))
             self._actual = "off"
         last = self._last_raw
-        if out and last and not line_ending(last) and line_ending(out[-1]):
+        no_final_newline = self._no_final_newline or bool(last and not line_ending(last))
+        if out and no_final_newline and line_ending(out[-1]):
             # The input ends without a newline, so does the output: --reprocess then gives the
             # input back byte for byte (see _restore).
             out[-1] = out[-1][: -len(line_ending(out[-1]))]
@@ -1160,11 +1162,15 @@ def _move_lengths(rows) -> np.ndarray:
     return length
 
 
-def _end_without_newline(removed: str, kept: list[str]) -> None:
+def _end_without_newline(removed: str, kept: list[str]) -> bool:
     """A removed line of ours without a line ending was the file's last: the input's last line had
-    no newline either (``_finish`` writes it so), so the restored text ends without one."""
-    if not line_ending(removed) and kept:
+    no newline either (``_finish`` writes it so), so the restored text ends without one (when that
+    line is in this chunk; else ``_finish`` takes the newline off the output's end). True then."""
+    if line_ending(removed):
+        return False
+    if kept:
         kept[-1] = kept[-1][: len(kept[-1]) - len(line_ending(kept[-1]))]
+    return True
 
 
 def _annotated(raw: str, pol: str) -> str:

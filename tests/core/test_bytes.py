@@ -73,3 +73,20 @@ def test_exponent_written_as_read(tmp_path):
     pieces = [ln.split()[3] for ln in out.read_text().splitlines() if "gcodemag-split" in ln]
     assert pieces == ["E0.25", "E0.75", "E1"]
     assert sum(s.e_mm.values()) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("profile", ["sandraw-s180", "marlin-m42"])
+@pytest.mark.parametrize("size", [1, 2, 3, 4, 7])
+def test_no_final_newline_restored_at_any_chunk_size(profile, size):
+    """The line gcodemag adds after a last line without newline may fall in a chunk of its own."""
+    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.profiles import load_profile
+    pmap = gcodemag.load_pole_map(BAR)
+    text = "G90\nM83\nG1 X0 Y0 Z0.2\nG1 X20 Y0 E2"
+    prof = load_profile(profile)
+    run = lambda t, **o: "".join(process_lines(t.splitlines(keepends=True), pmap, prof,  # noqa: E731
+                                               ProcessOptions(header="x", **o))[0])
+    out = run(text)
+    assert not out.endswith("\n")
+    assert run(out, reprocess=True, chunk_lines=size) == out
+    assert run(text, chunk_lines=size) == out
