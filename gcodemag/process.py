@@ -707,7 +707,8 @@ class Processor:
         limit = self.opt.coil_off_on_travel_mm
         travel_off: list[tuple[int, float, int]] = []
         if limit is not None:  # before the carry is written: it may get an off at its start
-            travel_off = self._long_travels(a.travel_idx, a.travel_mm, idx, limit)
+            on_in = sorted(i for i, st in a.coil_in.items() if st != "off")
+            travel_off = self._long_travels(a.travel_idx, a.travel_mm, idx, limit, on_in)
         if self._carry is not None:
             out.extend(self._carry)
         pol_of = self._pol_of
@@ -845,9 +846,11 @@ class Processor:
             pol = rows.get(i)
             out.append(lines[i] if pol is None else _annotated(lines[i], pol))
 
-    def _long_travels(self, tidx, lens, idx, limit) -> list[tuple[int, float, int]]:
+    def _long_travels(self, tidx, lens, idx, limit, on_in=()) -> list[tuple[int, float, int]]:
         """(line where the off goes, travel mm, next row) for every gap between extrusions longer
-        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves."""
+        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves. The off
+        goes right after the gap's last input coil command that can switch the coil on (``on_in``,
+        sorted line indices), if there is one, else right after the extrusion."""
         cum = np.concatenate([[0.0], np.cumsum(lens)])
         out = []
         bounds = [-1] + list(idx)
@@ -858,10 +861,14 @@ class Processor:
                 self._carry_travel_mm += float(cum[-1] - cum[np.searchsorted(tidx, a, side="right")])
                 break
             dist = float(cum[np.searchsorted(tidx, b)] - cum[np.searchsorted(tidx, a, side="right")])
+            j = bisect.bisect_left(on_in, b) - 1
+            last_on = on_in[j] if j >= 0 and on_in[j] > a else None
             if k == 0:
                 dist += self._carry_travel_mm
                 self._carry_travel_mm = 0.0
-                if dist > limit and self._carry is not None and self._stretch_state != "off":
+                if dist > limit and last_on is not None:
+                    out.append((last_on + 1, dist, k))  # the input switched the coil in this chunk
+                elif dist > limit and self._carry is not None and self._stretch_state != "off":
                     # The travel began in the previous chunk: switch off at the held-back start.
                     # Pause coil-offs held back after it are then moot (as within one chunk).
                     self._drop_carry_offs()
@@ -869,7 +876,7 @@ class Processor:
                     self._stretch_state = "off"
                 continue
             if dist > limit:
-                out.append((a + 1, dist, k))
+                out.append((a + 1 if last_on is None else last_on + 1, dist, k))
         return out
 
     def _batch_piece_texts(self, lines, a: ChunkAnalysis) -> dict[int, list[str]]:

@@ -228,3 +228,58 @@ def test_a_comment_that_mentions_gcodemag_is_not_a_mark():
     text = HEAD + "; gcodemag rocks\nG1 X0 Y0 ; gcodemag is run later\n" + BODY + TAIL
     out, _ = _run(text, "sandraw-s180")
     assert "; gcodemag rocks\n" in out
+
+
+# -- random programs with the input's own coil commands ----------------------------------------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+_STEP = st.one_of(
+    st.tuples(st.just("ext"), st.floats(-2, 22), st.floats(-1, 6), st.floats(0.1, 2)),
+    st.tuples(st.just("travel"), st.floats(-5, 40), st.floats(-5, 40)),
+    st.tuples(st.just("other"), st.sampled_from(["M0", "M600", "M106 S255", ";LAYER_CHANGE"])),
+    st.tuples(st.just("coil"), st.sampled_from(["N", "S", "off"])))
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(profile=st.sampled_from(PROFILES), steps=st.lists(_STEP, min_size=1, max_size=25),
+       no_final_newline=st.booleans(), travel=st.sampled_from([None, 0.5, 5.0, 20.0]))
+def test_random_programs_coil_off_and_chunks_agree(profile, steps, no_final_newline, travel):
+    """Whatever the input's own coil commands do, wherever they are: the coil is off at the end, the
+    final newline is as in the input, chunk sizes and --reprocess change nothing."""
+    prof = load_profile(profile)
+    lines = ["G90\n", "M83\n", "G1 X0 Y0 Z0.2 F1200\n"]
+    for step in steps:
+        if step[0] == "ext":
+            lines.append(f"G1 X{step[1]:.3f} Y{step[2]:.3f} E{step[3]:.3f}\n")
+        elif step[0] == "travel":
+            lines.append(f"G1 X{step[1]:.3f} Y{step[2]:.3f}\n")
+        elif step[0] == "other":
+            lines.append(step[1] + "\n")
+        else:
+            lines += [c + "\n" for c in prof.coil_commands(step[1])]
+    text = "".join(lines)
+    if no_final_newline:
+        text = text[:-1]
+    opts = {"keep_coil_commands": True, "coil_off_on_travel_mm": travel}
+    ref, _ = _run(text, profile, **opts)
+    assert _state_at_end(ref, profile) == "off"
+    assert ref.endswith("\n") == text.endswith("\n")
+    for size in (1, 2, 3, 5):
+        assert _run(text, profile, chunk_lines=size, **opts)[0] == ref
+    assert _run(ref, profile, reprocess=True, **opts)[0] == ref
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 5, 100])
+def test_long_travel_off_goes_after_the_input_switch(size):
+    """--coil-off-on-travel: an input M3 in a long travel switches the coil on for the travel; the
+    travel's coil-off goes after it, in one chunk as across chunks (found by a random run: in one
+    chunk the off went before the M3, which left the coil on over the travel)."""
+    text = ("G90\nM83\nG1 X0 Y0 Z0.2\nG1 X-1.5 Y1 E0.5\nM5\nM3 S255\nG1 X40 Y1\nG1 X40 Y2\n"
+            "G1 X41 Y2 E0.5\n")
+    out, _ = _run(text, "sandraw-s180", keep_coil_commands=True, coil_off_on_travel_mm=20.0,
+                  chunk_lines=size)
+    lines = out.splitlines()
+    k = lines.index("M3 S255")
+    assert lines[k + 1].startswith("M5 ; gcodemag: travel of")
+    assert lines[k + 2] == "G1 X40 Y1"
