@@ -49,7 +49,6 @@ class CoilMatcher:
         # say anything about the coil; every other template line can change it.
         common = set.intersection(*({p.pattern for p in pats} for _, pats in self._seqs))
         self._active = [p for _, pats in self._seqs for p in pats if p.pattern not in common]
-        self.profile_name = profile.name
         # Looser, for safety: a line with the head of an active template line and all its address
         # words (all but the last, value word: "M42 P5", "SET_PIN PIN=coil_dir", or just "M3")
         # drives the coil too, whatever its value or extra words ("M3" alone, "M42 P5 S1").
