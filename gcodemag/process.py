@@ -575,7 +575,15 @@ class Processor:
             if pre:
                 pre[0] = self._bom + pre[0]
             else:
+                # Marlin and Klipper do not run a line that starts with the mark (its first word
+                # is no command): the slicer's first command would have been lost on the printer.
+                # Our header takes the mark now, so that command runs, as it is read here.
                 header = self._bom + header
+                if lines and lines[0].strip():
+                    self.summary.warnings.append(
+                        f"{self.file}:1: the file starts with a UTF-8 byte-order mark, so a printer "
+                        f"would not have run its first line ({lines[0].strip()!r}); gcodemag read "
+                        "it, and in the output the mark is before the header, so it runs")
         out.extend(pre)
         out.append(header)
         out.extend(self._coil_lines("off", "start, coil off before the first extrusion"))

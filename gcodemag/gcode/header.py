@@ -61,6 +61,8 @@ def header_text(version: str, map_name: str | None, profile: str,
 
 def parse_header(raw: str, line: int = 1) -> Header | None:
     """The header on one line, or None when the line is not a gcodemag header."""
+    if raw[:1] == "\ufeff":  # a byte-order mark, which process keeps first in the file
+        raw = raw[1:]
     if not raw.startswith(HEADER_PREFIX):
         return None
     body = raw[len(HEADER_PREFIX):].rstrip("\r\n")

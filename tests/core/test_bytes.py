@@ -3,6 +3,8 @@ byte-order mark, and numbers the writer must read as the reader does."""
 
 from __future__ import annotations
 
+import pathlib
+
 import pytest
 
 import gcodemag
@@ -90,3 +92,44 @@ def test_no_final_newline_restored_at_any_chunk_size(profile, size):
     assert not out.endswith("\n")
     assert run(out, reprocess=True, chunk_lines=size) == out
     assert run(text, chunk_lines=size) == out
+
+
+def test_byte_order_mark_warning_and_header(tmp_path):
+    """The printer would not have run the marked first line; the output's header carries the mark
+    instead, and readers of the header (check, preview, stream) still find it."""
+    from gcodemag.gcode.header import find_header
+    src = tmp_path / "in.gcode"
+    src.write_bytes(BOM + b"M83\nG1 X0 Y0 Z0.2 F1200\nG1 X20 Y0 E2\n")
+    out = tmp_path / "out.gcode"
+    s = gcodemag.process(str(src), BAR, output=str(out))
+    assert any("byte-order mark" in w and "'M83'" in w for w in s.warnings)
+    with open(out, encoding="utf-8", newline="") as f:
+        h = find_header(f)
+    assert h is not None and h.line == 1 and h.profile == "sandraw-s180"
+
+
+KLIPPY = pathlib.Path("/work/shared/klipper/klipper/klippy")
+
+
+@pytest.mark.skipif(not (KLIPPY / "gcode.py").exists(), reason="no Klipper copy here")
+def test_klipper_parser_on_the_same_lines():
+    """Klipper's own command parser (GCodeDispatch._process_commands): ``E0.5e1`` is E = 1, as the
+    reader takes it; a line starting with a byte-order mark is an unknown command (not M83)."""
+    import sys
+    sys.path.insert(0, str(KLIPPY))
+    try:
+        import gcode as klipper_gcode
+    finally:
+        sys.path.pop(0)
+    d = klipper_gcode.GCodeDispatch.__new__(klipper_gcode.GCodeDispatch)
+    got = []
+    d.gcode_handlers = {"G1": lambda c: got.append(c.get_command_parameters()),
+                        "M83": lambda c: got.append("M83")}
+    d.error = klipper_gcode.CommandError
+    d.respond_info = d.respond_raw = lambda *a, **k: None
+    d.cmd_default = lambda c: got.append(("unknown", c.get_command()))
+    d._process_commands(["G1 X20 Y0 E0.5e1", "\ufeffM83", "M83"], need_ack=False)
+    assert got == [{"G": "1", "X": "20", "Y": "0", "E": "1"}, ("unknown", "\ufeffM83"), "M83"]
+    r = GcodeReader()
+    m = r.read_chunk(["G1 X20 Y0 E0.5e1\n"]).moves
+    assert m["e_mm"].tolist() == [1.0]
