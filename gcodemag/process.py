@@ -575,8 +575,10 @@ class Processor:
             if pre:
                 pre[0] = self._bom + pre[0]
             else:
-                # Marlin and Klipper do not run a line that starts with the mark (its first word
-                # is no command): the slicer's first command would have been lost on the printer.
+                # Marlin and Klipper do not run a line that starts with the mark (Marlin's
+                # gcode/parser.cpp GCodeParser::parse bails when the first letter is not G, M or T;
+                # Klipper's klippy/gcode.py takes "\ufeffM83" for an unknown command): the
+                # slicer's first command would have been lost on the printer.
                 # Our header takes the mark now, so that command runs, as it is read here.
                 header = self._bom + header
                 if lines and lines[0].strip():
