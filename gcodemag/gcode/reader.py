@@ -8,8 +8,11 @@ Coordinates in the records are *machine* (bed) millimetres: G92 offsets and G20 
 pole map in bed coordinates can be evaluated on them directly. ``e_mm`` is the filament advanced by the
 move in millimetres (positive for extrusion), whatever the E mode.
 
-State tracked: G90/G91 and M82/M83 with each firmware's own E-mode rule (:class:`EMode`), G92 on any axes, G20/G21, modal G0/G1/G2/G3 and F, G2/G3 in I/J and R forms (XY plane), G10/G11
-firmware retraction, G28 homing (to 0 on the homed axes), N words and ``*`` checksums.
+State tracked: G90/G91 and M82/M83 with each firmware's own E-mode rule (:class:`EMode`), G92 on
+any axes, G20/G21, modal G0/G1/G2/G3 and F, G2/G3 in I/J and R forms (XY plane), G10/G11 firmware
+retraction, G28 homing (to 0 on the homed axes), N words and ``*`` checksums. A UTF-8 byte-order
+mark before the first line is read past (``process`` moves it before its header, where the printer
+skipping that line loses nothing).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ import numpy as np
 from ..errors import ParseError
 from .lexer import lex
 
-__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "BOM", "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
+__all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "BOM",
+           "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
 
 
 class Kind:

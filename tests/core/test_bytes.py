@@ -50,7 +50,8 @@ def test_byte_order_mark(tmp_path, first):
     comment line a parse error. It is read past and written back at the very start."""
     data = BOM + first + b"G1 X0 Y0 Z0.2 F1200\nG1 X20 Y0 E2\n"
     out, again = _process_twice(tmp_path, data)
-    assert out.startswith(BOM + first.split(b"\n")[0] if first.startswith(b";") else BOM + b"; gcodemag-processed")
+    start = first.split(b"\n")[0] if first.startswith(b";") else b"; gcodemag-processed"
+    assert out.startswith(BOM + start)
     assert out.count(BOM) == 1
     pieces = [ln.split()[3] for ln in out.decode("utf-8").splitlines() if "gcodemag-split" in ln]
     assert pieces == ["E0.5", "E1", "E0.5"]  # relative: M83 was read
