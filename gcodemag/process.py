@@ -12,6 +12,14 @@ Coil policy: the coil is switched off at the start (safety), switched to a move'
 the move, kept as it is over travel (fewest toggles) unless ``coil_off_on_travel_mm`` says otherwise,
 switched off before every pause (M0, M1, M25, M125, M226, M600, M601, PAUSE) and restored before the
 next extrusion, and switched off right after the last extrusion.
+
+Coil commands already in the input (a line that matches the profile's N, S or off command at any
+duty, see :class:`gcodemag.coilstate.CoilMatcher`: an ``M3`` in a start script written for a
+spindle, a hand edit) are refused with their file:line:col, unless ``keep_coil_commands``: they are
+then passed through, counted, and followed (after an input ``M3 S255`` the coil is N; after one
+whose effect is not exactly one of the profile's states the coil counts as unknown, so the next
+extrusion switches it again), and the final coil-off goes after the last of them that can switch
+the coil on.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ import numpy as np
 from . import __version__
 from .errors import GcodemagError, InputError
 from .gcode.lexer import lex, number_decimals
-from .gcode.reader import (FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind,
+from .gcode.reader import (BOM, FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE, GcodeReader, Kind,
                            marks_features)
 from .gcode.writer import fmt_number, line_ending, split_e_relative, split_relative
 from .polemap.model import PoleMap
@@ -38,6 +46,7 @@ from .profiles import Profile
 from .gcode.arcs import arc_geometry, arc_point
 from .gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
 from .gcode.header import HEADER_PREFIX, MARK
+from .coilstate import CoilMatcher
 from .frame import part_offset
 from .split import arc_pieces, line_pieces
 
@@ -71,6 +80,9 @@ class ProcessOptions:
     #: feature comment (the start G-code) unpainted only in a file that marks features. None: the
     #: processor holds the first chunks back until it meets a feature comment or the end.
     features_marked: bool | None = None
+    #: Coil commands found in the input: False refuses them (an InputError at the first one);
+    #: True keeps them, follows the coil state they set and reports them.
+    keep_coil_commands: bool = False
 
 
 @dataclass
@@ -99,6 +111,7 @@ class ProcessSummary:
     toggles: int = 0
     coil_commands: int = 0
     pauses: int = 0
+    input_coil_lines: int = 0  # coil commands of the input's own, kept (keep_coil_commands)
     removed_lines: int = 0
     tool_changes_removed: int = 0
     length_mm: dict[str, float] = field(default_factory=lambda: {"N": 0.0, "S": 0.0, "off": 0.0})
@@ -133,6 +146,8 @@ class ChunkAnalysis:
     travel_mm: np.ndarray | None    # and its length
     offsets_added: list             # G92/G28 offset changes read in this chunk (reader.offset_log)
     text_hash: int | None = None    # from a worker: hash of the chunk's text, to prove both read it
+    #: line index -> coil state after each of the input's own coil commands ("N", "S", "off", "?")
+    coil_in: dict[int, str] = field(default_factory=dict)
 
 
 #: Summary fields the analysis stage fills (the worker sends them back at the end).
@@ -242,26 +257,34 @@ def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn,
         conn.send(("error", exc))
     except BrokenPipeError:
         pass  # the main process stopped reading (it failed or gave up): nothing to report
+    except KeyboardInterrupt:
+        pass  # Ctrl-C reaches the whole process group: the main process reports it
     except BaseException:
-        conn.send(("crash", traceback.format_exc()))
+        try:
+            conn.send(("crash", traceback.format_exc()))
+        except OSError:  # the main process is gone already (a broken pipe): nobody to tell
+            pass
     finally:
         conn.close()
 
 
-def restore_lines(lines: Iterable[str]) -> tuple[list[str], int]:
+def restore_lines(lines: Iterable[str]) -> tuple[list[str], int, bool]:
     """The slicer's lines of a processed file: coil lines and the header dropped, split moves
     rejoined from the original kept on their first piece, annotations removed. Returns (lines,
-    number of lines dropped)."""
+    number of lines dropped, whether the restored text ends without a final newline)."""
     kept: list[str] = []
     removed = 0
+    no_newline = False
     for raw in lines:
         if MARK not in raw and ANNOTATION not in raw:
             kept.append(raw)
             continue
         if ANNOTATION in raw:
             raw = _strip_annotation(raw)
-        pos = raw.find(SPLIT_MARK)
-        if pos >= 0:
+        # A split piece's comment is its first one: a split mark further on (in a region name
+        # quoted on a coil line, in a user's comment) restores nothing.
+        pos = raw.find(";")
+        if pos >= 0 and raw.startswith(SPLIT_MARK, pos):
             rest = raw[pos + len(SPLIT_MARK):]
             if rest.startswith("1/") and " of: " in rest:
                 nl = line_ending(raw)
@@ -269,18 +292,32 @@ def restore_lines(lines: Iterable[str]) -> tuple[list[str], int]:
                 kept.append(body[: len(body) - len(nl)] + nl if nl else body)
             else:
                 removed += 1
+                no_newline |= _end_without_newline(raw, kept)
             continue
         if MARK in raw and is_marked(raw):
             removed += 1
+            no_newline |= _end_without_newline(raw, kept)
             continue
         kept.append(raw)
-    return kept, removed
+    return kept, removed, no_newline
 
 
 def is_marked(raw: str) -> bool:
     """True for a line gcodemag inserted (coil command, dwell, header)."""
     return MARK in raw and (raw.startswith(HEADER_PREFIX) or raw.rstrip("\r\n").find(MARK) >= 0
                             and _inserted(raw))
+
+
+def _is_ours(raw: str) -> bool:
+    """A line only gcodemag writes: its header, a split piece, or a command ending in
+    ``; gcodemag: why`` or ``; gcodemag`` (a user's comment that merely mentions gcodemag is not)."""
+    if raw.startswith(HEADER_PREFIX):
+        return True
+    body = raw.rstrip("\r\n")
+    if body.endswith(MARK) or (MARK + ":") in body:
+        return True
+    pos = body.find(SPLIT_MARK)
+    return pos >= 0 and body[pos + len(SPLIT_MARK):pos + len(SPLIT_MARK) + 1].isdigit()
 
 
 def _inserted(raw: str) -> bool:
@@ -300,13 +337,15 @@ class Processor:
         self.profile = profile
         self.opt = options or ProcessOptions()
         self.file = file
-        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.reader = GcodeReader(file=file, firmware=profile.firmware)
         self.summary = ProcessSummary(frame=pole_map.frame,
                                       frame_offset_mm=tuple(float(v) for v in pole_map.offset_mm))
         self.summary.domains = [DomainStats(d.polarity, d.region, d.stripe, d.stripes, d.label())
                                 for d in pole_map.domains]
         pols = list(pole_map.polarity_of)
-        self._labels = [d.label() for d in pole_map.domains]
+        # Names are data: written into comments, so never as a line break (a map built in Python
+        # skips the loader's check).
+        self._labels = [_one_line(d.label()) for d in pole_map.domains]
         self._tool_dom: dict[int, int] = {}
         for tool, pol in (self.opt.tool_polarity or ()):
             self._tool_dom[tool] = len(pols)
@@ -318,6 +357,8 @@ class Processor:
         self._switch_cache: dict[int, list[str]] = {}
         self._pol_code = np.array([{"N": 1, "S": 2, "off": 0}[p] for p in pols], dtype=np.int8)
         self._coil = {p: profile.coil_commands(p) for p in ("N", "S", "off")}
+        self._matcher = CoilMatcher(profile)
+        #: "N", "S", "off", or "?" (an input coil command left it in no state of the profile's)
         self._actual = "off"
         # Output since the last extrusion is held back (the "stretch"): the coil-off after the last
         # extrusion of the file, or before a long travel, goes at its start. None before any extrusion.
@@ -325,12 +366,16 @@ class Processor:
         self._carry_offs: list[tuple[int, int]] = []  # (position, lines) of pause coil-offs in it
         self._carry_travel_mm = 0.0
         self._stretch_state = "off"
+        self._stretch_why = _AFTER_LAST
         self._nl = "\n"
         self._last_raw = ""
         self._warned_n = False
         #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
         self._features_marked = self.opt.features_marked
+        self._bom = ""
+        self._no_final_newline = False  # --reprocess: the processed file's last line was ours, unended
+        self._lines_prepared = 0  # input lines seen by _prepare (file line numbers before --reprocess)
 
     # -- public ------------------------------------------------------------------------------------
     def run(self, lines: Iterable[str], *, reopen: Callable[[], Iterable[str]] | None = None
@@ -395,11 +440,39 @@ class Processor:
     def _prepare(self, lines: list[str], first: bool, out: list[str]) -> list[str]:
         """What both pipeline stages do to a chunk's lines before reading them (--reprocess
         restores the slicer's lines; the first chunk gets the header checks)."""
+        if first and lines and lines[0][:1] == BOM:
+            # A byte-order mark is read past, and written back first in the output (_start).
+            lines = [lines[0][1:]] + lines[1:]
+            self._bom = BOM
         if self.opt.reprocess:
             lines = self._restore(lines)
+        else:
+            self._refuse_processed(lines)
         if first:
             self._start(lines, out)
         return lines
+
+    def _refuse_processed(self, lines: list[str]) -> None:
+        """A file gcodemag already processed (its header, or any line it inserts, anywhere: lines
+        may have been prepended) is refused at the first such line, before the output is renamed
+        into place; the input is read once, as it streams."""
+        first = self._lines_prepared + 1
+        self._lines_prepared += len(lines)
+        if MARK not in "".join(lines):  # the common case, in C
+            return
+        painted = bool(self._tool_dom)
+        for k, raw in enumerate(lines):
+            if MARK in raw and _is_ours(raw) and not (
+                    # Painted poles: the tool-change cleaner ran first and marks its own edits
+                    # "; gcodemag: ..."; a processed file still shows its header, split pieces and
+                    # coil lines, which the cleaner never writes.
+                    painted and not raw.startswith(HEADER_PREFIX) and SPLIT_MARK not in raw
+                    and not self._matcher.is_candidate(raw)):
+                raise InputError(
+                    f"this file was already processed by gcodemag (line {first + k}); run on the "
+                    "slicer's original, or pass --reprocess to strip the coil commands and redo it",
+                    file=self.file, line=first + k, col=raw.find(MARK) + 1 if
+                    not raw.startswith(HEADER_PREFIX) else 1, source_line=raw.rstrip("\r\n"))
 
     def _analyse(self, lines: list[str]) -> ChunkAnalysis:
         """Read a chunk's moves and give every extrusion its domain, splitting it where the
@@ -432,13 +505,25 @@ class Processor:
                     splits[int(ar[r])] = pieces
             if self._tool_dom:
                 self._paint(ext, doms, splits)
-        specials: list[tuple[int, int]] = []   # (line index, 2 pause | 3 drop)
+        specials: list[tuple[int, int]] = []   # (line index, 2 pause | 3 drop | 4 input coil)
+        coil_in: dict[int, str] = {}
+        matcher = self._matcher
+        heads = matcher.first_words
         for i, code, _ in chunk.events:
             if code in PAUSE_CODES:
                 specials.append((i, 2))
             elif self._tool_dom and code[0] == "T" and code[1:].isdigit():
                 specials.append((i, 3))  # one nozzle: the printer must not switch tools
                 self.summary.tool_changes_removed += 1
+            elif code in heads:
+                raw = lines[i]
+                if not matcher.affects_coil(raw):
+                    matcher.note(raw)  # a line all three commands share (M400): part of one
+                    continue
+                if not self.opt.keep_coil_commands:
+                    raise self._refuse_coil_command(raw, chunk.first_line + i)
+                coil_in[i] = matcher.state_after(raw)
+                specials.append((i, 4))
         keys = np.fromiter(splits, dtype=np.int64, count=len(splits))
         travel_idx = travel_mm = None
         if self.opt.coil_off_on_travel_mm is not None:
@@ -448,12 +533,28 @@ class Processor:
                                 (tr["z1"] - tr["z0"]) ** 2)
         return ChunkAnalysis(chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
                              _move_lengths(ext), ext["e_mm"], specials, travel_idx, travel_mm,
-                             reader.offset_log[n_offsets:])
+                             reader.offset_log[n_offsets:], coil_in=coil_in)
+
+    def _refuse_coil_command(self, raw: str, line_no: int) -> InputError:
+        body = raw.rstrip("\r\n")
+        col = len(body) - len(body.lstrip()) + 1
+        head = body.split(";")[0].split()
+        if head and head[0][:1] in "Nn" and head[0][1:].isdigit() and len(head) > 1:
+            col = body.find(head[1], col - 1) + 1  # point at the command, past its line number
+        return InputError(
+            f"the input already switches the coil: this line is a coil command of profile "
+            f"{self.profile.name!r} (N: {' / '.join(self._coil['N'])}; S: {' / '.join(self._coil['S'])}; "
+            f"off: {' / '.join(self._coil['off'])}; at any duty). gcodemag switches the coil itself; "
+            "a start script written for a spindle or a hand edit would leave it on. Remove the line, "
+            "or pass --keep-coil-commands to keep it (gcodemag then follows the state it sets and "
+            "still switches the coil off at the end)",
+            file=self.file, line=line_no, col=col, source_line=body)
 
     def _restore(self, lines: list[str]) -> list[str]:
         """--reprocess: give back the slicer's lines (see :func:`restore_lines`)."""
-        kept, removed = restore_lines(lines)
+        kept, removed, no_newline = restore_lines(lines)
         self.summary.removed_lines += removed
+        self._no_final_newline |= no_newline
         return kept
 
     def _merge_same_polarity(self, doms, splits) -> None:
@@ -476,19 +577,27 @@ class Processor:
     def _start(self, lines: list[str], out: list[str]) -> None:
         if lines:
             self._nl = line_ending(lines[0]) or "\n"
-        for k, raw in enumerate(lines[:12]):
-            if raw.startswith(HEADER_PREFIX) or (MARK + ":") in raw:
-                if not self.opt.reprocess:
-                    raise InputError(
-                        f"this file was already processed by gcodemag (line {k + 1}); run on the "
-                        "slicer's original, or pass --reprocess to strip the coil commands and redo it",
-                        file=self.file, line=k + 1, source_line=raw)
-        header = HEADER_PREFIX + (self.opt.header or f"by gcodemag {__version__}") + self._nl
+        header = HEADER_PREFIX + _one_line(self.opt.header or f"by gcodemag {__version__}") + self._nl
         pre: list[str] = []
         if lines and lines[0].startswith(";") and not lines[0].startswith(HEADER_PREFIX):
             pre.append(lines.pop(0))
             self.reader.line_no += 1  # that line is passed through without being read as G-code
             self.summary.lines_in += 1
+        if self._bom:
+            if pre:
+                pre[0] = self._bom + pre[0]
+            else:
+                # Marlin and Klipper do not run a line that starts with the mark (Marlin's
+                # gcode/parser.cpp GCodeParser::parse bails when the first letter is not G, M or T;
+                # Klipper's klippy/gcode.py takes "\ufeffM83" for an unknown command): the
+                # slicer's first command would have been lost on the printer.
+                # Our header takes the mark now, so that command runs, as it is read here.
+                header = self._bom + header
+                if lines and lines[0].strip():
+                    self.summary.warnings.append(
+                        f"{self.file}:1: the file starts with a UTF-8 byte-order mark, so a printer "
+                        f"would not have run its first line ({lines[0].strip()!r}); gcodemag read "
+                        "it, and in the output the mark is before the header, so it runs")
         out.extend(pre)
         out.append(header)
         out.extend(self._coil_lines("off", "start, coil off before the first extrusion"))
@@ -620,7 +729,8 @@ class Processor:
         limit = self.opt.coil_off_on_travel_mm
         travel_off: list[tuple[int, float, int]] = []
         if limit is not None:  # before the carry is written: it may get an off at its start
-            travel_off = self._long_travels(a.travel_idx, a.travel_mm, idx, limit)
+            on_in = sorted(i for i, st in a.coil_in.items() if st != "off")
+            travel_off = self._long_travels(a.travel_idx, a.travel_mm, idx, limit, on_in)
         if self._carry is not None:
             out.extend(self._carry)
         pol_of = self._pol_of
@@ -660,6 +770,8 @@ class Processor:
         stretch = -1 if self._carry is None else 0   # position in out where the stretch starts
         offs = [(p, c) for p, c in self._carry_offs] if self._carry is not None else []
         state_at_stretch = self._stretch_state
+        why = self._stretch_why
+        on_line = -1  # the last input coil command that can leave the coil on, in this chunk
         prev = 0
         ann = _annotated
         last_line = idx[-1] if n_rows else -1
@@ -676,6 +788,21 @@ class Processor:
                 if self._actual != "off":
                     out.extend(self._off_lines(f"travel of {travel_off[-1 - what][1]:.1f} mm"))
                 prev = line
+                continue
+            if order == 1 and what == 4:  # the input's own coil command: followed, kept
+                out.append(lines[line])
+                state = a.coil_in[line]
+                self._actual = state
+                self.summary.input_coil_lines += 1
+                self._note_input_coil(a.first_line + line, lines[line], state)
+                if state != "off":
+                    # It can leave the coil on: the stretch (where the final off goes) starts after it.
+                    stretch = len(out)
+                    offs = []
+                    state_at_stretch = state
+                    why = f"after the input's own coil command on line {a.first_line + line}"
+                    on_line = line
+                prev = line + 1
                 continue
             if order == 1:
                 raw = lines[line]
@@ -710,6 +837,7 @@ class Processor:
             stretch = len(out)
             offs = []
             state_at_stretch = self._actual
+            why = _AFTER_LAST
         if prev < len(lines):
             if prev <= last_line:
                 after_last = len(out) + last_line - prev + 1
@@ -719,15 +847,17 @@ class Processor:
                 out.extend(lines[prev:])
         if n_rows:
             # Rows after the last event row were copied in bulk: the stretch starts after the last row.
-            if not need or max(idx[k] for k in need) < last_line:
+            if (not need or max(idx[k] for k in need) < last_line) and on_line < last_line:
                 stretch = after_last
                 offs = [(p, c) for p, c in offs if p >= stretch]
                 state_at_stretch = last_pol[-1]
+                why = _AFTER_LAST
         if stretch < 0:
             return out
         self._carry = out[stretch:]
         self._carry_offs = [(p - stretch, c) for p, c in offs if p >= stretch]
         self._stretch_state = state_at_stretch
+        self._stretch_why = why
         return out[:stretch]
 
     def _copy_annotated(self, lines, a, b, idx, pols, out) -> None:
@@ -738,9 +868,11 @@ class Processor:
             pol = rows.get(i)
             out.append(lines[i] if pol is None else _annotated(lines[i], pol))
 
-    def _long_travels(self, tidx, lens, idx, limit) -> list[tuple[int, float, int]]:
+    def _long_travels(self, tidx, lens, idx, limit, on_in=()) -> list[tuple[int, float, int]]:
         """(line where the off goes, travel mm, next row) for every gap between extrusions longer
-        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves."""
+        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves. The off
+        goes right after the gap's last input coil command that can switch the coil on (``on_in``,
+        sorted line indices), if there is one, else right after the extrusion."""
         cum = np.concatenate([[0.0], np.cumsum(lens)])
         out = []
         bounds = [-1] + list(idx)
@@ -751,10 +883,14 @@ class Processor:
                 self._carry_travel_mm += float(cum[-1] - cum[np.searchsorted(tidx, a, side="right")])
                 break
             dist = float(cum[np.searchsorted(tidx, b)] - cum[np.searchsorted(tidx, a, side="right")])
+            j = bisect.bisect_left(on_in, b) - 1
+            last_on = on_in[j] if j >= 0 and on_in[j] > a else None
             if k == 0:
                 dist += self._carry_travel_mm
                 self._carry_travel_mm = 0.0
-                if dist > limit and self._carry is not None and self._stretch_state != "off":
+                if dist > limit and last_on is not None:
+                    out.append((last_on + 1, dist, k))  # the input switched the coil in this chunk
+                elif dist > limit and self._carry is not None and self._stretch_state != "off":
                     # The travel began in the previous chunk: switch off at the held-back start.
                     # Pause coil-offs held back after it are then moot (as within one chunk).
                     self._drop_carry_offs()
@@ -762,7 +898,7 @@ class Processor:
                     self._stretch_state = "off"
                 continue
             if dist > limit:
-                out.append((a + 1, dist, k))
+                out.append((a + 1 if last_on is None else last_on + 1, dist, k))
         return out
 
     def _batch_piece_texts(self, lines, a: ChunkAnalysis) -> dict[int, list[str]]:
@@ -790,8 +926,8 @@ class Processor:
                 continue
             words = {}
             for w in parts[1:]:
-                if w[:1] not in _PLAIN_LETTERS or len(w) < 2:
-                    break
+                if w[:1] not in _PLAIN_LETTERS or len(w) < 2 or not _plain_number(w[1:]):
+                    break  # "E0.5e1": the lexer reads that as two words; the general writer does too
                 words[w[:1]] = w[1:]
             else:
                 if "E" in words:
@@ -875,19 +1011,42 @@ class Processor:
         out: list[str] = []
         carry = self._carry
         if carry is not None:
-            if not carry and self._last_raw and not line_ending(self._last_raw):
-                out.append(self._nl)  # the file's last line had no newline; our off line follows it
             if self._stretch_state != "off":
-                # Off right after the last extrusion; pause offs later in the stretch are then moot.
+                # Off right after the last extrusion (or the input's last coil command that can
+                # leave the coil on); pause offs later in the stretch are then moot.
                 self._drop_carry_offs()
-                self._actual = self._stretch_state
-                out.extend(self._off_lines("after the last extrusion"))
+                if not carry:
+                    out.extend(self._no_newline_fix())
+                out.extend(self._off_lines(self._stretch_why))
             out.extend(carry)
             self._carry = None
         if self._actual != "off":
+            out.extend(self._no_newline_fix(out))
             out.extend(self._coil_lines("off", "end of file"))
             self._actual = "off"
+        last = self._last_raw
+        no_final_newline = self._no_final_newline or bool(last and not line_ending(last))
+        if out and no_final_newline and line_ending(out[-1]):
+            # The input ends without a newline, so does the output: --reprocess then gives the
+            # input back byte for byte (see _restore).
+            out[-1] = out[-1][: -len(line_ending(out[-1]))]
         return out
+
+    def _no_newline_fix(self, out: list[str] | None = None) -> list[str]:
+        """A line ending to write before our lines when the text so far ends without one (the
+        file's last line had no newline)."""
+        last = next((t for t in reversed(out or []) if t), None)
+        if last is None:
+            last = self._last_raw
+        return [self._nl] if last and not line_ending(last) else []
+
+    def _note_input_coil(self, line_no: int, raw: str, state: str) -> None:
+        if self.summary.input_coil_lines == 1:
+            self.summary.warnings.append(
+                f"{self.file}:{line_no}: the input's own coil command {raw.split(';')[0].strip()!r} "
+                "was kept (--keep-coil-commands); gcodemag followed the state it sets"
+                + ("" if state != "?" else " (not one of the profile's full-power states: the "
+                   "coil counts as unknown until gcodemag switches it)"))
 
     def _regions_warnings(self) -> None:
         hit = {d.region for d in self.summary.domains if d.moves and d.region is not None}
@@ -980,10 +1139,26 @@ class Processor:
 
 
 _NAMES = MOVE_DTYPE.names
+_AFTER_LAST = "after the last extrusion"
 
 
 _PLAIN_LETTERS = frozenset("XYZEF")
 _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
+
+
+def _one_line(text: str) -> str:
+    """Text for a comment: control characters and line/paragraph separators escaped
+    (``\\n``, ``\\x0b``, ``\\u2028``), so it can never become a line of its own."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() or c == " " else c.encode("unicode_escape").decode("ascii")
+                   for c in text)
+
+
+def _plain_number(text: str) -> bool:
+    """Digits with at most one point and a sign: nothing the lexer would read differently."""
+    body = text[1:] if text[:1] in "+-" else text
+    return body.isascii() and body.replace(".", "", 1).isdigit()
 
 
 def _decimals(text: str, least: int) -> int:
@@ -1014,6 +1189,17 @@ def _move_lengths(rows) -> np.ndarray:
                                      r["arc"] == 2, int(r["turns"]))
         length[j] = float(np.hypot(abs(sweep) * rad, dz[j]))
     return length
+
+
+def _end_without_newline(removed: str, kept: list[str]) -> bool:
+    """A removed line of ours without a line ending was the file's last: the input's last line had
+    no newline either (``_finish`` writes it so), so the restored text ends without one (when that
+    line is in this chunk; else ``_finish`` takes the newline off the output's end). True then."""
+    if line_ending(removed):
+        return False
+    if kept:
+        kept[-1] = kept[-1][: len(kept[-1]) - len(line_ending(kept[-1]))]
+    return True
 
 
 def _annotated(raw: str, pol: str) -> str:

@@ -80,6 +80,8 @@ def parse_header(raw: str, line: int = 1) -> Header | None:
     parts are skipped, the first of a repeated key counts, and an offset that is not three signed
     decimals is taken as absent.
     """
+    if raw[:1] == "\ufeff":  # a byte-order mark, which process keeps first in the file
+        raw = raw[1:]
     if not raw.startswith(HEADER_PREFIX):
         return None
     body = raw[len(HEADER_PREFIX):].rstrip("\r\n")

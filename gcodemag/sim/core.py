@@ -262,7 +262,7 @@ class Core:
         self.pmap = pmap
         self.file = file
         self.keep = keep
-        self.reader = GcodeReader(file=file, g90_sets_e=profile.firmware != "reprapfirmware")
+        self.reader = GcodeReader(file=file, firmware=profile.firmware)
         self.matcher = CoilMatcher(profile)
         self.single_line = all(len(profile["coil"][key]) == 1 for key in ("n", "s", "off"))
         self.feed_cache: dict[str, object] = {}
