@@ -22,6 +22,8 @@ __all__ = ["Words", "split_comment", "lex", "number_decimals", "TEXT_COMMANDS"]
 TEXT_COMMANDS = frozenset({"M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928", "M16", "M808"})
 
 _MOTION_CODES = frozenset({"G0", "G1", "G2", "G3"})
+_DIGITS = frozenset("0123456789")
+_LETTERS = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz")
 _WORD_RE = re.compile(r"\s*([A-Za-z])\s*([^A-Za-z\s;(]*)")
 
 
@@ -94,7 +96,7 @@ def lex(raw: str, *, file: str | None = None, line_no: int | None = None) -> Wor
     if not parts:
         return Words(None, {})
     head = parts[0]
-    if head[:1] in "Nn" and head[1:].isdigit():  # line number word
+    if head[:1] in "Nn" and _is_digits(head[1:]):  # line number word
         parts = parts[1:]
         if not parts:
             return Words(None, {})
@@ -130,7 +132,7 @@ def lex(raw: str, *, file: str | None = None, line_no: int | None = None) -> Wor
 
 def _split_head(head: str) -> tuple[str, str]:
     i = 1
-    while i < len(head) and (head[i].isdigit() or head[i] == "."):
+    while i < len(head) and (head[i] in _DIGITS or head[i] == "."):
         i += 1
     return head[1:i], head[i:]
 
@@ -142,15 +144,20 @@ def _canonical_number(number: str) -> str:
     return str(int(number))
 
 
+def _is_digits(text: str) -> bool:
+    # str.isdigit() also accepts "²" and other Unicode digits, which int() and float() refuse.
+    return text.isascii() and text.isdigit()
+
+
 def _is_plain_number(text: str) -> bool:
     body = text[1:] if text[:1] in "+-" else text
-    return body.replace(".", "", 1).isdigit()
+    return _is_digits(body.replace(".", "", 1))
 
 
 def _words(text: str, raw: str, file, line_no, allow_empty: bool = False) -> dict[str, str]:
     words: dict[str, str] = {}
     for w in text.split():  # fast path: space-separated words, plain numbers
-        if len(w) < 2 or not w[0].isalpha() or not _is_plain_number(w[1:]):
+        if len(w) < 2 or w[0] not in _LETTERS or not _is_plain_number(w[1:]):
             break
         words[w[0].upper()] = w[1:]
     else:
