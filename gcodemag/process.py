@@ -17,6 +17,7 @@ next extrusion, and switched off right after the last extrusion.
 from __future__ import annotations
 
 import bisect
+import math
 import os
 import sys
 import threading
@@ -942,6 +943,11 @@ class Processor:
             starts = np.vstack([p0[None, :], pts[:-1]])
             cols["I"] = [fmt_number((row["cx"] - s[0]) / k, dec_ij) for s in starts]
             cols["J"] = [fmt_number((row["cy"] - s[1]) / k, dec_ij) for s in starts]
+            # A piece sweeping more than a full circle keeps its extra turns (P, as the reader
+            # reads it: P = extra turns + 1); a piece within one turn needs no P.
+            extra_turns = [math.ceil(abs(sweep) * f / (2 * math.pi) - 1e-9) - 1 for f in fr]
+            if any(extra_turns):
+                cols["P"] = [str(t + 1) if t > 0 else "" for t in extra_turns]
         etext = w["E"]
         if rel_e:
             cols["E"] = split_e_relative(etext, fr, min_decimals=4)
@@ -954,7 +960,8 @@ class Processor:
         out = []
         n = len(pieces)
         for j in range(n):
-            words = [cmd] + [f"{L}{cols[L][j]}" for L in ("X", "Y", "Z", "I", "J") if L in cols]
+            words = [cmd] + [f"{L}{cols[L][j]}" for L in ("X", "Y", "Z", "I", "J", "P")
+                             if L in cols and cols[L][j]]
             words.append(f"E{cols['E'][j]}")
             if j == 0:
                 if "F" in w:

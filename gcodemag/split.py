@@ -16,9 +16,13 @@ import numpy as np
 
 from .gcode.arcs import arc_geometry, arc_point
 from .polemap.model import PoleMap
-from .polemap.shapes import TOL_MM
+from .polemap.shapes import TOL_MM, Cylinder, MeshShape
 
 __all__ = ["line_pieces", "arc_pieces", "arc_geometry", "arc_point"]
+
+#: A move starting this close to a plane never inherits its domain (well above the shapes' own
+#: on-boundary tolerance, so every point a lookup could flip at is covered).
+_ANCHOR_MM = 1e-6
 
 #: A piece list for one move: list of (t_start, t_end, domain_id), t in [0, 1] along the move.
 Pieces = list[tuple[float, float, int]]
@@ -157,6 +161,8 @@ def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarr
 
 
 def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
+    """Moves starting on (or within _ANCHOR_MM of) a plane: the lookups may flip there, so such a
+    move is looked up rather than inheriting. A superset only costs lookups."""
     normals, offsets = pmap.planes
     on = np.zeros(len(p0), dtype=bool)
     general = np.ones(len(offsets), dtype=bool)
@@ -164,9 +170,12 @@ def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
         on_axis = np.abs(normals[:, axis]) == 1.0
         if on_axis.any():
             general &= ~on_axis
-            on |= np.isin(p0[:, axis], offsets[on_axis] * normals[on_axis, axis])
+            c = np.unique(offsets[on_axis] * normals[on_axis, axis])
+            v = p0[:, axis]
+            i = np.minimum(np.searchsorted(c, v - _ANCHOR_MM, side="left"), len(c) - 1)
+            on |= np.abs(c[i] - v) <= _ANCHOR_MM
     if general.any():
-        on |= np.any(p0 @ normals[general].T == offsets[general], axis=1)
+        on |= np.any(np.abs(p0 @ normals[general].T - offsets[general]) <= _ANCHOR_MM, axis=1)
     return on
 
 
@@ -189,7 +198,9 @@ def _crossings(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarra
         c = np.unique(offsets[on_axis] * normals[on_axis, axis])
         a, b = p0[:, axis], p1[:, axis]
         i0 = np.searchsorted(c, np.minimum(a, b), side="right")
-        n_ax = np.searchsorted(c, np.maximum(a, b), side="left") - i0
+        # A move lying in one of the planes (a == b == c) gives -1 here: it crosses none of them,
+        # and must not cancel a real crossing of another plane on the same axis.
+        n_ax = np.maximum(np.searchsorted(c, np.maximum(a, b), side="left") - i0, 0)
         count += n_ax
         one = np.nonzero(n_ax == 1)[0]
         single[one] = (c[i0[one]] - a[one]) / (b[one] - a[one])
@@ -225,54 +236,184 @@ def _merge(ts: list[float], ids: list[int]) -> Pieces:
 
 
 def arc_pieces(pmap: PoleMap, rows: np.ndarray) -> tuple[np.ndarray, dict[int, Pieces]]:
-    """Domains of arc moves (MOVE_DTYPE rows with arc != 0). Same return shape as line_pieces."""
+    """Domains of arc moves (MOVE_DTYPE rows with arc != 0). Same return shape as line_pieces.
+
+    Every boundary that has a closed form is solved exactly on the arc, over all its turns: the
+    map's planes (A cos a + B sin a = C on a flat arc; linear in t for a z-plane; between the
+    critical points for a helix against a tilted plane) and the walls of cylinders parallel to Z
+    (circle against circle). Other boundaries (meshes, tilted cylinders) are found by sampling and
+    bisection. The domain is then looked up in the middle of every interval between candidates.
+    """
     n = len(rows)
     dom = np.zeros(n, dtype=np.int32)
     out: dict[int, Pieces] = {}
     if n == 0:
         return dom, out
-    geo = []
-    samples = []
-    counts = []
-    for row in rows:
-        r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
-                                    row["arc"] == 2, int(row["turns"]))
-        length = math.hypot(abs(sweep) * r, row["z1"] - row["z0"])
-        k = max(4, math.ceil(length / 0.1), math.ceil(abs(sweep) / math.radians(2.0)))
-        t = np.linspace(0.0, 1.0, k + 1)
-        geo.append((r, a0, sweep, length))
-        samples.append(arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"],
-                                 (t[:-1] + t[1:]) * 0.5))
-        counts.append(k)
-    ids = pmap.domain_ids(np.concatenate(samples))
-    k0 = 0
-    for j, (row, (r, a0, sweep, length), k) in enumerate(zip(rows, geo, counts)):
-        seg = ids[k0:k0 + k]
-        k0 += k
-        if np.all(seg == seg[0]):
-            dom[j] = seg[0]
-            continue
-        change = np.nonzero(seg[1:] != seg[:-1])[0]
-        ts = [0.0]
-        for c in change.tolist():
-            lo, hi = (c + 0.5) / k, (c + 1.5) / k
-            a_id = seg[c]
-            for _ in range(34):
-                tm = (lo + hi) * 0.5
-                p = arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"], tm)
-                if pmap.domain_ids(p[None, :])[0] == a_id:
-                    lo = tm
-                else:
-                    hi = tm
-            ts.append((lo + hi) * 0.5)
-        ts.append(1.0)
-        tol_t = TOL_MM / max(length, 1e-12)
-        ts = _dedupe(ts, tol_t)
-        tm = (np.asarray(ts[:-1]) + np.asarray(ts[1:])) * 0.5
-        mids = arc_point(row["cx"], row["cy"], r, a0, sweep, row["z0"], row["z1"], tm)
-        pieces = _merge(ts, pmap.domain_ids(mids).tolist())
+    geo = np.array([_arc_geo(row) for row in rows], dtype=np.float64).reshape(n, 4)
+    found = [_arc_plane_roots(pmap, rows, geo), _arc_wall_roots(pmap, rows, geo)]
+    if _has_unsolved(pmap):
+        found.append(_arc_sampled_changes(pmap, rows, geo))
+    cand = np.concatenate(found)
+    cand = cand[np.lexsort((cand[:, 1], cand[:, 0]))]
+    split_at = np.searchsorted(cand[:, 0], np.arange(n + 1), side="left")
+    bounds = []
+    for j in range(n):
+        tol_t = TOL_MM / max(geo[j, 3], 1e-12)
+        ts = cand[split_at[j]:split_at[j + 1], 1]
+        ts = ts[(ts > tol_t) & (ts < 1.0 - tol_t)]
+        bounds.append(_dedupe([0.0, *ts.tolist(), 1.0], tol_t))
+    n_int = np.array([len(b) - 1 for b in bounds])
+    row_of = np.repeat(np.arange(n), n_int)
+    ta = np.concatenate([b[:-1] for b in bounds])
+    tb = np.concatenate([b[1:] for b in bounds])
+    ids = pmap.domain_ids(_arc_points(rows[row_of], geo[row_of], (ta + tb) * 0.5)).tolist()
+    k = 0
+    for j, m in enumerate(n_int.tolist()):
+        pieces = _merge(bounds[j], ids[k:k + m])
+        k += m
         if len(pieces) > 1:
             out[j] = pieces
         else:
             dom[j] = pieces[0][2]
     return dom, out
+
+
+def _arc_geo(row) -> tuple[float, float, float, float]:
+    """(radius, start angle, signed sweep over every turn, length mm) of one arc row."""
+    r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
+                                row["arc"] == 2, int(row["turns"]))
+    return r, a0, sweep, math.hypot(abs(sweep) * r, row["z1"] - row["z0"])
+
+
+def _arc_points(rows: np.ndarray, geo: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Points at fraction t along each arc (rows, geo and t of the same length) -> (n, 3)."""
+    a = geo[:, 1] + geo[:, 2] * t
+    return np.column_stack([rows["cx"] + geo[:, 0] * np.cos(a), rows["cy"] + geo[:, 0] * np.sin(a),
+                            rows["z0"] + (rows["z1"] - rows["z0"]) * t])
+
+
+def _trig_roots(a0, sweep, A, B, C) -> np.ndarray:
+    """t (pairs, k) where A cos(a0 + sweep t) + B sin(a0 + sweep t) = C, NaN where none; every
+    turn of the sweep is covered (k = 2 (turns + 2) columns)."""
+    R = np.hypot(A, B)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ok = (R > 0.0) & (np.abs(C) <= R)
+        half = np.arccos(np.clip(C / np.where(R > 0.0, R, 1.0), -1.0, 1.0))
+    phi = np.arctan2(B, A)
+    lo = np.minimum(a0, a0 + sweep)
+    turns = int(np.max(np.abs(sweep)) // (2 * math.pi)) + 2 if len(a0) else 0
+    cols = []
+    for base in (phi + half, phi - half):
+        first = base + 2 * math.pi * np.ceil((lo - base) / (2 * math.pi))
+        for k in range(turns):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (first + 2 * math.pi * k - a0) / sweep
+            cols.append(np.where(ok, t, np.nan))
+    return np.column_stack(cols) if cols else np.zeros((len(a0), 0))
+
+
+def _pairs(j: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(arc row, t) candidates, (k, 2), from a (pairs,) row index and (pairs, c) roots."""
+    jj = np.broadcast_to(j[:, None], t.shape).ravel()
+    tt = t.ravel()
+    keep = (tt > 0.0) & (tt < 1.0)
+    return np.column_stack([jj[keep], tt[keep]])
+
+
+def _arc_plane_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
+    """Where every arc meets every plane of the map: (k, 2) (arc row, t)."""
+    normals, offsets = pmap.planes
+    n, k = len(rows), len(offsets)
+    if k == 0:
+        return np.zeros((0, 2))
+    j = np.repeat(np.arange(n), k)
+    nx, ny, nz = (np.tile(normals[:, i], n) for i in range(3))
+    d = np.tile(offsets, n)
+    r, a0, sweep = geo[j, 0], geo[j, 1], geo[j, 2]
+    cx, cy, z0 = rows["cx"][j], rows["cy"][j], rows["z0"][j]
+    dz = (rows["z1"] - rows["z0"])[j]
+    # n . (cx + r cos a, cy + r sin a, z0 + dz t) = d
+    A, B, K = nx * r, ny * r, nz * dz
+    C = d - nx * cx - ny * cy - nz * z0
+    flat = K == 0.0
+    out = [_pairs(j[flat], _trig_roots(a0[flat], sweep[flat], A[flat], B[flat], C[flat]))]
+    level = ~flat & (A == 0.0) & (B == 0.0)      # a z-plane against a helix: linear in t
+    out.append(_pairs(j[level], (C[level] / K[level])[:, None]))
+    for p in np.nonzero(~flat & ~level)[0].tolist():  # a helix against a tilted plane (rare)
+        ts = _helix_plane_roots(a0[p], sweep[p], A[p], B[p], K[p], C[p])
+        out.append(np.column_stack([np.full(len(ts), j[p]), ts]))
+    return np.concatenate(out)
+
+
+def _helix_plane_roots(a0: float, sweep: float, A: float, B: float, K: float, C: float) -> list[float]:
+    """t in (0, 1) with f(t) = A cos(a0 + sweep t) + B sin(a0 + sweep t) + K t - C = 0: f is
+    monotone between its critical points (closed form), so each root is bracketed, then bisected."""
+    def f(t: float) -> float:
+        a = a0 + sweep * t
+        return A * math.cos(a) + B * math.sin(a) + K * t - C
+
+    # f'(t) = 0  <=>  (B sweep) cos a + (-A sweep) sin a = -K
+    crit = _trig_roots(np.array([a0]), np.array([sweep]), np.array([B * sweep]),
+                       np.array([-A * sweep]), np.array([-K]))[0]
+    knots = [0.0, *sorted(float(t) for t in crit if 0.0 < t < 1.0), 1.0]
+    roots = []
+    for lo, hi in zip(knots[:-1], knots[1:]):
+        f_lo, f_hi = f(lo), f(hi)
+        if f_lo == 0.0:
+            roots.append(lo)
+        if f_lo * f_hi >= 0.0:
+            continue
+        for _ in range(60):
+            mid = (lo + hi) * 0.5
+            f_mid = f(mid)
+            if (f_mid < 0.0) == (f_lo < 0.0):
+                lo, f_lo = mid, f_mid
+            else:
+                hi = mid
+        roots.append((lo + hi) * 0.5)
+    return [t for t in roots if 0.0 < t < 1.0]
+
+
+def _z_walls(pmap: PoleMap) -> list[tuple[float, float, float]]:
+    """(x, y, radius) of the walls of every cylinder parallel to Z."""
+    return [(float(r.shape.base[0]), float(r.shape.base[1]), float(r.shape.radius))
+            for r in pmap.regions if isinstance(r.shape, Cylinder) and abs(r.shape.axis[2]) == 1.0]
+
+
+def _has_unsolved(pmap: PoleMap) -> bool:
+    """Whether the map has boundaries with no closed form on an arc (meshes, tilted cylinders)."""
+    return any(isinstance(r.shape, MeshShape) or
+               (isinstance(r.shape, Cylinder) and abs(r.shape.axis[2]) != 1.0) for r in pmap.regions)
+
+
+def _arc_wall_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
+    """Where the arcs' circles cross the walls of Z cylinders: |c + r u(a) - b|^2 = R^2, i.e.
+    (c - b) . u(a) = (R^2 - r^2 - |c - b|^2) / 2r. (k, 2) (arc row, t)."""
+    out = [np.zeros((0, 2))]
+    j = np.arange(len(rows))
+    r = geo[:, 0]
+    for bx, by, radius in _z_walls(pmap):
+        ax, ay = rows["cx"] - bx, rows["cy"] - by
+        with np.errstate(divide="ignore", invalid="ignore"):
+            C = (radius * radius - r * r - ax * ax - ay * ay) / (2.0 * r)
+        out.append(_pairs(j, _trig_roots(geo[:, 1], geo[:, 2], ax, ay, C)))
+    return np.concatenate(out)
+
+
+def _arc_sampled_changes(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
+    """Domain changes found by sampling every 0.1 mm / 2 degrees and bisecting each change to
+    1e-10 of the sweep: for boundaries with no closed form on an arc. (k, 2) (arc row, t)."""
+    ks = [max(4, math.ceil(g[3] / 0.1), math.ceil(abs(g[2]) / math.radians(2.0))) for g in geo]
+    row_of = np.repeat(np.arange(len(rows)), ks)
+    t = np.concatenate([(np.arange(k) + 0.5) / k for k in ks])
+    ids = pmap.domain_ids(_arc_points(rows[row_of], geo[row_of], t))
+    change = np.nonzero((ids[1:] != ids[:-1]) & (row_of[1:] == row_of[:-1]))[0]
+    if not len(change):
+        return np.zeros((0, 2))
+    j = row_of[change]
+    lo, hi, a_id = t[change], t[change + 1], ids[change]
+    for _ in range(34):
+        tm = (lo + hi) * 0.5
+        same = pmap.domain_ids(_arc_points(rows[j], geo[j], tm)) == a_id
+        lo, hi = np.where(same, tm, lo), np.where(same, hi, tm)
+    return np.column_stack([j, (lo + hi) * 0.5])

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .shapes import Box, Everywhere, Halfspace, Prism, Shape
+from .shapes import _ON_MM, Box, Everywhere, Halfspace, Prism, Shape
 
 __all__ = ["POLARITIES", "Stripes", "Region", "Domain", "PoleMap"]
 
@@ -35,8 +35,9 @@ class Stripes:
 
     def index(self, s: np.ndarray) -> np.ndarray:
         """Stripe index per coordinate, -1 outside [from, to]."""
-        idx = np.searchsorted(self.edges[1:-1], s, side="right")
-        outside = (s < self.edges[0]) | (s > self.edges[-1])
+        # Within _ON_MM of an edge counts as on it (the upper stripe), as for the shapes' faces.
+        idx = np.searchsorted(self.edges[1:-1], s + _ON_MM, side="right")
+        outside = (s < self.edges[0] - _ON_MM) | (s > self.edges[-1] + _ON_MM)
         return np.where(outside, -1, idx)
 
     def translated(self, d: np.ndarray) -> "Stripes":
@@ -167,8 +168,8 @@ class PoleMap:
             if r.stripes is not None:
                 planes += [(r.stripes.axis, float(e)) for e in r.stripes.edges]
             for n, d in planes:
-                key = tuple(np.round(np.append(n, d), 12))
-                seen.setdefault(key, None)
+                # Exact values: a rounded plane would sit beside the face it stands for.
+                seen.setdefault((*map(float, n), float(d)), None)
         if not seen:
             return np.zeros((0, 3)), np.zeros(0)
         arr = np.array(list(seen))
@@ -243,7 +244,7 @@ class _BoxIndex:
             hit = valid
             for k in range(3):
                 v = p[:, k:k + 1]
-                hit = hit & (v >= self.lo[j, k]) & (v <= self.hi[j, k])
+                hit = hit & (v >= self.lo[j, k] - _ON_MM) & (v <= self.hi[j, k] + _ON_MM)
             region[near] = np.where(hit, self.box_rows[j], -1).max(axis=1)
         for k in self.other_rows:  # other shapes and striped regions: later regions still win
             r = pmap.regions[k]

@@ -21,6 +21,11 @@ __all__ = ["Shape", "Box", "Halfspace", "Cylinder", "Prism", "MeshShape", "Every
 #: Geometric tolerance: boundary tests are exact, but pieces shorter than this are not created.
 TOL_MM = 5e-4
 
+#: A point this close to a shape counts as on its boundary, so inside: the closed sets stay closed
+#: under rounding (a bead lying in a tilted face, on a cylinder wall, or on a face moved by a
+#: part-frame offset would otherwise flicker in and out by one ulp).
+_ON_MM = 1e-9
+
 
 class Shape:
     """Base class. ``kind`` is the pole-map key that makes this shape."""
@@ -63,7 +68,7 @@ class Box(Shape):
     kind = "box"
 
     def contains(self, pts):
-        return np.all((pts >= self.lo) & (pts <= self.hi), axis=1)
+        return np.all((pts >= self.lo - _ON_MM) & (pts <= self.hi + _ON_MM), axis=1)
 
     def planes(self):
         out = []
@@ -94,7 +99,7 @@ class Halfspace(Shape):
     kind = "halfspace"
 
     def contains(self, pts):
-        return (pts - self.point) @ self.normal >= 0.0
+        return (pts - self.point) @ self.normal >= -_ON_MM
 
     def planes(self):
         return [(self.normal, float(self.point @ self.normal))]
@@ -130,12 +135,15 @@ class Cylinder(Shape):
     def _axial_radial2(self, pts):
         v = pts - self.base
         s = v @ self.axis
-        r2 = np.einsum("ij,ij->i", v, v) - s * s
-        return s, r2
+        # The radial part itself, not |v|^2 - s^2: that cancellation puts a point on the wall of a
+        # vertical cylinder outside at some heights.
+        radial = v - s[:, None] * self.axis
+        return s, np.einsum("ij,ij->i", radial, radial)
 
     def contains(self, pts):
         s, r2 = self._axial_radial2(pts)
-        return (s >= 0.0) & (s <= self.length) & (r2 <= self.radius * self.radius)
+        r_on = self.radius + _ON_MM
+        return (s >= -_ON_MM) & (s <= self.length + _ON_MM) & (r2 <= r_on * r_on)
 
     def planes(self):
         d0 = float(self.base @ self.axis)
@@ -193,11 +201,22 @@ class Prism(Shape):
 
     def contains(self, pts):
         import shapely
-        inz = (pts[:, 2] >= self.z0) & (pts[:, 2] <= self.z1)
+        inz = (pts[:, 2] >= self.z0 - _ON_MM) & (pts[:, 2] <= self.z1 + _ON_MM)
         out = np.zeros(len(pts), dtype=bool)
         if inz.any():
-            out[inz] = shapely.intersects_xy(self.polygon, pts[inz, 0], pts[inz, 1])
+            out[inz] = shapely.intersects_xy(self._closed_polygon(), pts[inz, 0], pts[inz, 1])
         return out
+
+    def _closed_polygon(self):
+        """The polygon grown by _ON_MM (mitred, so vertices stay sharp), prepared once: a point on a
+        tilted edge, one ulp outside after rounding, still counts as on the boundary."""
+        cached = self.__dict__.get("_closed")
+        if cached is None:
+            import shapely
+            cached = self.polygon.buffer(_ON_MM, join_style="mitre", mitre_limit=10.0)
+            shapely.prepare(cached)
+            self.__dict__["_closed"] = cached
+        return cached
 
     def planes(self):
         out = [(np.array([0.0, 0.0, 1.0]), self.z0), (np.array([0.0, 0.0, 1.0]), self.z1)]
