@@ -297,7 +297,9 @@ def _trig_roots(a0, sweep, A, B, C) -> np.ndarray:
     turn of the sweep is covered (k = 2 (turns + 2) columns)."""
     R = np.hypot(A, B)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ok = (R > 0.0) & (np.abs(C) <= R)
+        # A tangency, even one lost to rounding (|C| a hair above R), must stay a candidate: the
+        # middle of two crossings around it may be the touching point itself.
+        ok = (R > 0.0) & (np.abs(C) <= R * (1.0 + 1e-9))
         half = np.arccos(np.clip(C / np.where(R > 0.0, R, 1.0), -1.0, 1.0))
     phi = np.arctan2(B, A)
     lo = np.minimum(a0, a0 + sweep)
@@ -356,7 +358,7 @@ def _helix_plane_roots(a0: float, sweep: float, A: float, B: float, K: float, C:
     crit = _trig_roots(np.array([a0]), np.array([sweep]), np.array([B * sweep]),
                        np.array([-A * sweep]), np.array([-K]))[0]
     knots = [0.0, *sorted(float(t) for t in crit if 0.0 < t < 1.0), 1.0]
-    roots = []
+    roots = knots[1:-1]   # the critical points too: a touching there is a candidate
     for lo, hi in zip(knots[:-1], knots[1:]):
         f_lo, f_hi = f(lo), f(hi)
         if f_lo == 0.0:

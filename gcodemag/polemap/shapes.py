@@ -160,11 +160,13 @@ class Cylinder(Shape):
         qb = 2.0 * np.einsum("ij,ij->i", v0r, dr)
         qc = np.einsum("ij,ij->i", v0r, v0r) - self.radius ** 2
         disc = qb * qb - 4.0 * qa * qc
-        ok = (qa > 1e-18) & (disc > 0.0)
+        # Tangent moves keep their (double) root, even when rounding makes disc a hair negative:
+        # the touching point must be a candidate, or a piece's middle could fall on it.
+        ok = (qa > 1e-18) & (disc >= -1e-12 * (qb * qb + np.abs(4.0 * qa * qc)))
         rows = np.nonzero(ok)[0]
         if rows.size == 0:
             return []
-        sq = np.sqrt(disc[rows])
+        sq = np.sqrt(np.maximum(disc[rows], 0.0))
         out = []
         for t in ((-qb[rows] - sq) / (2 * qa[rows]), (-qb[rows] + sq) / (2 * qa[rows])):
             keep = (t > 0.0) & (t < 1.0)
@@ -249,36 +251,21 @@ class MeshShape(Shape):
     kind = "mesh"
 
     def contains(self, pts):
-        out = np.zeros(len(pts), dtype=bool)
-        lo, hi = self.mesh.bounds
-        near = np.all((pts >= lo - TOL_MM) & (pts <= hi + TOL_MM), axis=1)
-        if near.any():
-            sub = pts[near]
-            inside = self.mesh.contains(sub)
-            # trimesh's ray test is open at the surface; the map's shapes are closed sets.
-            if not inside.all():
-                _, dist, _ = self.mesh.nearest.on_surface(sub[~inside])
-                idx = np.nonzero(~inside)[0]
-                inside[idx[dist <= 1e-9]] = True
-            out[near] = inside
-        return out
+        return self._index().contains(np.asarray(pts, dtype=float))
 
     def segment_crossings(self, p0, p1):
-        d = p1 - p0
-        length = np.linalg.norm(d, axis=1)
-        lo, hi = self.mesh.bounds
-        seg_lo, seg_hi = np.minimum(p0, p1), np.maximum(p0, p1)
-        cand = np.nonzero(np.all((seg_hi >= lo) & (seg_lo <= hi), axis=1) & (length > 0))[0]
-        if cand.size == 0:
-            return []
-        dirs = d[cand] / length[cand, None]
-        locs, ray_idx, _ = self.mesh.ray.intersects_location(p0[cand], dirs, multiple_hits=True)
-        if len(ray_idx) == 0:
-            return []
-        rows = cand[ray_idx]
-        t = np.einsum("ij,ij->i", locs - p0[rows], dirs[ray_idx]) / length[rows]
-        keep = (t > 0.0) & (t < 1.0)
-        return [(rows[keep], t[keep])]
+        rows, t = self._index().crossings(p0, p1)
+        return [(rows, t)] if len(rows) else []
+
+    def _index(self):
+        """The face grid (built on first use, once per placed mesh): memory bounded by the query,
+        not by faces x moves; on the surface counts as inside."""
+        index = self.__dict__.get("_mesh_index")
+        if index is None:
+            from .meshindex import MeshIndex
+            index = MeshIndex(self.mesh.vertices, self.mesh.faces, _ON_MM)
+            self.__dict__["_mesh_index"] = index
+        return index
 
     def translated(self, d):
         m = self.mesh.copy()

@@ -52,9 +52,9 @@ def fmt(v) -> str:
     return "[" + ", ".join(repr(float(x)) for x in v) + "]"
 
 
-def shape_toml(data) -> str:
-    kind = data.draw(st.sampled_from(["box", "box", "halfspace", "cylinder", "zcylinder", "polygon",
-                                      "everywhere"]))
+def shape_toml(data, kind=None) -> str:
+    kind = kind or data.draw(st.sampled_from(["box", "box", "halfspace", "cylinder", "zcylinder",
+                                              "polygon", "everywhere"]))
     if kind == "box":
         lo = vec(data, 0, 32)
         hi = [a + grid(data, 1, 24) for a in lo]
@@ -98,6 +98,9 @@ def random_map(data, planar: bool):
             if not planar or "cylinder" not in shape:
                 break
         regions.append(f'[[region]]\nname = "r{k}"\n{shape}\n{polarity_toml(data)}\n')
+    if not planar and data.draw(st.booleans()):  # a Z cylinder on top, for tangents and walls
+        regions.append(f'[[region]]\nname = "wall"\n{shape_toml(data, "zcylinder")}\n'
+                       f'{polarity_toml(data)}\n')
     default = data.draw(st.sampled_from(["off", "N", "S"]))
     return gcodemag.parse_pole_map(f'version = 1\ndefault = "{default}"\n' + "".join(regions))
 
@@ -157,10 +160,12 @@ def snapped_segment(data, pmap):
         ang = math.radians(data.draw(st.sampled_from([0, 30, 45, 90, 135, 180, 270, 300])))
         e = np.array([math.cos(ang), math.sin(ang), 0.0])
         touch = cyl.base + cyl.radius * e
-        touch[2] = grid(data, 0, 40)
+        touch[2] += cyl.axis[2] * min(grid(data, 0, 24), cyl.length)   # within its height
         if how == "tangent":
             t = np.array([-e[1], e[0], 0.0])
-            return touch - t * grid(data, 0, 20), touch + t * grid(data, 1, 20)
+            back = grid(data, 0, 20)
+            ahead = back if data.draw(st.booleans()) else grid(data, 1, 20)  # middle on the wall
+            return touch - t * back, touch + t * ahead
         return touch, touch + np.array([0.0, 0.0, grid(data, -40, 40)])
     return q0, q1
 
