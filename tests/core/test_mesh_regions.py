@@ -1,0 +1,192 @@
+"""Mesh regions end to end: real STL files through ``gcodemag process`` on a real sample, every
+printed piece checked against a point-sampling oracle that knows the same solids analytically
+(a box, a convex polytope by its face planes, a sphere's inner and outer radii), never through the
+mesh code under test. The 300k-face case also runs in a child process that reports its peak memory.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+import gcodemag
+from gcodemag.polemap import load_pole_map
+from gcodemag.polemap.model import PoleMap, Region
+from gcodemag.polemap.shapes import Shape
+
+from .oracle import SAMPLES, walk
+
+BAR = SAMPLES / "prusaslicer_bar.gcode"
+COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}   # the default profile's lines
+STEP_MM = 0.005
+#: Output coordinates have 3 decimals: a cut may move by up to 0.0007 mm; pieces shorter than the
+#: splitter's TOL_MM (0.0005 mm) are not made. A disagreement longer than this is a defect.
+SLACK_MM = 0.002
+CENTRE = np.array([10.0, 2.5, 1.0])     # the bar's middle, part frame (0..20, 0..5, 0..2)
+MAP = """version = 1
+frame = "part"
+extent = {{ min = [0, 0, 0], max = [20, 5, 2] }}
+[[region]]
+name = "bar"
+{bar}
+stripes = {{ axis = "x", from = 0.0, to = 20.0, pattern = "SNNS" }}
+{ball}"""
+BALL = '[[region]]\nname = "ball"\nmesh = {{ file = "{file}" }}\npolarity = "N"\n'
+
+
+def write_map(tmp_path, bar_shape: str, ball_file: str | None):
+    path = tmp_path / "map.toml"
+    path.write_text(MAP.format(bar=bar_shape, ball=BALL.format(file=ball_file) if ball_file else ""))
+    return path
+
+
+def sphere(tmp_path, subdivisions: int, name: str):
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=4.0)
+    mesh.apply_translation(CENTRE)
+    mesh.export(tmp_path / name)
+    return mesh
+
+
+class _Convex(Shape):
+    """Oracle solid: a convex polytope by its face planes (closed, 1e-9 mm slack as the shapes)."""
+
+    def __init__(self, mesh, offset):
+        self.n = mesh.face_normals
+        self.d = np.einsum("ij,ij->i", self.n, mesh.triangles[:, 0]) + self.n @ offset
+
+    def contains(self, pts):
+        out = np.empty(len(pts), dtype=bool)
+        for a in range(0, len(pts), 2000):
+            out[a:a + 2000] = np.max(pts[a:a + 2000] @ self.n.T - self.d, axis=1) <= 1e-9
+        return out
+
+
+def oracle_map(pmap: PoleMap, solids: dict) -> PoleMap:
+    """The placed map with each mesh region's shape replaced by its analytic twin."""
+    regions = [Region(r.name, r.index, solids.get(r.name, r.shape), r.polarity, r.stripes)
+               for r in pmap.regions]
+    return PoleMap(regions, pmap.default, pmap.frame, pmap.extent, pmap.source, pmap.offset_mm)
+
+
+def disagreements(out_text: str, polarity_at) -> list[tuple]:
+    """Every printed straight piece sampled every STEP_MM; runs of samples whose target polarity
+    differs from the coil state, longer than SLACK_MM. polarity_at: (n, 3) -> (n,) str or None
+    (None: the oracle cannot tell there)."""
+    bad = []
+    for start, end, _, state, arc, no in walk(out_text, COIL):
+        assert arc is None  # the bar sample has no arcs
+        a, b = np.array(start), np.array(end)
+        length = float(np.linalg.norm(b - a))
+        t = np.linspace(0.0, 1.0, max(2, math.ceil(length / STEP_MM)) + 1)[1:-1]
+        target = polarity_at(a + t[:, None] * (b - a))
+        wrong = np.array([p is not None and p != state for p in target])
+        if not wrong.any():
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], wrong.astype(np.int8), [0]])))
+        for s, e in zip(edges[::2], edges[1::2]):
+            run_mm = (t[e - 1] - t[s]) * length
+            if run_mm > SLACK_MM:
+                bad.append((no, state, set(target[s:e].tolist()), run_mm))
+    return bad
+
+
+def run(tmp_path, map_path):
+    out = tmp_path / "out.gcode"
+    summary = gcodemag.process(str(BAR), pole_map=str(map_path), output=str(out))
+    placed = load_pole_map(map_path).translated(np.array(summary.frame_offset_mm))
+    return out.read_text(), placed, summary
+
+
+def test_closed_box_mesh_equals_the_box(tmp_path):
+    """The bar as a closed box STL: every perimeter lies in a side face and the top layer in the
+    top face, the degenerate cases of a mesh; the result is the box region's, byte for byte."""
+    box = trimesh.creation.box(extents=[20, 5, 2])
+    box.apply_translation(CENTRE)
+    box.export(tmp_path / "bar.stl")
+    text, placed, summary = run(tmp_path, write_map(tmp_path, 'mesh = { file = "bar.stl" }', None))
+    analytic = load_pole_map(write_map(tmp_path, "box = { min = [0, 0, 0], max = [20, 5, 2] }",
+                                                None))
+    truth = analytic.translated(np.array(summary.frame_offset_mm))
+    assert disagreements(text, truth.polarity_at) == []
+    assert summary.split_moves > 0
+    box_out = tmp_path / "box.gcode"
+    gcodemag.process(str(BAR), pole_map=str(tmp_path / "map.toml"), output=str(box_out))
+    assert box_out.read_text() == text
+
+
+def test_sphere_mesh_over_stripes(tmp_path):
+    mesh = sphere(tmp_path, 3, "ball.stl")
+    text, placed, summary = run(tmp_path, write_map(
+        tmp_path, "box = { min = [0, 0, 0], max = [20, 5, 2] }", "ball.stl"))
+    truth = oracle_map(placed, {"ball": _Convex(mesh, placed.offset_mm)})
+    assert summary.length_mm["N"] > 0
+    assert disagreements(text, truth.polarity_at) == []
+
+
+BIG = """
+import json, resource, sys
+import gcodemag
+s = gcodemag.process(sys.argv[1], pole_map=sys.argv[2], output=sys.argv[3], jobs=1)
+print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "offset": list(s.frame_offset_mm)}))
+"""
+
+
+def test_300k_face_sphere_in_bounded_memory(tmp_path):
+    """327,680 faces (an icosphere subdivided 7 times) used to raise MemoryError; it must stay
+    within a bound set by the mesh, not by faces x moves (measured: about 410 MB)."""
+    mesh = sphere(tmp_path, 7, "big.stl")
+    assert len(mesh.faces) >= 300_000
+    map_path = write_map(tmp_path, "box = { min = [0, 0, 0], max = [20, 5, 2] }", "big.stl")
+    out = tmp_path / "out.gcode"
+    child = subprocess.run([sys.executable, "-c", BIG, str(BAR), str(map_path), str(out)],
+                           capture_output=True, text=True, check=True)
+    report = json.loads(child.stdout.splitlines()[-1])
+    assert report["rss_mb"] < 700, report
+    # Oracle: inside the faces' inner radius is in, beyond the vertices' radius is out; the shell
+    # between (under 0.0003 mm thick) is left undecided.
+    placed = load_pole_map(map_path)
+    centre = CENTRE + np.array(report["offset"])
+    r_in = float(np.min(np.abs(np.einsum("ij,ij->i", mesh.face_normals,
+                                         mesh.triangles[:, 0] - CENTRE))))
+    assert 4.0 - r_in < 3e-4
+    stripes = placed.translated(np.array(report["offset"]))
+
+    def polarity_at(pts):
+        r = np.linalg.norm(pts - centre, axis=1)
+        pol = stripes.regions[0].stripes
+        bar = stripes.regions[0].shape.contains(pts)
+        base = np.where(bar, np.array(["S", "N", "N", "S"], dtype=object)[
+            np.clip(pol.index(pol.coordinate(pts)), 0, 3)], "off")
+        out = np.where(r <= r_in, "N", base).astype(object)
+        out[(r > r_in) & (r <= 4.0)] = None
+        return out
+
+    assert disagreements(out.read_text(), polarity_at) == []
+
+
+@pytest.mark.parametrize("where", ["inside", "surface", "outside"])
+def test_mesh_contains_is_closed(where, tmp_path):
+    """On the surface (faces, edges, vertices) counts as inside; just off it does not."""
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=3.0)
+    mesh.export(tmp_path / "s.stl")
+    pmap = load_pole_map(write_map(tmp_path, "box = { min = [0, 0, 0], max = [1, 1, 1] }",
+                                            "s.stl"))
+    shape = pmap.regions[1].shape
+    rng = np.random.default_rng(3)
+    stored = shape.mesh                    # STL holds float32: points on the faces as read back
+    tri = stored.triangles[rng.integers(0, len(stored.faces), 500)]
+    w = rng.dirichlet([1, 1, 1], 500)
+    w[:100] = np.eye(3)[rng.integers(0, 3, 100)]          # vertices
+    w[100:200, 2] = 0.0                                     # edges
+    w[100:200, :2] /= w[100:200, :2].sum(axis=1, keepdims=True)
+    pts = np.einsum("ij,ijk->ik", w, tri)
+    scale = {"inside": 1 - 1e-6, "surface": 1.0, "outside": 1 + 1e-6}[where]
+    got = shape.contains(pts * scale)
+    assert got.all() if where != "outside" else not got.any()
