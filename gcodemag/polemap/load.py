@@ -237,6 +237,10 @@ class _Builder:
         import trimesh
         try:
             mesh = trimesh.load(str(path), force="mesh")
+        except ModuleNotFoundError as exc:  # 3MF needs lxml and networkx, not installed by default
+            raise self.fail(where + ".file", f"cannot read {path.name} ({exc}): 3MF files need "
+                                             "pip install 'gcodemag[3mf]'; or export the mesh as "
+                                             "STL, OBJ or PLY") from None
         except Exception as exc:  # trimesh raises many types for unreadable files
             raise self.fail(where + ".file", f"cannot read mesh {path}: {exc}") from None
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:

@@ -280,17 +280,30 @@ class MeshShape(Shape):
         lo, hi = self.mesh.bounds
         if not lo[2] <= z_mm <= hi[2]:
             return None
-        sec = self.mesh.section(plane_origin=[0, 0, z_mm], plane_normal=[0, 0, 1])
-        if sec is None:
+        # A cut exactly through a horizontal face has no segments there: draw the one just inside.
+        for z_cut in (z_mm, z_mm - 1e-6, z_mm + 1e-6):
+            if lo[2] <= z_cut <= hi[2]:
+                sec = self._cut(z_cut)
+                if sec is not None:
+                    return sec
+        return None
+
+    def _cut(self, z_mm):
+        """The cut's segments polygonised; a face of that arrangement is kept when its inner point
+        is in the mesh (holes and nested shells fall out). No scipy or networkx, unlike trimesh's
+        Path route. Ends are rounded to 1e-9 mm so both faces of an edge give the same point."""
+        import shapely
+        from trimesh.intersections import mesh_plane
+        segments = mesh_plane(self.mesh, [0.0, 0.0, 1.0], [0.0, 0.0, z_mm])
+        if not len(segments):
             return None
-        try:
-            planar, to_3d = sec.to_2D()
-        except Exception:  # degenerate section (touching a face): nothing to draw
+        lines = shapely.linestrings(np.round(segments[:, :, :2], 9))
+        faces = shapely.get_parts(shapely.polygonize(lines))
+        if not len(faces):
             return None
-        from shapely import affinity
-        from shapely.ops import unary_union
-        polys = [affinity.translate(p, to_3d[0, 3], to_3d[1, 3]) for p in planar.polygons_full]
-        return unary_union(polys) if polys else None
+        inner = shapely.get_coordinates(shapely.point_on_surface(faces))
+        keep = self.contains(np.column_stack([inner, np.full(len(inner), z_mm)]))
+        return shapely.union_all(faces[keep]) if keep.any() else None
 
 
 class Everywhere(Shape):

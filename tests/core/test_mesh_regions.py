@@ -190,3 +190,32 @@ def test_mesh_contains_is_closed(where, tmp_path):
     scale = {"inside": 1 - 1e-6, "surface": 1.0, "outside": 1 + 1e-6}[where]
     got = shape.contains(pts * scale)
     assert got.all() if where != "outside" else not got.any()
+
+
+CLI = "import sys; from gcodemag.cli import main; sys.argv[0] = 'gcodemag'; main()"
+
+
+def test_3mf_mesh_reads_or_names_the_extra(tmp_path):
+    """3MF needs lxml and networkx (the "3mf" extra). With them the box region works like the
+    STL one; without them the map is refused with exit 2 and the install line, no traceback."""
+    import importlib.util
+    have = bool(importlib.util.find_spec("networkx") and importlib.util.find_spec("lxml"))
+    box = trimesh.creation.box(extents=[20, 5, 2])
+    box.apply_translation(CENTRE)
+    if have:
+        box.export(tmp_path / "bar.3mf")
+    else:  # trimesh cannot write 3MF either then; the reader fails on its import, not the bytes
+        import zipfile
+        with zipfile.ZipFile(tmp_path / "bar.3mf", "w") as z:
+            z.writestr("3D/3dmodel.model", "")
+    map_path = write_map(tmp_path, 'mesh = { file = "bar.3mf" }', None)
+    child = subprocess.run([sys.executable, "-c", CLI, "process", str(BAR), "--pole-map",
+                            str(map_path), "-o", str(tmp_path / "out.gcode")],
+                           capture_output=True, text=True)
+    if have:
+        assert child.returncode == 0, child.stderr
+        assert "split" in child.stdout
+    else:
+        assert child.returncode == 2
+        assert "Traceback" not in child.stderr
+        assert "pip install 'gcodemag[3mf]'" in child.stderr and "bar.3mf" in child.stderr
