@@ -22,6 +22,7 @@ import math
 import os
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -328,3 +329,28 @@ def test_move_in_the_top_face_is_split_at_the_stripe(tmp_path):
     assert lines[top + 1].startswith("M3 S255") and "stripe 3/4" in lines[top + 1]
     assert lines[top + 2].startswith("G1 X94.057 Y91.588 ") and "gcodemag-split 2/2" in lines[top + 2]
     assert summary.split_moves == 2
+
+
+def test_helix_with_extra_turns_keeps_them_in_its_pieces(tmp_path):
+    """A G2 with P3 (two extra turns, as the reader reads P) climbing through a z stripe edge: cut
+    once, at the edge, and each piece keeps its own extra turn (P2), so the sweeps add up."""
+    src = tmp_path / "helix.gcode"
+    src.write_text("G21\nG90\nM83\nG1 X15 Y10 Z0.5 F1200\nG2 X15 Y10 Z1.5 I-5 J0 P3 E9\n")
+    pmap = tmp_path / "z.toml"
+    pmap.write_text('version = 1\n[[region]]\nname = "z"\neverywhere = true\n'
+                    'stripes = { axis = "z", from = 0, to = 2, pattern = "NS" }\n')
+    out = tmp_path / "helix.mag.gcode"
+    gcodemag.process(str(src), pole_map=str(pmap), output=str(out))
+    pieces = [ln for ln in out.read_text().splitlines() if "gcodemag-split" in ln]
+    assert len(pieces) == 2, pieces
+    words = [dict((w[0], w[1:]) for w in ln.split(";")[0].split()[1:]) for ln in pieces]
+    assert [w["P"] for w in words] == ["2", "2"] and float(words[0]["Z"]) == 1.0
+    total = 0.0
+    x0, y0 = 15.0, 10.0
+    for w in words:
+        x1, y1 = float(w["X"]), float(w["Y"])
+        cx, cy = x0 + float(w["I"]), y0 + float(w["J"])
+        total += arc_geometry(x0, y0, x1, y1, cx, cy, True, int(w["P"]) - 1)[2]
+        x0, y0 = x1, y1
+    assert total == pytest.approx(-3 * 2 * math.pi, abs=1e-3)
+    assert [float(w["E"]) for w in words] == pytest.approx([4.5, 4.5], abs=1e-3)
