@@ -837,6 +837,8 @@ class Processor:
                 es = texts_of["E"][k:k + m]
                 es.append(etext)
             k += m
+            if _e_starved(es, None if rel_e[j] else float(sub["e0"][j]), etext):
+                continue  # a piece would get no E at these decimals: the general writer adds some
             end = nl or default_end
             f_word = " F" + words["F"] if "F" in words else ""
             if len(cols) == 2:  # X and Y, the usual move
@@ -948,14 +950,7 @@ class Processor:
             extra_turns = [math.ceil(abs(sweep) * f / (2 * math.pi) - 1e-9) - 1 for f in fr]
             if any(extra_turns):
                 cols["P"] = [str(t + 1) if t > 0 else "" for t in extra_turns]
-        etext = w["E"]
-        if rel_e:
-            cols["E"] = split_e_relative(etext, fr, min_decimals=4)
-        else:
-            dec = max(number_decimals(etext), 4)
-            e0 = row["e0"] / k
-            e1 = float(etext)
-            cols["E"] = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends_t[:-1]] + [etext]
+        cols["E"] = _e_pieces(w["E"], row["e0"] / k, fr, ends_t, rel_e)
         extra = [f"{L}{v}" for L, v in w.items() if L not in "XYZEFIJRP"]
         out = []
         n = len(pieces)
@@ -986,6 +981,35 @@ _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not 
 def _decimals(text: str, least: int) -> int:
     dot = text.find(".")
     return least if dot < 0 else max(len(text) - dot - 1, least)
+
+
+def _e_pieces(etext: str, e0: float, fr: list[float], ends_t: list[float], rel_e: bool) -> list[str]:
+    """E words of a split move's pieces (relative: adding up exactly to the original's digits;
+    absolute: interpolated, the last one the original). A piece shorter than the last printed
+    digit of E would get none of it and print as a travel: such moves get more decimals (up to 8)."""
+    dec = max(number_decimals(etext), 4)
+    e1 = float(etext)
+    while True:
+        if rel_e:
+            vals = split_e_relative(etext, fr, min_decimals=dec)
+        else:
+            vals = [fmt_number(e0 + (e1 - e0) * t, dec) for t in ends_t[:-1]] + [etext]
+        if dec >= 8 or not _e_starved(vals, None if rel_e else e0, etext):
+            return vals
+        dec += 1
+
+
+def _e_starved(vals: list[str], e0: float | None, etext: str) -> bool:
+    """Whether an extruding move's E pieces leave one piece without E (relative: a zero piece;
+    absolute, e0 the E before the move: a piece ending where the one before it ended)."""
+    if e0 is None:
+        return float(etext) != 0.0 and any(float(v) == 0.0 for v in vals)
+    printed = [round(e0, 9)] + [float(v) for v in vals]
+    if printed[-1] == printed[0]:
+        return False
+    dec = max(number_decimals(v) for v in vals)
+    printed[0] = round(e0, dec)
+    return any(a == b for a, b in zip(printed[:-1], printed[1:]))
 
 
 def _joined(pieces: list, same: Callable[[int, int], bool]) -> list:

@@ -1,11 +1,15 @@
 """Exact domain pieces of extrusion moves: where a segment or an arc crosses the pole map's boundaries.
 
 For straight moves every boundary is found analytically (planes of boxes, half-spaces, stripes and
-polygon edges; cylinder walls by the quadratic; meshes by ray casting). The candidate crossings are a
-superset; the domain is then evaluated at the middle of each interval between them, and only the
-crossings where the domain really changes are kept. Arcs are sampled along the angle and every change
-is bisected to 1e-10 of the sweep, so any boundary shape splits them into sub-arcs (a domain narrower than
-the sampling step, 0.1 mm or 2 degrees, could be missed on an arc; none is on a straight move).
+polygon edges; cylinder walls by the quadratic, tangents included; mesh faces through the mesh's face
+grid). The candidate crossings are a superset; the domain is then evaluated at the middle of each
+interval between them, and only the crossings where the domain really changes are kept. Arcs are
+solved in closed form against planes and the walls of cylinders parallel to Z, over every turn;
+only meshes and tilted cylinders are sampled (0.1 mm / 2 degrees) and each change bisected.
+
+Degenerate places are part of the contract: a move lying in a boundary plane crosses nothing there
+(it lies in the closed set), a touching point (a tangent) is a candidate so that no interval's middle
+falls on it, and a move starting near a plane never inherits its neighbour's domain.
 """
 
 from __future__ import annotations

@@ -354,3 +354,25 @@ def test_helix_with_extra_turns_keeps_them_in_its_pieces(tmp_path):
         x0, y0 = x1, y1
     assert total == pytest.approx(-3 * 2 * math.pi, abs=1e-3)
     assert [float(w["E"]) for w in words] == pytest.approx([4.5, 4.5], abs=1e-3)
+
+
+@pytest.mark.parametrize("e_mode", ["M82", "M83"])
+def test_every_piece_of_a_split_move_gets_e(tmp_path, e_mode):
+    """A move along a box's y = 0 face whose last piece (0.008 mm) got less than the last printed
+    digit of E: it came out as a zero-E move (found by test_properties). It gets more decimals."""
+    e = "E1.01562" if e_mode == "M82" else "E0.01562"
+    src = tmp_path / "e.gcode"
+    src.write_text(f"G21\nG90\n{e_mode}\nG92 E0\nG1 X10 Y10 Z0.3 F3000\nG1 X25.0 Y0.0 E1.00000\n"
+                   f"G1 X0.0 Y0.0 {e}\n")
+    pmap = tmp_path / "m.toml"
+    pmap.write_text('version = 1\ndefault = "S"\n[[region]]\nname = "r0"\n'
+                    'box = { min = [0.008, 0.0, 0.0], max = [1.008, 1.0, 1.0] }\npolarity = "N"\n')
+    out = tmp_path / "e.mag.gcode"
+    gcodemag.process(str(src), pole_map=str(pmap), output=str(out))
+    pieces = [ln.split(";")[0].split() for ln in out.read_text().splitlines() if "gcodemag-split" in ln]
+    assert [p[1] for p in pieces] == ["X1.008", "X0.008", "X0.0"]
+    es = [float(p[3][1:]) for p in pieces]
+    before = 1.0 if e_mode == "M82" else 0.0
+    steps = np.diff([before, *es]) if e_mode == "M82" else np.array(es)
+    assert np.all(steps > 0), es
+    assert (es[-1] if e_mode == "M82" else sum(es)) == pytest.approx(float(e[1:]), abs=1e-9)
