@@ -326,13 +326,27 @@ def _pairs(j: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.column_stack([jj[keep], tt[keep]])
 
 
+#: (arc, plane) pairs solved at once: bounds the temporaries for maps of many planes.
+_ARC_PAIRS = 1 << 16
+
+
 def _arc_plane_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
     """Where every arc meets every plane of the map: (k, 2) (arc row, t)."""
-    normals, offsets = pmap.planes
-    n, k = len(rows), len(offsets)
+    k = len(pmap.planes[1])
     if k == 0:
         return np.zeros((0, 2))
-    j = np.repeat(np.arange(n), k)
+    step = max(1, _ARC_PAIRS // k)
+    found = [_arc_plane_roots_of(pmap, rows, geo, a, min(a + step, len(rows)))
+             for a in range(0, len(rows), step)]
+    return np.concatenate(found) if found else np.zeros((0, 2))
+
+
+def _arc_plane_roots_of(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray, first: int,
+                        stop: int) -> np.ndarray:
+    """_arc_plane_roots for the arcs first..stop-1 (row numbers stay those of all the arcs)."""
+    normals, offsets = pmap.planes
+    n, k = stop - first, len(offsets)
+    j = np.repeat(np.arange(first, stop), k)
     nx, ny, nz = (np.tile(normals[:, i], n) for i in range(3))
     d = np.tile(offsets, n)
     r, a0, sweep = geo[j, 0], geo[j, 1], geo[j, 2]
