@@ -219,3 +219,24 @@ def test_3mf_mesh_reads_or_names_the_extra(tmp_path):
         assert child.returncode == 2
         assert "Traceback" not in child.stderr
         assert "pip install 'gcodemag[3mf]'" in child.stderr and "bar.3mf" in child.stderr
+
+
+def test_vertical_rays_through_vertices_and_edges():
+    """Membership is a vertical ray's parity: a ray through a vertex or along a shared edge must
+    count that crossing once. Points straight below and above every vertex and edge midpoint of an
+    octahedron and of an icosphere, against their face planes."""
+    from gcodemag.polemap.shapes import MeshShape
+    a = 2.0
+    octa = trimesh.Trimesh([[a, 0, 0], [-a, 0, 0], [0, a, 0], [0, -a, 0], [0, 0, a], [0, 0, -a]],
+                           [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5],
+                            [3, 1, 5], [0, 3, 5]])
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=3.0)
+    for mesh in (octa, ico):
+        assert mesh.is_watertight
+        edges = mesh.vertices[mesh.edges_unique].mean(axis=1)
+        columns = np.concatenate([mesh.vertices, edges])[:, :2]
+        z = np.linspace(-4.0, 4.0, 161)                 # includes the vertices' own heights
+        pts = np.column_stack([np.repeat(columns, len(z), axis=0), np.tile(z, len(columns))])
+        truth = _Convex(mesh, np.zeros(3)).contains(pts)
+        got = MeshShape(mesh).contains(pts)
+        assert np.array_equal(got, truth), np.flatnonzero(got != truth)[:10]

@@ -1,6 +1,7 @@
 """The splitter at every degenerate configuration, against a dense point-sampling oracle.
 
-Random maps (boxes, half-spaces, Z and tilted cylinders, polygon prisms, everywhere; polarities or
+Random maps (boxes, half-spaces, Z and tilted cylinders, polygon prisms, meshes (a cube, an
+octahedron; straight moves only: arcs against meshes are sampled), everywhere; polarities or
 stripes along axis or tilted directions; overlapping, later wins) and random moves snapped onto the
 map: lying in a boundary plane, starting or ending on one, along an edge (two planes), through a
 vertex (three planes), tangent to or along a cylinder wall; straight moves in chains (so the
@@ -20,9 +21,12 @@ from __future__ import annotations
 
 import math
 import os
+import pathlib
+import tempfile
 
 import numpy as np
 import pytest
+import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -53,9 +57,35 @@ def fmt(v) -> str:
     return "[" + ", ".join(repr(float(x)) for x in v) + "]"
 
 
+MESH_DIR = pathlib.Path(tempfile.mkdtemp(prefix="gcodemag-split-meshes-"))
+
+
+def mesh_file(kind: str, c: list[float], a: float) -> str:
+    """A closed STL around grid point c: a cube of half-size a (faces in axis planes) or an
+    octahedron of radius a (tilted faces, vertices on the grid). Written once per shape."""
+    name = f"{kind}-{'_'.join(map(repr, c))}-{a!r}.stl"
+    path = MESH_DIR / name
+    if not path.exists():
+        if kind == "cube":
+            mesh = trimesh.creation.box(extents=[2 * a] * 3)
+        else:
+            v = np.array([[a, 0, 0], [-a, 0, 0], [0, a, 0], [0, -a, 0], [0, 0, a], [0, 0, -a]])
+            f = [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5],
+                 [0, 3, 5]]
+            mesh = trimesh.Trimesh(v, f)
+        mesh.apply_translation(c)
+        mesh.export(path)
+    return name
+
+
 def shape_toml(data, kind=None) -> str:
     kind = kind or data.draw(st.sampled_from(["box", "box", "halfspace", "cylinder", "zcylinder",
-                                              "polygon", "everywhere"]))
+                                              "polygon", "mesh", "everywhere"]))
+    if kind == "mesh":
+        name = mesh_file(data.draw(st.sampled_from(["cube", "octahedron"])), vec(data, 4, 36),
+                         grid(data, 2, 16))
+        return f'mesh = {{ file = "{name}" }}'
+
     if kind == "box":
         lo = vec(data, 0, 32)
         hi = [a + grid(data, 1, 24) for a in lo]
@@ -91,25 +121,34 @@ def polarity_toml(data) -> str:
             f'to = {a + grid(data, 4, 40)!r}, pattern = "{pattern}" }}')
 
 
-def random_map(data, planar: bool):
+def random_map(data, planar: bool, meshes: bool = False):
     regions = []
     for k in range(data.draw(st.integers(1, 4))):
         while True:
             shape = shape_toml(data)
-            if not planar or "cylinder" not in shape:
+            if (not planar or "cylinder" not in shape) and (meshes or "mesh" not in shape) \
+                    and not (planar and "mesh" in shape):
                 break
         regions.append(f'[[region]]\nname = "r{k}"\n{shape}\n{polarity_toml(data)}\n')
     if not planar and data.draw(st.booleans()):  # a Z cylinder on top, for tangents and walls
         regions.append(f'[[region]]\nname = "wall"\n{shape_toml(data, "zcylinder")}\n'
                        f'{polarity_toml(data)}\n')
     default = data.draw(st.sampled_from(["off", "N", "S"]))
-    return gcodemag.parse_pole_map(f'version = 1\ndefault = "{default}"\n' + "".join(regions))
+    return gcodemag.parse_pole_map(f'version = 1\ndefault = "{default}"\n' + "".join(regions),
+                                   base_dir=MESH_DIR)
 
 
 # -- snapping ----------------------------------------------------------------------------------------
 def planes_of(pmap):
+    """The map's planes, and the planes of its mesh faces (to snap moves into mesh faces)."""
     normals, offsets = pmap.planes
-    return list(zip(normals, offsets))
+    out = list(zip(normals, offsets))
+    for r in pmap.regions:
+        if r.shape.kind == "mesh":
+            n = r.shape.mesh.face_normals
+            d = np.einsum("ij,ij->i", n, r.shape.mesh.triangles[:, 0])
+            out += list(dict.fromkeys(zip(map(tuple, np.round(n, 12)), np.round(d, 12))))
+    return [(np.asarray(n, dtype=float), float(d)) for n, d in out]
 
 
 def on_plane(q, plane):
@@ -212,9 +251,9 @@ def segment_pieces(mid, splits, r):
 
 
 @SETTINGS
-@given(st.data(), st.booleans())
-def test_straight_moves_match_the_oracle(data, planar):
-    pmap = random_map(data, planar)
+@given(st.data(), st.sampled_from(["planar", "curved", "meshes"]))
+def test_straight_moves_match_the_oracle(data, maps):
+    pmap = random_map(data, maps == "planar", meshes=maps == "meshes")
     p0, p1 = chain(data, pmap)
     mid, splits = line_pieces(pmap, p0, p1)
     for r in range(len(p0)):
