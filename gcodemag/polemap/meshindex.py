@@ -64,7 +64,7 @@ class MeshIndex:
                 (t[:, 1, 1] - t[:, 0, 1]) * (t[:, 2, 0] - t[:, 0, 0]))
         orient = np.sign(area)
         self.e_sign = np.where(a == lo_idx, 1.0, -1.0) * orient[:, None]
-        self.flat = orient != 0.0                             # vertical faces project to lines
+        self.projects = orient != 0.0                         # vertical faces project to lines
 
     def _grid(self, nf: int) -> None:
         self.glo = self.lo[:, :2].min(axis=0)
@@ -131,7 +131,7 @@ class MeshIndex:
         if zok.any():
             on[q[zok][self._on_face(p[zok], fi[zok])]] = True
         # Parity of the faces above the point along +z.
-        keep = self.flat[fi] & (p[:, 2] <= self.hi[fi, 2])
+        keep = self.projects[fi] & (p[:, 2] <= self.hi[fi, 2])
         q, fi, p = q[keep], fi[keep], p[keep]
         rel = p[:, None, :2] - self.e_org[fi]                      # (k, 3, 2)
         fval = self.e_dir[fi, :, 0] * rel[..., 1] - self.e_dir[fi, :, 1] * rel[..., 0]
@@ -153,26 +153,34 @@ class MeshIndex:
     # -- crossings ---------------------------------------------------------------------------------
     def crossings(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, t) where segments p0 -> p1 ((m, 3) mm) may cross the surface, t in (0, 1)."""
-        seg, cells = self._segment_cells(p0, p1)
-        if not len(seg):
-            return np.zeros(0, dtype=np.int64), np.zeros(0)
-        counts = self.cell_start[cells + 1] - self.cell_start[cells]
-        rows_out, t_out = [], []
-        for a, b in self._batches(counts):
-            q, fi = self._pairs(cells[a:b])
-            s = seg[a:b][q]
-            key = np.unique(s * len(self.tri) + fi)           # a face met in two cells counts once
-            s, fi = key // len(self.tri), key % len(self.tri)
-            r, t = self._segment_hits(p0[s], p1[s], fi)
-            rows_out.append(s[r])
-            t_out.append(t)
+        lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+        near = np.flatnonzero(np.all((hi >= self.lo.min(axis=0)) & (lo <= self.hi.max(axis=0)),
+                                     axis=1))
+        pieces = self._pieces(p1[near] - p0[near])
+        rows_out, t_out = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+        for a, b in self._batches(pieces):
+            group = near[a:b]
+            seg, cells = self._segment_cells(p0[group], p1[group], pieces[a:b])
+            counts = self.cell_start[cells + 1] - self.cell_start[cells]
+            for c, e in self._batches(counts):
+                q, fi = self._pairs(cells[c:e])
+                s = seg[c:e][q]
+                key = np.unique(s * len(self.tri) + fi)        # a face met in two cells counts once
+                s, fi = group[key // len(self.tri)], key % len(self.tri)
+                r, t = self._segment_hits(p0[s], p1[s], fi)
+                rows_out.append(s[r])
+                t_out.append(t)
         return np.concatenate(rows_out), np.concatenate(t_out)
 
-    def _segment_cells(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _pieces(self, d: np.ndarray) -> np.ndarray:
+        """How many pieces no longer than a cell each segment (deltas (m, 3)) is cut into."""
+        return np.maximum(np.ceil(np.max(np.abs(d[:, :2]) / self.cell, axis=1)), 1).astype(np.int64)
+
+    def _segment_cells(self, p0: np.ndarray, p1: np.ndarray, pieces: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
         """(segment, cell) pairs, sorted by segment: the cells that pieces of each segment no
         longer than a cell cover (so a long diagonal move does not take its whole bounding box)."""
         d = p1 - p0
-        pieces = np.maximum(np.ceil(np.max(np.abs(d[:, :2]) / self.cell, axis=1)), 1).astype(np.int64)
         seg = np.repeat(np.arange(len(p0)), pieces)
         k = np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)
         ta, tb = k / pieces[seg], (k + 1) / pieces[seg]
