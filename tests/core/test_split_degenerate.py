@@ -12,9 +12,10 @@ The oracle uses only ``PoleMap.domain_ids``: it samples every move every 1e-3 mm
 points. Every piece's samples must have the piece's domain, except runs no longer than twice the
 splitter's ``TOL_MM`` (pieces shorter than that are not made); neighbouring pieces differ.
 
-CI runs 200 examples per test. The hand run at 2,000 examples:
+CI runs 200 examples per property test (about 8 s for the file). The hand run at 2,000 examples
+(derandomized, so it is the same run every time; about a minute):
 
-    SPLIT_EXAMPLES=2000 python -m pytest -q tests/core/test_split_degenerate.py -p no:randomly
+    SPLIT_EXAMPLES=2000 python -m pytest -q tests/core/test_split_degenerate.py --hypothesis-show-statistics
 """
 
 from __future__ import annotations
