@@ -21,6 +21,11 @@ __all__ = ["Shape", "Box", "Halfspace", "Cylinder", "Prism", "MeshShape", "Every
 #: Geometric tolerance: boundary tests are exact, but pieces shorter than this are not created.
 TOL_MM = 5e-4
 
+#: A point this close to a shape counts as on its boundary, so inside: the closed sets stay closed
+#: under rounding (a bead lying in a tilted face, on a cylinder wall, or on a face moved by a
+#: part-frame offset would otherwise flicker in and out by one ulp).
+_ON_MM = 1e-9
+
 
 class Shape:
     """Base class. ``kind`` is the pole-map key that makes this shape."""
@@ -63,7 +68,7 @@ class Box(Shape):
     kind = "box"
 
     def contains(self, pts):
-        return np.all((pts >= self.lo) & (pts <= self.hi), axis=1)
+        return np.all((pts >= self.lo - _ON_MM) & (pts <= self.hi + _ON_MM), axis=1)
 
     def planes(self):
         out = []
@@ -94,7 +99,7 @@ class Halfspace(Shape):
     kind = "halfspace"
 
     def contains(self, pts):
-        return (pts - self.point) @ self.normal >= 0.0
+        return (pts - self.point) @ self.normal >= -_ON_MM
 
     def planes(self):
         return [(self.normal, float(self.point @ self.normal))]
@@ -130,12 +135,15 @@ class Cylinder(Shape):
     def _axial_radial2(self, pts):
         v = pts - self.base
         s = v @ self.axis
-        r2 = np.einsum("ij,ij->i", v, v) - s * s
-        return s, r2
+        # The radial part itself, not |v|^2 - s^2: that cancellation puts a point on the wall of a
+        # vertical cylinder outside at some heights.
+        radial = v - s[:, None] * self.axis
+        return s, np.einsum("ij,ij->i", radial, radial)
 
     def contains(self, pts):
         s, r2 = self._axial_radial2(pts)
-        return (s >= 0.0) & (s <= self.length) & (r2 <= self.radius * self.radius)
+        r_on = self.radius + _ON_MM
+        return (s >= -_ON_MM) & (s <= self.length + _ON_MM) & (r2 <= r_on * r_on)
 
     def planes(self):
         d0 = float(self.base @ self.axis)
@@ -152,11 +160,13 @@ class Cylinder(Shape):
         qb = 2.0 * np.einsum("ij,ij->i", v0r, dr)
         qc = np.einsum("ij,ij->i", v0r, v0r) - self.radius ** 2
         disc = qb * qb - 4.0 * qa * qc
-        ok = (qa > 1e-18) & (disc > 0.0)
+        # Tangent moves keep their (double) root, even when rounding makes disc a hair negative:
+        # the touching point must be a candidate, or a piece's middle could fall on it.
+        ok = (qa > 1e-18) & (disc >= -1e-12 * (qb * qb + np.abs(4.0 * qa * qc)))
         rows = np.nonzero(ok)[0]
         if rows.size == 0:
             return []
-        sq = np.sqrt(disc[rows])
+        sq = np.sqrt(np.maximum(disc[rows], 0.0))
         out = []
         for t in ((-qb[rows] - sq) / (2 * qa[rows]), (-qb[rows] + sq) / (2 * qa[rows])):
             keep = (t > 0.0) & (t < 1.0)
@@ -193,11 +203,22 @@ class Prism(Shape):
 
     def contains(self, pts):
         import shapely
-        inz = (pts[:, 2] >= self.z0) & (pts[:, 2] <= self.z1)
+        inz = (pts[:, 2] >= self.z0 - _ON_MM) & (pts[:, 2] <= self.z1 + _ON_MM)
         out = np.zeros(len(pts), dtype=bool)
         if inz.any():
-            out[inz] = shapely.intersects_xy(self.polygon, pts[inz, 0], pts[inz, 1])
+            out[inz] = shapely.intersects_xy(self._closed_polygon(), pts[inz, 0], pts[inz, 1])
         return out
+
+    def _closed_polygon(self):
+        """The polygon grown by _ON_MM (mitred, so vertices stay sharp), prepared once: a point on a
+        tilted edge, one ulp outside after rounding, still counts as on the boundary."""
+        cached = self.__dict__.get("_closed")
+        if cached is None:
+            import shapely
+            cached = self.polygon.buffer(_ON_MM, join_style="mitre", mitre_limit=10.0)
+            shapely.prepare(cached)
+            self.__dict__["_closed"] = cached
+        return cached
 
     def planes(self):
         out = [(np.array([0.0, 0.0, 1.0]), self.z0), (np.array([0.0, 0.0, 1.0]), self.z1)]
@@ -230,36 +251,21 @@ class MeshShape(Shape):
     kind = "mesh"
 
     def contains(self, pts):
-        out = np.zeros(len(pts), dtype=bool)
-        lo, hi = self.mesh.bounds
-        near = np.all((pts >= lo - TOL_MM) & (pts <= hi + TOL_MM), axis=1)
-        if near.any():
-            sub = pts[near]
-            inside = self.mesh.contains(sub)
-            # trimesh's ray test is open at the surface; the map's shapes are closed sets.
-            if not inside.all():
-                _, dist, _ = self.mesh.nearest.on_surface(sub[~inside])
-                idx = np.nonzero(~inside)[0]
-                inside[idx[dist <= 1e-9]] = True
-            out[near] = inside
-        return out
+        return self._index().contains(np.asarray(pts, dtype=float))
 
     def segment_crossings(self, p0, p1):
-        d = p1 - p0
-        length = np.linalg.norm(d, axis=1)
-        lo, hi = self.mesh.bounds
-        seg_lo, seg_hi = np.minimum(p0, p1), np.maximum(p0, p1)
-        cand = np.nonzero(np.all((seg_hi >= lo) & (seg_lo <= hi), axis=1) & (length > 0))[0]
-        if cand.size == 0:
-            return []
-        dirs = d[cand] / length[cand, None]
-        locs, ray_idx, _ = self.mesh.ray.intersects_location(p0[cand], dirs, multiple_hits=True)
-        if len(ray_idx) == 0:
-            return []
-        rows = cand[ray_idx]
-        t = np.einsum("ij,ij->i", locs - p0[rows], dirs[ray_idx]) / length[rows]
-        keep = (t > 0.0) & (t < 1.0)
-        return [(rows[keep], t[keep])]
+        rows, t = self._index().crossings(p0, p1)
+        return [(rows, t)] if len(rows) else []
+
+    def _index(self):
+        """The face grid (built on first use, once per placed mesh): memory bounded by the query,
+        not by faces x moves; on the surface counts as inside."""
+        index = self.__dict__.get("_mesh_index")
+        if index is None:
+            from .meshindex import MeshIndex
+            index = MeshIndex(self.mesh.vertices, self.mesh.faces, _ON_MM)
+            self.__dict__["_mesh_index"] = index
+        return index
 
     def translated(self, d):
         m = self.mesh.copy()
@@ -274,17 +280,30 @@ class MeshShape(Shape):
         lo, hi = self.mesh.bounds
         if not lo[2] <= z_mm <= hi[2]:
             return None
-        sec = self.mesh.section(plane_origin=[0, 0, z_mm], plane_normal=[0, 0, 1])
-        if sec is None:
+        # A cut exactly through a horizontal face has no segments there: draw the one just inside.
+        for z_cut in (z_mm, z_mm - 1e-6, z_mm + 1e-6):
+            if lo[2] <= z_cut <= hi[2]:
+                sec = self._cut(z_cut)
+                if sec is not None:
+                    return sec
+        return None
+
+    def _cut(self, z_mm):
+        """The cut's segments polygonised; a face of that arrangement is kept when its inner point
+        is in the mesh (holes and nested shells fall out). No scipy or networkx, unlike trimesh's
+        Path route. Ends are rounded to 1e-9 mm so both faces of an edge give the same point."""
+        import shapely
+        from trimesh.intersections import mesh_plane
+        segments = mesh_plane(self.mesh, [0.0, 0.0, 1.0], [0.0, 0.0, z_mm])
+        if not len(segments):
             return None
-        try:
-            planar, to_3d = sec.to_2D()
-        except Exception:  # degenerate section (touching a face): nothing to draw
+        lines = shapely.linestrings(np.round(segments[:, :, :2], 9))
+        faces = shapely.get_parts(shapely.polygonize(lines))
+        if not len(faces):
             return None
-        from shapely import affinity
-        from shapely.ops import unary_union
-        polys = [affinity.translate(p, to_3d[0, 3], to_3d[1, 3]) for p in planar.polygons_full]
-        return unary_union(polys) if polys else None
+        inner = shapely.get_coordinates(shapely.point_on_surface(faces))
+        keep = self.contains(np.column_stack([inner, np.full(len(inner), z_mm)]))
+        return shapely.union_all(faces[keep]) if keep.any() else None
 
 
 class Everywhere(Shape):
