@@ -139,19 +139,28 @@ class CoilReader:
 # -- restore, from the README's rule --------------------------------------------------------------
 
 def restore(text: str) -> str:
+    """The README's rule. An input without a final newline gives an output whose last line (the
+    final coil-off) has none, so dropping that line leaves the text without one too."""
     out = []
-    for raw in text.splitlines(keepends=True):
+    lines = text.splitlines(keepends=True)
+    dropped_last = False
+    for raw in lines:
         body = raw.rstrip("\r\n")
         nl = raw[len(body):]
         pos = body.find(SPLIT)
+        dropped_last = True
         if pos >= 0:
             rest = body[pos + len(SPLIT):]
             if rest.startswith("1/") and " of: " in rest:
                 out.append(rest[rest.index(" of: ") + 5:] + nl)
+                dropped_last = False
             continue
         if MARK in body:
             continue
         out.append(raw)
+        dropped_last = False
+    if lines and dropped_last and lines[-1] == lines[-1].rstrip("\r\n") and out:
+        out[-1] = out[-1].rstrip("\r\n")
     return "".join(out)
 
 
