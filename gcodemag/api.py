@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
@@ -13,13 +12,15 @@ from . import __version__
 from .errors import InputError
 from .gcode.header import header_text
 from .gcode.reader import marks_features
-from .io import atomic_write, open_gcode_lines
+import numpy as np
+
+from .io import Outputs, atomic_write, check_input, open_gcode_lines, spooled
 from .polemap import PoleMap, load_pole_map
 from .process import ProcessOptions, ProcessSummary, Processor, part_offset
 from .profiles import Profile, load_profile
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
-           "resolve_profile", "write_json"]
+           "resolve_profile", "write_json", "input_files"]
 
 
 #: With jobs=None, files smaller than this are processed in one process.
@@ -34,13 +35,29 @@ def resolve_map(pole_map: str | os.PathLike | PoleMap) -> PoleMap:
     return pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
 
 
+def input_files(input: str | None = None, pole_map=None, profile=None) -> dict[str, list[str]]:
+    """The files a command reads, by label, for :class:`gcodemag.io.Outputs` (no output may name
+    one): the G-code, the pole map and its meshes, the profile and the profiles it extends."""
+    files: dict[str, list[str]] = {}
+    if input is not None:
+        files["input"] = [str(input)]
+    if pole_map is not None:
+        files["pole map"] = _map_files(pole_map)
+    files["profile"] = list(resolve_profile(profile).files)
+    return files
+
+
 def default_output_path(input_path: str) -> str:
     p = Path(input_path)
     return str(p.with_name(p.stem + ".mag" + (p.suffix or ".gcode")))
 
 
 def write_json(path: str, data: dict) -> None:
-    atomic_write(path, [json.dumps(data, indent=2, default=_json_default) + "\n"])
+    atomic_write(path, [_json_text(data)])
+
+
+def _json_text(data: dict) -> str:
+    return json.dumps(data, indent=2, default=_json_default) + "\n"
 
 
 def _json_default(o):
@@ -57,22 +74,25 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             report: str | None = None, coil_off_on_travel_mm: float | None = None,
             annotate_moves: bool = False, reprocess: bool = False,
             poles_from_tools: str | None = None, thermal_guard: bool = False,
-            jobs: int | None = None) -> ProcessSummary:
+            jobs: int | None = None, allow_unmagnetised: bool = False) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
     ----------
     input : str
-        G-code file from the slicer, or ``"-"`` for stdin.
+        G-code file from the slicer, or ``"-"`` for stdin. Stdin, a FIFO or ``/dev/fd/N`` (a
+        shell's ``<(...)``) is copied once to a temporary file and read from there.
     pole_map : path or PoleMap
         The pole map (TOML, see the README).
     profile : str or Profile, optional
         Shipped profile name, path to a profile file, or a loaded profile. Default ``sandraw-s180``.
     output : str, optional
         Where to write (``"-"`` for stdout). Default: ``<input stem>.mag.gcode`` beside the input.
+        The input's own path means in-place editing.
     in_place : bool
         Replace the input (what slicer post-processing expects). Atomic: on any error the input is
-        left untouched.
+        left untouched. Through a symbolic link the file it points to is replaced (the link stays);
+        a file with several hard links is replaced by a new file under this name only.
     report : str, optional
         Write the summary as JSON here.
     coil_off_on_travel_mm, annotate_moves, reprocess
@@ -89,12 +109,21 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         one writes (same output, about 1.3x faster on a large file). Default: 2 for a file over
         2 MB where there is a second CPU and no other thread in this process (so not in a Jupyter
         kernel, where forking is unsafe), else 1.
+    allow_unmagnetised : bool
+        Write the output even when no extrusion falls in any region of the map (otherwise an
+        :class:`InputError` names the map's and the part's bounds, and nothing is written).
 
     Returns
     -------
     ProcessSummary
+
+    Raises
+    ------
+    InputError
+        Bad paths, an output that names an input, an unwritable output; nothing is written then.
     """
     from .tools import ToolChangeCleaner, parse_tool_poles
+    check_input(input, "G-code file")
     prof = resolve_profile(profile)
     tool_polarity = parse_tool_poles(poles_from_tools) if poles_from_tools is not None else None
     if pole_map is None and tool_polarity is None:
@@ -103,33 +132,36 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     if in_place:
         if input == "-":
             raise InputError("--in-place needs a file, not stdin")
-        if output is not None:
+        if output is not None and not _same_file(input, output):
             raise InputError("give either an output file or in-place editing, not both")
         output = input
     elif output is None:
         output = "-" if input == "-" else default_output_path(input)
     elif output != "-" and input != "-" and _same_file(input, output):
         output = input  # writing over the input is in-place editing; still atomic
-    spool = None
+        in_place = True
+    if in_place and not os.path.isfile(input):
+        raise InputError("in-place editing needs a regular file (this is a pipe or a device)",
+                         file=input)
+    inputs = input_files(input, pole_map, prof)
     cleaner = None
-    try:
-        if input == "-" and (pmap.frame == "part" or tool_polarity is not None):
-            # The part frame and painted poles read the file twice: keep stdin in a temporary file.
-            spool = tempfile.NamedTemporaryFile("w", delete=False, suffix=".gcode", encoding="utf-8",
-                                                errors="surrogateescape", newline="")
-            with open_gcode_lines("-") as lines:
-                shutil.copyfileobj(lines, spool)
-            spool.close()
-            input_path = spool.name
-        else:
-            input_path = input
+    with Outputs(inputs, in_place=input if in_place else None) as outs, \
+            contextlib.ExitStack() as stack:
+        # every output is staged (its folder proven writable) before the input is read
+        out_file = outs.add(output, "output")
+        report_file = outs.add(report, "report") if report else None
+        input_path = stack.enter_context(spooled(input))
         warnings: list[str] = []
+        if in_place and out_file.links > 1:
+            warnings.append(f"{input} had {out_file.links} hard links: the processed file replaces "
+                            "it under this name only, the other names keep the slicer's file")
         name = "<stdin>" if input == "-" else input
         if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
                 if tool_polarity is not None:  # the part's place without what the cleaner removes
                     lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
-                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+                offset, warnings_offset = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+            warnings += warnings_offset
             pmap = pmap.translated(offset)
         header = header_text(__version__, Path(str(pmap.source)).name, prof.name,
                              note="coil lines end in '; gcodemag'; run with --reprocess to redo")
@@ -148,13 +180,11 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                                         firmware=prof.firmware)
             return cleaner.run(lines), cleaner
 
-        def reopen():  # the same lines again, for a second pipeline process
+        def reopen():  # the same lines again (the input is a regular file or its spool)
             with open_gcode_lines(input_path) as again:
                 yield from cleaned(again)[0]
 
-        if input_path == "-":
-            reopen = None  # stdin can be read once only
-        elif jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
+        if jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
             reopen = None  # a small file: a second process would cost more than it saves
         with open_gcode_lines(input_path) as lines:
             lines, cleaner = cleaned(lines)
@@ -164,10 +194,12 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                 from .sim.guard import apply_thermal_guard
                 processed = "".join(proc.run(lines, reopen=reopen)).splitlines(keepends=True)
                 guarded, guard = apply_thermal_guard(processed, prof, pmap)
-                atomic_write(output, guarded)
+                out_file.write(guarded)
             else:
-                atomic_write(output, proc.run(lines, reopen=reopen))
+                out_file.write(proc.run(lines, reopen=reopen))
         summary = proc.summary
+        if not allow_unmagnetised:
+            _check_map_reached(pmap, summary, input_path, name, prof)
         if guard is not None:
             summary.thermal_guard = {
                 "changed": guard.changed, "dwells": [list(d) for d in guard.dwells],
@@ -180,16 +212,98 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         if cleaner is not None:
             warnings += cleaner.report.warnings + [cleaner.report.summary()]
         summary.warnings[:0] = warnings
-    finally:
-        if spool is not None:
-            os.unlink(spool.name)
-    if report:
-        data = {"gcodemag": __version__, "input": input, "output": output,
-                "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
-        if cleaner is not None:
-            data["tool_cleanup"] = cleaner.report.to_dict()
-        write_json(report, data)
+        if report_file is not None:
+            data = {"gcodemag": __version__, "input": input, "output": output,
+                    "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
+            if cleaner is not None:
+                data["tool_cleanup"] = cleaner.report.to_dict()
+            report_file.write([_json_text(data)])
     return summary
+
+
+def _map_files(pole_map) -> list[str]:
+    """The pole map's file and the mesh files its regions name (outputs may not overwrite them)."""
+    if pole_map is None or isinstance(pole_map, PoleMap):
+        return []
+    path = Path(pole_map)
+    files = [str(path)]
+    try:
+        import tomllib
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        for region in data.get("region", []) if isinstance(data.get("region"), list) else []:
+            mesh = region.get("mesh") if isinstance(region, dict) else None
+            if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
+                files.append(str(path.parent / mesh["file"]))
+    except (OSError, ValueError):
+        pass  # the map loaded already; this only widens the check
+    return files
+
+
+def _check_map_reached(pmap: PoleMap, summary: ProcessSummary, path: str, name: str,
+                       prof: Profile) -> None:
+    """Refuse a map whose regions receive none of the part's extrusion (nothing magnetised)."""
+    if not pmap.regions or summary.extrusion_moves == 0:
+        return
+    if any(d.moves and d.region is not None for d in summary.domains):
+        return
+    part = _extrusion_bounds(path, name, prof)
+    if part is None:
+        return
+    boxes = [r.shape.bounds() for r in pmap.regions]
+    bounded = [b for b in boxes if b is not None]
+    if bounded:
+        lo = np.min([b[0] for b in bounded], axis=0)
+        hi = np.max([b[1] for b in bounded], axis=0)
+        where = "regions " + _box_text(lo, hi)
+    else:
+        lo = hi = None
+        where = "regions unbounded"
+    hint = ""
+    if lo is not None:
+        overlaps_xy = bool(np.all(lo[:2] <= part[1][:2]) and np.all(hi[:2] >= part[0][:2]))
+        if pmap.frame == "bed" and not overlaps_xy:
+            hint = '; did you mean frame = "part" (the map in the model\'s own coordinates)?'
+        elif pmap.frame == "part":
+            off = np.asarray(pmap.offset_mm, dtype=float)
+            lo0, hi0 = lo - off, hi - off
+            if np.all(lo0[:2] <= part[1][:2]) and np.all(hi0[:2] >= part[0][:2]):
+                hint = '; did you mean frame = "bed" (the regions as given lie on the part)?'
+            elif lo[2] > part[1][2] or hi[2] < part[0][2]:
+                hint = "; the regions' z range misses the part (z = 0 is the bed)"
+    raise InputError(
+        f"no extrusion falls in any region of the map, so nothing would be magnetised: map "
+        f"({pmap.frame} frame, on the bed) {where}, part {_box_text(*part)}{hint} "
+        "(--allow-unmagnetised writes it anyway)", file=str(pmap.source))
+
+
+def _box_text(lo, hi) -> str:
+    return " ".join(f"{a} {lo[k]:.2f}..{hi[k]:.2f}" for k, a in enumerate("XYZ")) + " mm"
+
+
+def _extrusion_bounds(path: str, name: str, prof: Profile):
+    """(min (3,), max (3,)) of the file's extrusion moves, or None without any."""
+    from .gcode.reader import GcodeReader, Kind
+    reader = GcodeReader(file=name, g90_sets_e=prof.firmware != "reprapfirmware")
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    chunk: list[str] = []
+
+    def take(ch):
+        nonlocal lo, hi
+        m = reader.read_chunk(ch).moves
+        m = m[m["kind"] == Kind.EXTRUDE]
+        if len(m):
+            pts = np.concatenate([np.stack([m["x0"], m["y0"], m["z0"]], axis=1),
+                                  np.stack([m["x1"], m["y1"], m["z1"]], axis=1)])
+            lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+
+    with open_gcode_lines(path) as lines:
+        for raw in lines:
+            chunk.append(raw)
+            if len(chunk) >= 16384:
+                take(chunk)
+                chunk = []
+        take(chunk)
+    return (lo, hi) if np.all(np.isfinite(lo)) else None
 
 
 def _features_marked(path: str, tool_polarity) -> bool | None:

@@ -1,22 +1,43 @@
 """The ``gcodemag`` command: thin click wrappers over the Python API (same names and options).
 
 This is the only module that prints, reads the terminal or exits. Exit codes: 0 success, 1 a check
-failed (``check``), 2 bad input (a clear message, never a traceback), 130 interrupted.
+failed (``check``), 2 bad input (a clear message, never a traceback), 130 interrupted (Ctrl-C).
+SIGTERM is handled as Ctrl-C is (temporary files removed, nothing written), then the process ends
+by SIGTERM as the sender expects. The console script is :mod:`gcodemag_entry`, which also turns a
+Ctrl-C during the imports into one line and exit 130.
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 
 import click
 
 from . import __version__
 from .errors import GcodemagError
+from .io import display_name, remove_spools
 
 EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+_MAIN_PID = os.getpid()
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so that every cleanup runs as for Ctrl-C."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    if os.getpid() != _MAIN_PID:  # a forked worker: just end (its parent cleans up)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
+    raise Terminated()
 
 
 def _fail(exc: GcodemagError) -> None:
+    if exc.file is not None:
+        exc.file = display_name(exc.file)  # a spooled input under the name the user gave
     click.echo(f"gcodemag: error: {exc}", err=True)
     sys.exit(exc.exit_code)
 
@@ -25,15 +46,34 @@ class _Group(click.Group):
     """Turns every GcodemagError into a message and exit code 2 (no tracebacks for users)."""
 
     def invoke(self, ctx):
+        if ctx.obj is None and threading_main():
+            signal.signal(signal.SIGTERM, _on_sigterm)
         try:
             return super().invoke(ctx)
         except GcodemagError as exc:
             _fail(exc)
+        except Terminated:
+            remove_spools()
+            click.echo("gcodemag: terminated (SIGTERM); nothing was written", err=True)
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            os.kill(os.getpid(), signal.SIGTERM)
+            sys.exit(128 + signal.SIGTERM)  # not reached unless SIGTERM is blocked
         except KeyboardInterrupt:
             click.echo("gcodemag: interrupted", err=True)
             sys.exit(130)
         except BrokenPipeError:
             sys.exit(0)
+        except OSError as exc:  # a file error no layer below turned into a message
+            where = f"{display_name(exc.filename)}: " if exc.filename else ""
+            click.echo(f"gcodemag: error: {where}{exc.strerror or exc}", err=True)
+            sys.exit(EXIT_INPUT)
+        finally:
+            remove_spools()
+
+
+def threading_main() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -84,8 +124,11 @@ def _echo_summary(s, output: str) -> None:
 @click.option("--jobs", type=click.IntRange(min=1), default=None, metavar="N",
               help="Processes: 1, or 2 to read and split in a worker while writing (same output) "
                    "[2 with a second CPU and a file over 2 MB].")
+@click.option("--allow-unmagnetised", is_flag=True,
+              help="Write the output even if no extrusion falls in any region of the map.")
 def process(input, pole_map, poles_from_tools, profile, output, in_place, report,
-            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard, jobs):
+            coil_off_on_travel_mm, annotate_moves, reprocess, thermal_guard, jobs,
+            allow_unmagnetised):
     """Give every extrusion of INPUT its polarity and insert the coil commands.
 
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
@@ -97,7 +140,7 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
                   coil_off_on_travel_mm=coil_off_on_travel_mm, annotate_moves=annotate_moves,
                   reprocess=reprocess, poles_from_tools=poles_from_tools,
-                  thermal_guard=thermal_guard, jobs=jobs)
+                  thermal_guard=thermal_guard, jobs=jobs, allow_unmagnetised=allow_unmagnetised)
     shown = input if in_place else (output or ("-" if input == "-" else default_output_path(input)))
     _echo_summary(summary, shown)
 

@@ -1,9 +1,26 @@
-"""File edges: reading G-code safely and writing atomically (temporary file, then rename)."""
+"""File edges: reading G-code safely and writing atomically (temporary files, then rename).
+
+Inputs. A regular file is opened once per pass and its first bytes are checked (binary G-code, NUL
+bytes) through the same open file. Anything else that can be read only once (stdin ``-``, a FIFO,
+``/dev/fd/N`` from a shell's process substitution, a character device, a socket) is copied once
+into a temporary file, the *spool*, on its first use; every later pass over the same name reads the
+spool, so a source is never read twice. Spools are removed by :func:`remove_spools` (the CLI calls it
+on its way out; it is also registered with :mod:`atexit`).
+
+Outputs. :class:`Outputs` stages every output of a command beside its target before any input is
+read (a missing folder, a directory, a read-only place fails at once), refuses an output that is one
+of the inputs (compared by device and inode, so symlinks and hard links count), and renames all of
+them into place only when everything succeeded. On any error, or an interrupt, the temporaries are
+removed and nothing the user owns is changed.
+"""
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import io as _io
 import os
+import stat
 import sys
 import tempfile
 from pathlib import Path
@@ -11,11 +28,19 @@ from typing import Iterable, Iterator
 
 from .errors import InputError
 
-__all__ = ["open_gcode_lines", "atomic_write", "BINARY_MAGIC", "read_text_lines"]
+__all__ = ["open_gcode_lines", "atomic_write", "BINARY_MAGIC", "read_text_lines", "check_input",
+           "readable_path", "spooled", "display_name", "remove_spools", "Outputs", "same_file"]
 
 BINARY_MAGIC = b"GCDE"
 ENCODING = "utf-8"
 ERRORS = "surrogateescape"  # odd bytes pass through byte-identical
+_HEAD = 4096
+_COPY = 1 << 20
+
+#: given name -> spool path, and spool path -> given name (for messages)
+_SPOOLS: dict[str, str] = {}
+_NAMES: dict[str, str] = {}
+_OWNER = os.getpid()  # a forked worker must not remove its parent's spools
 
 
 def _check_binary(head: bytes, name: str) -> None:
@@ -24,39 +49,369 @@ def _check_binary(head: bytes, name: str) -> None:
             "this is binary G-code (.bgcode, PrusaSlicer 2.7+), which gcodemag cannot read; in "
             "PrusaSlicer switch off Printer Settings > General > Firmware > 'Supports binary G-code' "
             "(binary_gcode = 0) and export again", file=name)
-    if b"\x00" in head[:4096]:
+    if b"\x00" in head[:_HEAD]:
         raise InputError("this does not look like G-code text (it contains NUL bytes)", file=name)
+
+
+def _os_error(exc: OSError, name: str, what: str = "cannot read") -> InputError:
+    if isinstance(exc, FileNotFoundError):
+        return InputError("no such file", file=name)
+    if isinstance(exc, IsADirectoryError):
+        return InputError("is a directory, not a file", file=name)
+    return InputError(f"{what}: {exc.strerror or exc}", file=name)
+
+
+def _is_regular(path: str) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:
+        return True  # let the open report it
+
+
+def check_input(path: str, what: str = "file") -> None:
+    """Raise :class:`InputError` (one line) unless ``path`` is ``-`` or something readable.
+
+    A regular file is opened and one byte read (that finds permissions and I/O errors); a FIFO or a
+    device is not touched (reading it would consume it), only its existence checked.
+    """
+    if path == "-" or path in _SPOOLS:
+        return
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        if os.path.islink(path):
+            raise InputError(f"the symbolic link points to a missing {what}", file=path) from None
+        raise InputError(f"no such {what}", file=path) from None
+    except OSError as exc:
+        raise _os_error(exc, path) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise InputError(f"is a directory, not a {what}", file=path)
+    if stat.S_ISREG(st.st_mode):
+        try:
+            with open(path, "rb") as f:
+                f.read(1)
+        except OSError as exc:
+            raise _os_error(exc, path) from None
+
+
+def display_name(path: str) -> str:
+    """The name the user gave for a spooled input (``<stdin>`` for ``-``), else ``path``."""
+    return _NAMES.get(str(path), str(path))
+
+
+def readable_path(path: str) -> str:
+    """A path that can be read any number of times with the same bytes: ``path`` itself for a
+    regular file, else (stdin, FIFO, device) the spool, made on the first call."""
+    path = str(path)
+    if path in _SPOOLS:
+        return _SPOOLS[path]
+    if path != "-" and _is_regular(path):
+        return path
+    return _spool(path)
+
+
+def _spool(path: str) -> str:
+    name = "<stdin>" if path == "-" else path
+    # In a private folder under the input's own base name, so that whatever shows the file's name
+    # (a picture's title) shows the same as for a regular file.
+    folder = tempfile.mkdtemp(prefix="gcodemag-input-")
+    tmp = os.path.join(folder, "stdin" if path == "-" else (os.path.basename(path) or "input"))
+    _SPOOLS[path] = tmp
+    _NAMES[tmp] = name
+    try:
+        with open(tmp, "xb") as out:
+            if path == "-":
+                _copy(sys.stdin.buffer, out, name)
+            else:
+                try:
+                    src = open(path, "rb")
+                except OSError as exc:
+                    raise _os_error(exc, path) from None
+                with src:
+                    _copy(src, out, name)
+    except BaseException:
+        remove_spools([path])
+        raise
+    return tmp
+
+
+def _copy(src, out, name: str) -> None:
+    first = True
+    while True:
+        try:
+            block = src.read(_COPY)
+        except OSError as exc:
+            raise _os_error(exc, name) from None
+        if not block:
+            return
+        if first:
+            _check_binary(block[:_HEAD], name)
+            first = False
+        try:
+            out.write(block)
+        except OSError as exc:
+            raise InputError(f"cannot keep a copy of this input in {tempfile.gettempdir()}: "
+                             f"{exc.strerror}", file=name) from None
+
+
+@contextlib.contextmanager
+def spooled(path: str) -> Iterator[str]:
+    """``with spooled(path) as p``: ``p`` is :func:`readable_path`; a spool made here is removed at
+    the end of the block."""
+    made = str(path) not in _SPOOLS
+    try:
+        yield readable_path(path)
+    finally:
+        if made:
+            remove_spools([str(path)])
+
+
+def remove_spools(paths: Iterable[str] | None = None) -> None:
+    """Remove the spools of ``paths`` (default: all) made by this process."""
+    if os.getpid() != _OWNER:
+        return
+    for given in list(_SPOOLS) if paths is None else list(paths):
+        tmp = _SPOOLS.pop(given, None)
+        if tmp is not None:
+            _NAMES.pop(tmp, None)
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            with contextlib.suppress(OSError):
+                os.rmdir(os.path.dirname(tmp))
+
+
+atexit.register(remove_spools)
 
 
 @contextlib.contextmanager
 def open_gcode_lines(path: str) -> Iterator[Iterable[str]]:
-    """Yield an iterator over the lines of a G-code file (``-`` for stdin), line endings kept."""
-    if path == "-":
-        raw = sys.stdin.buffer
-        head = raw.peek(4096)[:4096] if hasattr(raw, "peek") else b""
-        _check_binary(head, "<stdin>")
-        import io
-        stream = io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="")
-        yield stream
-        return
-    p = Path(path)
+    """Yield an iterator over the lines of a G-code file (``-`` for stdin), line endings kept.
+
+    Opening the same stdin, FIFO or device name again yields the same lines (see the module).
+    """
+    name = "<stdin>" if path == "-" else display_name(path)
+    real = readable_path(path)
     try:
-        with open(p, "rb") as fb:
-            head = fb.read(4096)
-    except FileNotFoundError:
-        raise InputError("no such file", file=path) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a G-code file", file=path) from None
+        raw = open(real, "rb")
     except OSError as exc:
-        raise InputError(f"cannot read: {exc.strerror}", file=path) from None
-    _check_binary(head, path)
-    with open(p, encoding=ENCODING, errors=ERRORS, newline="") as f:
-        yield f
+        raise _os_error(exc, name) from None
+    with raw:
+        try:
+            head = raw.peek(_HEAD)[:_HEAD]
+        except OSError as exc:
+            raise _os_error(exc, name) from None
+        _check_binary(head, name)
+        text = _io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="")
+        try:
+            yield text
+        finally:
+            text.detach()
 
 
 def read_text_lines(path: str) -> list[str]:
     with open_gcode_lines(path) as lines:
         return list(lines)
+
+
+def same_file(a: str, b: str) -> bool:
+    """Whether two paths name the same file (device and inode: symlinks and hard links count)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+class _Staged:
+    """One output: a temporary file beside the target (or the stream itself for ``-`` and for
+    targets that are not regular files, such as ``/dev/null`` or a FIFO, which cannot be renamed
+    over)."""
+
+    def __init__(self, path: str, label: str) -> None:
+        self.path = path
+        self.label = label
+        self.tmp: str | None = None
+        self.stream = None
+        self.direct = path == "-"
+        self.target = path
+        self.links = 1
+        if self.direct:
+            return
+        try:
+            st = os.stat(path)
+        except FileNotFoundError:
+            st = None
+        except OSError as exc:
+            raise _os_error(exc, path, "cannot write") from None
+        if st is not None and stat.S_ISDIR(st.st_mode):
+            raise InputError(f"{label} is a directory; give a file name", file=path)
+        if st is not None and not stat.S_ISREG(st.st_mode):
+            self.direct = True  # a device or a FIFO: written as it is, never replaced
+            try:
+                self.stream = open(path, "w", encoding=ENCODING, errors=ERRORS, newline="")
+            except OSError as exc:
+                raise _os_error(exc, path, "cannot write") from None
+            return
+        # Through a symbolic link: replace the file it points to, and keep the link.
+        self.target = os.path.realpath(path)
+        if st is not None:
+            self.links = st.st_nlink
+        directory = os.path.dirname(self.target) or "."
+        if not os.path.isdir(directory):
+            raise InputError(f"cannot write {label}: the folder {directory} does not exist",
+                             file=path)
+        try:
+            fd, self.tmp = tempfile.mkstemp(prefix=f".{os.path.basename(self.target)}.",
+                                            suffix=".tmp", dir=directory)
+        except OSError as exc:
+            raise InputError(f"cannot write {label} here: {exc.strerror}", file=path) from None
+        self.stream = os.fdopen(fd, "w", encoding=ENCODING, errors=ERRORS, newline="")
+
+    def write(self, chunks: Iterable[str]) -> None:
+        try:
+            if self.path == "-":
+                sys.stdout.flush()
+                out = getattr(sys.stdout, "buffer", None)
+                if out is None:  # a text-only stream (a notebook's, say)
+                    out, encode = sys.stdout, False
+                else:
+                    encode = True
+                for c in chunks:
+                    out.write(c.encode(ENCODING, ERRORS) if encode else c)
+                out.flush()
+                return
+            out = self.stream
+            for c in chunks:
+                out.write(c)
+            out.flush()
+            if self.tmp is not None:
+                os.fsync(out.fileno())
+        except OSError as exc:
+            if self.path == "-":
+                _silence_stdout()
+            name = "<stdout>" if self.path == "-" else self.path
+            raise InputError(f"cannot write {self.label}: {exc.strerror or exc}", file=name) from None
+
+    def commit(self) -> None:
+        if self.tmp is None:
+            if self.stream is not None:
+                self._close()
+            return
+        self._close()
+        with contextlib.suppress(OSError):
+            if os.path.exists(self.target):
+                st = os.stat(self.target)
+                os.chmod(self.tmp, st.st_mode & 0o7777)
+                os.chown(self.tmp, st.st_uid, st.st_gid)
+            else:
+                mask = os.umask(0)
+                os.umask(mask)
+                os.chmod(self.tmp, 0o666 & ~mask)
+        try:
+            os.replace(self.tmp, self.target)
+        except OSError as exc:
+            raise InputError(f"cannot write {self.label}: {exc.strerror}", file=self.path) from None
+        self.tmp = None
+
+    def _close(self) -> None:
+        stream, self.stream = self.stream, None
+        try:
+            stream.close()
+        except OSError as exc:
+            raise InputError(f"cannot write {self.label}: {exc.strerror}", file=self.path) from None
+
+    def abort(self) -> None:
+        if self.stream is not None and self.path != "-":
+            with contextlib.suppress(OSError):
+                self.stream.close()
+            self.stream = None
+        if self.tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(self.tmp)
+            self.tmp = None
+
+
+def _silence_stdout() -> None:
+    """After stdout failed (a full disk, a closed pipe), keep Python's exit from failing again on
+    the text still buffered there."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+class Outputs:
+    """All the outputs of one command, committed together.
+
+    >>> with Outputs(inputs={"input": "part.gcode"}) as outs:          # doctest: +SKIP
+    ...     gcode = outs.add("part.mag.gcode", "output")
+    ...     gcode.write(lines)
+    ... # renamed into place here, only if the block succeeded
+
+    ``inputs`` maps a label ("input", "pole map", ...) to a path (or a list of paths); an output
+    naming one of them is refused, except the one given as ``in_place``. Nothing is renamed unless
+    the block succeeds; the renames then happen in the order the outputs were added.
+    """
+
+    def __init__(self, inputs: dict[str, str | Iterable[str] | None] | None = None,
+                 in_place: str | None = None) -> None:
+        self.inputs: list[tuple[str, str]] = []
+        for label, paths in (inputs or {}).items():
+            if paths is None:
+                continue
+            for p in ([paths] if isinstance(paths, (str, os.PathLike)) else paths):
+                if p is not None and str(p) != "-":
+                    self.inputs.append((label, str(p)))
+        self.in_place = in_place
+        self.staged: list[_Staged] = []
+
+    def check(self, path: str | None, label: str) -> None:
+        """Refuse ``path`` if it names an input or an output already added."""
+        if path is None or path == "-":
+            return
+        for what, p in self.inputs:
+            if same_file(path, p) and not (self.in_place is not None and what == "input"
+                                           and label == "output" and same_file(path, self.in_place)):
+                raise InputError(f"{label} would overwrite the {what} {p}; give another name",
+                                 file=path)
+        for s in self.staged:
+            if s.path != "-" and (same_file(path, s.path) or os.path.realpath(path) == s.target):
+                raise InputError(f"{label} and {s.label} name the same file", file=path)
+
+    def add(self, path: str, label: str) -> _Staged:
+        self.check(path, label)
+        s = _Staged(path, label)
+        self.staged.append(s)
+        return s
+
+    def probe(self, path: str | None, label: str) -> None:
+        """Check ``path`` as :meth:`add` does (not an input, its folder writable) for an output that
+        something else writes later; nothing is left behind."""
+        if path is None:
+            return
+        s = self.add(path, label)
+        self.staged.remove(s)
+        s.abort()
+
+    def commit(self) -> None:
+        for s in self.staged:
+            s.commit()
+
+    def abort(self) -> None:
+        for s in self.staged:
+            s.abort()
+
+    def __enter__(self) -> "Outputs":
+        return self
+
+    def __exit__(self, typ, exc, tb) -> None:
+        if typ is not None:
+            self.abort()
+            return
+        try:
+            self.commit()
+        except BaseException:
+            self.abort()
+            raise
 
 
 def atomic_write(path: str, chunks: Iterable[str]) -> None:
@@ -65,33 +420,5 @@ def atomic_write(path: str, chunks: Iterable[str]) -> None:
     If anything fails while the chunks are produced, the temporary file is removed and ``path`` is
     left as it was (the user's input is never truncated or half-written). ``-`` writes to stdout.
     """
-    if path == "-":
-        out = sys.stdout
-        for c in chunks:
-            out.write(c)
-        out.flush()
-        return
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise InputError(f"cannot write here: {exc.strerror}", file=path) from None
-    try:
-        with os.fdopen(fd, "w", encoding=ENCODING, errors=ERRORS, newline="") as f:
-            for c in chunks:
-                f.write(c)
-            f.flush()
-            os.fsync(f.fileno())
-        with contextlib.suppress(OSError):
-            if target.exists():
-                os.chmod(tmp, target.stat().st_mode & 0o7777)
-            else:
-                mask = os.umask(0)
-                os.umask(mask)
-                os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with Outputs() as outs:
+        outs.add(path, "output").write(chunks)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,6 +100,8 @@ class Profile:
     name: str
     source: str
     data: Mapping[str, Mapping[str, Any]]
+    #: every file read to build it: this one and those it extends
+    files: tuple[str, ...] = ()
 
     def __getitem__(self, section: str) -> Mapping[str, Any]:
         return self.data[section]
@@ -165,11 +168,19 @@ def list_profiles() -> list[str]:
     return list(names)
 
 
+def is_path(name_or_path: str) -> bool:
+    """A profile given with a folder separator or ending in ``.toml`` is a file; anything else is
+    the name of a shipped profile, whatever the current folder holds."""
+    return "/" in name_or_path or os.sep in name_or_path or name_or_path.endswith(".toml")
+
+
 def _find(name_or_path: str) -> Path:
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists() or "/" in name_or_path:
+    if is_path(name_or_path):
+        p = Path(name_or_path).expanduser()
+        if p.is_dir():
+            raise ProfileError("is a directory, not a profile file", file=name_or_path)
         if not p.is_file():
-            raise ProfileError(f"profile file not found: {name_or_path}")
+            raise ProfileError("profile file not found", file=name_or_path)
         return p
     for d in profile_dirs():
         cand = d / f"{name_or_path}.toml"
@@ -178,7 +189,8 @@ def _find(name_or_path: str) -> Path:
     known = list_profiles()
     near = difflib.get_close_matches(name_or_path, known, n=1)
     hint = f" (did you mean '{near[0]}'?)" if near else ""
-    raise ProfileError(f"unknown profile '{name_or_path}'{hint}; shipped: {', '.join(known)}")
+    raise ProfileError(f"unknown profile '{name_or_path}'{hint}; shipped: {', '.join(known)} "
+                       "(a file needs a path: ./NAME.toml)")
 
 
 def _read(path: Path) -> dict:
@@ -186,6 +198,8 @@ def _read(path: Path) -> dict:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise ProfileError(f"cannot read profile: {exc.strerror}", file=str(path)) from None
+    except UnicodeDecodeError:
+        raise ProfileError("profile is not UTF-8 text", file=str(path)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ProfileError(f"TOML syntax error: {exc}", file=str(path)) from None
 
@@ -209,20 +223,26 @@ def _merge(base: dict, over: dict) -> dict:
 def load_profile(name_or_path: str | None = None, *, _seen: tuple[str, ...] = ()) -> Profile:
     """Load a shipped profile by name, or a user profile file (which may extend a shipped one)."""
     path = _find(name_or_path or DEFAULT_PROFILE)
-    raw = _resolve(path, _seen)
+    files: list[str] = []
+    raw = _resolve(path, _seen, files)
     data = _validate(raw, str(path))
-    return Profile(data["profile"]["name"], str(path), MappingProxyType(data))
+    return Profile(data["profile"]["name"], str(path), MappingProxyType(data), tuple(files))
 
 
-def _resolve(path: Path, seen: tuple[str, ...]) -> dict:
+def _resolve(path: Path, seen: tuple[str, ...], files: list[str]) -> dict:
     key = str(path.resolve())
     if key in seen:
         raise ProfileError("profiles extend each other in a loop", file=str(path))
+    files.append(str(path))
     raw = _read(path)
     parent = raw.get("profile", {}).get("extends") if isinstance(raw.get("profile"), dict) else None
+    if parent is not None and not isinstance(parent, str):
+        raise ProfileError(f"[profile] extends = {parent!r}: expected a profile name or path",
+                           file=str(path))
     if parent:
-        ppath = _find(parent) if not (path.parent / parent).is_file() else path.parent / parent
-        base = _resolve(ppath, seen + (key,))
+        # a name is a shipped profile; a path is relative to this file's folder
+        ppath = _find(str(path.parent / parent) if is_path(parent) else parent)
+        base = _resolve(ppath, seen + (key,), files)
         base.get("profile", {}).pop("extends", None)
         raw = _merge(base, raw)
     return raw

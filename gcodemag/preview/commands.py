@@ -30,8 +30,14 @@ def add_commands(group: click.Group) -> None:
     @click.option("--travel", is_flag=True, help="Draw travel moves as thin dashed lines.")
     def preview(file, pole_map, profile, output, layer, z_mm, layers, side_axis, palette, travel):
         """Draw FILE's magnetisation: layer map, side view, 3D (GLB) or an HTML report."""
+        from ..api import input_files
+        from ..io import Outputs, check_input, readable_path
         from .api import preview as run
-        res = run(file, output, pole_map=pole_map, profile=profile, layer=layer, z_mm=z_mm,
+        check_input(file, "G-code file")
+        # refuse an output that names an input, or that cannot be written, before any work
+        Outputs(input_files(file, pole_map, profile)).probe(output, "picture")
+        # a FIFO or /dev/fd/N is read once into a spool: the preview reads the file more than once
+        res = run(readable_path(file) if file != "-" else file, output, pole_map=pole_map, profile=profile, layer=layer, z_mm=z_mm,
                   layers=layers, side_axis=side_axis, palette=palette, travel=travel)
         tp = res.toolpath
         what = {"layer-map": "layer map", "side-view": "side view", "glb": "3D toolpath",

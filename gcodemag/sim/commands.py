@@ -35,12 +35,18 @@ def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
 
     Exit 0 when every limit of the profile passes, 1 when one fails, 2 on bad input.
     """
-    from ..api import write_json
+    from ..api import _json_text, input_files
+    from ..io import Outputs, check_input
     from .report import check
-    report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
-    click.echo(report.text())
+    check_input(file, "G-code file")
+    # the JSON is staged before the file is read (its folder proven writable, not an input)
+    with Outputs(input_files(file, pole_map, profile)) as outs:
+        staged = outs.add(json_path, "JSON report") if json_path else None
+        report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
+        click.echo(report.text())
+        if staged is not None:
+            staged.write([_json_text(report.to_dict(every_lines=every_lines))])
     if json_path:
-        write_json(json_path, report.to_dict(every_lines=every_lines))
         click.echo(f"wrote {json_path}")
     if not report.ok:
         sys.exit(1)
@@ -64,7 +70,9 @@ def coil_fit(csv_path, profile, fan):
     (or resistance_ohm). Prints the profile lines to paste.
     """
     from ..api import resolve_profile
+    from ..io import check_input
     from .fit import fit_coil, read_heating_csv
+    check_input(csv_path, "CSV file")
     data = read_heating_csv(csv_path)
     fit = fit_coil(data, resolve_profile(profile))
     click.echo(fit.text())

@@ -113,7 +113,15 @@ def add_commands(group: click.Group, *,
         from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.source import scan
 
+        from gcodemag.io import Outputs, check_input, readable_path
+        check_input(input, "G-code file")
+        if pole_map is not None:
+            check_input(pole_map, "pole map")
         prof = resolve(profile)
+        # the log is written as the job runs: it may not be an input, and its folder must exist
+        Outputs({"input": input, "pole map": pole_map, "profile": profile}).probe(log_path, "log")
+        # a FIFO or /dev/fd/N is read once into a spool: the stream reads its source more than once
+        input = readable_path(input) if input != "-" else input
         dialect = dialect or prof.dialect
         config = StreamConfig(
             port=port, baud=baud, dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
@@ -194,8 +202,10 @@ def add_commands(group: click.Group, *,
                         reconnect_after_s, coil_log_path, run_for_s):
         """Run a Marlin-like virtual printer on a pseudo-terminal and print its path."""
         from gcodemag.emulate import EmulatorConfig, Faults, VirtualPrinter
+        from gcodemag.io import Outputs
 
         prof = resolve(profile)
+        Outputs({"profile": profile}).probe(coil_log_path, "coil log")
         config = EmulatorConfig(
             dialect=dialect or prof.dialect, bufsize=bufsize or prof.command_buffer,
             planner_blocks=planner_blocks, advanced_ok=advanced_ok, ok_after_resend=not no_ok_after_resend,
