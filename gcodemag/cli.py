@@ -169,8 +169,11 @@ def _register() -> None:
 
 
 def _stream_process(input, pole_map, profile):
-    from .api import process_iter
-    return process_iter(input, pole_map, profile=profile)
+    from .api import process_iter, resolve_map, resolve_profile
+    from .io import check_input
+    # Bad paths fail here, before the port is opened (the lines are made as they are sent).
+    check_input(input, "G-code file")
+    return process_iter(input, resolve_map(pole_map), profile=resolve_profile(profile))
 
 
 def _stream_eta(input, profile):

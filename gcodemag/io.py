@@ -81,7 +81,7 @@ def check_input(path: str, what: str = "file") -> None:
     except FileNotFoundError:
         if os.path.islink(path):
             raise InputError(f"the symbolic link points to a missing {what}", file=path) from None
-        raise InputError(f"no such {what}", file=path) from None
+        raise InputError("no such file", file=path) from None
     except OSError as exc:
         raise _os_error(exc, path) from None
     if stat.S_ISDIR(st.st_mode):
@@ -201,11 +201,8 @@ def open_gcode_lines(path: str) -> Iterator[Iterable[str]]:
         except OSError as exc:
             raise _os_error(exc, name) from None
         _check_binary(head, name)
-        text = _io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="")
-        try:
+        with _io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="") as text:
             yield text
-        finally:
-            text.detach()
 
 
 def read_text_lines(path: str) -> list[str]:
@@ -257,8 +254,7 @@ class _Staged:
             self.links = st.st_nlink
         directory = os.path.dirname(self.target) or "."
         if not os.path.isdir(directory):
-            raise InputError(f"cannot write {label}: the folder {directory} does not exist",
-                             file=path)
+            raise InputError(f"cannot write the {label}: its folder does not exist", file=path)
         try:
             fd, self.tmp = tempfile.mkstemp(prefix=f".{os.path.basename(self.target)}.",
                                             suffix=".tmp", dir=directory)

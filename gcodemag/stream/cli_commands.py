@@ -7,6 +7,7 @@ on an error (the message says why and where), 130 it was cancelled (Ctrl-C, SIGT
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -113,10 +114,7 @@ def add_commands(group: click.Group, *,
         from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.source import scan
 
-        from gcodemag.io import Outputs, check_input, readable_path
-        check_input(input, "G-code file")
-        if pole_map is not None:
-            check_input(pole_map, "pole map")
+        from gcodemag.io import Outputs, readable_path
         prof = resolve(profile)
         # the log is written as the job runs: it may not be an input, and its folder must exist
         Outputs({"input": input, "pole map": pole_map, "profile": profile}).probe(log_path, "log")
@@ -206,6 +204,12 @@ def add_commands(group: click.Group, *,
 
         prof = resolve(profile)
         Outputs({"profile": profile}).probe(coil_log_path, "coil log")
+        if link_path is not None:
+            if os.path.isdir(link_path) and not os.path.islink(link_path):
+                raise StreamError("--link is a directory; give the path of the link to make",
+                                  file=link_path)
+            if not os.path.isdir(os.path.dirname(os.path.abspath(link_path))):
+                raise StreamError("--link: its folder does not exist", file=link_path)
         config = EmulatorConfig(
             dialect=dialect or prof.dialect, bufsize=bufsize or prof.command_buffer,
             planner_blocks=planner_blocks, advanced_ok=advanced_ok, ok_after_resend=not no_ok_after_resend,

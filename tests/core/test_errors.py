@@ -150,12 +150,16 @@ def test_non_closed_mesh(tmp_path):
 
 
 def test_region_matching_nothing_warns(tmp_path):
+    """One region of two receives nothing: a warning (the other region is printed)."""
     src = tmp_path / "a.gcode"
     src.write_text(GOOD)
     m = parse_pole_map('version = 1\n[[region]]\nname = "far"\nbox = { min = [100,100,0], '
-                       'max = [101,101,1] }\npolarity = "N"\n', source="m.toml")
+                       'max = [101,101,1] }\npolarity = "N"\n[[region]]\nname = "near"\n'
+                       'box = { min = [-1,-1,0], max = [11,1,1] }\npolarity = "S"\n',
+                       source="m.toml")
     s = gcodemag.process(str(src), m, output=str(tmp_path / "o.gcode"))
     assert any('region "far" matches no extrusion' in w for w in s.warnings)
+    assert not any('region "near"' in w for w in s.warnings)
 
 
 def test_errors_are_one_family():
