@@ -61,11 +61,14 @@ def _os_error(exc: OSError, name: str, what: str = "cannot read") -> InputError:
     return InputError(f"{what}: {exc.strerror or exc}", file=name)
 
 
-def _is_regular(path: str) -> bool:
+def _read_once(path: str) -> bool:
+    """Whether ``path`` can be read only once: a FIFO (``/dev/fd/N`` of a pipe too), a character
+    or block device, a socket."""
     try:
-        return stat.S_ISREG(os.stat(path).st_mode)
+        mode = os.stat(path).st_mode
     except OSError:
-        return True  # let the open report it
+        return False  # let the open report it
+    return stat.S_ISFIFO(mode) or stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISSOCK(mode)
 
 
 def check_input(path: str, what: str = "file") -> None:
@@ -105,7 +108,7 @@ def readable_path(path: str) -> str:
     path = str(path)
     if path in _SPOOLS:
         return _SPOOLS[path]
-    if path != "-" and _is_regular(path):
+    if path != "-" and not _read_once(path):
         return path
     return _spool(path)
 
@@ -136,17 +139,21 @@ def _spool(path: str) -> str:
 
 
 def _copy(src, out, name: str) -> None:
-    first = True
+    head = b""
+    checked = False
+    read = getattr(src, "read1", src.read)  # what a pipe has now, not a full block
     while True:
         try:
-            block = src.read(_COPY)
+            block = read(_COPY)
         except OSError as exc:
             raise _os_error(exc, name) from None
+        if not checked and (len(head) < _HEAD or not block):
+            head += block[:_HEAD]
+            if len(head) >= _HEAD or not block:
+                _check_binary(head[:_HEAD], name)
+                checked = True
         if not block:
             return
-        if first:
-            _check_binary(block[:_HEAD], name)
-            first = False
         try:
             out.write(block)
         except OSError as exc:

@@ -220,7 +220,15 @@ def add_commands(group: click.Group, *,
                           resend_without_ok_rate=resend_without_ok_rate, reset_at_line=reset_at_line,
                           disconnect_at_line=disconnect_at_line, reconnect_after_s=reconnect_after_s))
         printer = VirtualPrinter(config)
-        port = printer.start()
+        try:
+            port = printer.start()
+        except OSError as exc:  # making the --link symlink (a read-only folder, say)
+            try:
+                printer.stop()
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
+            raise StreamError(f"cannot start the virtual printer: {exc.strerror or exc}",
+                              file=link_path) from None
         click.echo(port)
         sys.stdout.flush()
         click.echo(f"gcodemag: virtual {config.dialect} printer on {port}"
