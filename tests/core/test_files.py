@@ -10,6 +10,7 @@ another user, a ``chmod 000`` file and a ``chmod 555`` folder are used instead.
 
 from __future__ import annotations
 
+import fcntl
 import os
 import shutil
 import signal
@@ -114,13 +115,58 @@ def _unwritable_dir(tmp_path: Path) -> Path:
     pytest.skip("no folder here where root cannot write")
 
 
-def _feed_fifo(path: Path, data: bytes) -> threading.Thread:
-    def writer():
-        with open(path, "wb") as f:  # blocks until the reader opens
-            f.write(data)
-    t = threading.Thread(target=writer, daemon=True)
-    t.start()
-    return t
+F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux
+
+
+class _Feeder:
+    """Writes ``data`` into a FIFO for its first reader; any later reader gets an empty file at
+    once (a program that opens the FIFO twice then fails visibly instead of hanging the run)."""
+
+    def __init__(self, path: Path, data: bytes) -> None:
+        self.path, self.data = path, data
+        self.done = threading.Event()
+        self.opens = 0
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        with open(self.path, "wb") as f:  # blocks until the first reader opens
+            self.opens = 1
+            # A one-page pipe: the write returns only after the reader has read, so its descriptor
+            # is in place when _still_read first looks (a woken writer can outrun the reader's open).
+            fcntl.fcntl(f.fileno(), F_SETPIPE_SZ, 4096)
+            assert len(self.data) > 2 * 4096
+            f.write(self.data)
+        while not self.done.is_set():
+            if self._still_read():  # the first reader is not done yet: wait for its close
+                time.sleep(0.002)
+                continue
+            with open(self.path, "wb"):  # blocks until another reader opens
+                if self.done.is_set():
+                    return
+                self.opens += 1  # a second open: it reads an empty file
+
+    def _still_read(self) -> bool:
+        target = str(self.path)
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                if os.readlink(f"/proc/self/fd/{fd}") == target:
+                    return True
+            except OSError:
+                pass
+        return False
+
+    def join(self) -> int:
+        """Stop; return how many times a reader opened the FIFO."""
+        self.done.set()
+        fd = os.open(self.path, os.O_RDONLY | os.O_NONBLOCK)  # release a writer waiting in open
+        self.thread.join()
+        os.close(fd)
+        return self.opens
+
+
+def _feed_fifo(path: Path, data: bytes) -> _Feeder:
+    return _Feeder(path, data)
 
 
 # == 1. piped inputs are read once, completely =====================================================
@@ -160,7 +206,7 @@ def test_fifo_with_a_writer_thread_through_the_api(tmp_path):
     writer = _feed_fifo(fifo, CAPSULE_GCODE.read_bytes())
     out = tmp_path / "fifo.mag.gcode"
     s = gcodemag.process(str(fifo), str(CAPSULE), output=str(out), jobs=2)
-    writer.join()
+    assert writer.join() == 1  # opened once
     ref = tmp_path / "ref.mag.gcode"
     s_ref = gcodemag.process(str(CAPSULE_GCODE), str(CAPSULE), output=str(ref), jobs=1)
     assert out.read_bytes() == ref.read_bytes()
@@ -175,7 +221,7 @@ def test_check_reads_a_fifo_once(tmp_path):
     os.mkfifo(fifo)
     writer = _feed_fifo(fifo, processed.read_bytes())
     piped = run("check", fifo, "--pole-map", BAR)
-    writer.join()
+    assert writer.join() == 1
     assert piped.exit_code == ref.exit_code == 0
     # the same report; only the first line names the file
     assert piped.output.split("\n", 1)[1] == ref.output.split("\n", 1)[1]
@@ -218,7 +264,7 @@ def test_stream_source_from_a_fifo_sends_every_line(tmp_path):
     os.mkfifo(fifo)
     writer = _feed_fifo(fifo, processed.read_bytes())
     piped = sent(fifo)
-    writer.join()
+    assert writer.join() == 1
     assert piped == ref and len(ref) > 1000
 
 
