@@ -254,10 +254,10 @@ def _check_map_reached(pmap: PoleMap, summary: ProcessSummary, path: str, name: 
     if bounded:
         lo = np.min([b[0] for b in bounded], axis=0)
         hi = np.max([b[1] for b in bounded], axis=0)
-        where = "regions " + _box_text(lo, hi)
+        where = "span " + _box_text(lo, hi)
     else:
         lo = hi = None
-        where = "regions unbounded"
+        where = "are unbounded"
     hint = ""
     if lo is not None:
         overlaps_xy = bool(np.all(lo[:2] <= part[1][:2]) and np.all(hi[:2] >= part[0][:2]))
@@ -271,9 +271,9 @@ def _check_map_reached(pmap: PoleMap, summary: ProcessSummary, path: str, name: 
             elif lo[2] > part[1][2] or hi[2] < part[0][2]:
                 hint = "; the regions' z range misses the part (z = 0 is the bed)"
     raise InputError(
-        f"no extrusion falls in any region of the map, so nothing would be magnetised: map "
-        f"({pmap.frame} frame, on the bed) {where}, part {_box_text(*part)}{hint} "
-        "(--allow-unmagnetised writes it anyway)", file=str(pmap.source))
+        f"no extrusion falls in any region of the map, so nothing would be magnetised: its "
+        f"regions ({pmap.frame} frame) {where} on the bed, the part's extrusion "
+        f"{_box_text(*part)}{hint} (--allow-unmagnetised writes it anyway)", file=str(pmap.source))
 
 
 def _box_text(lo, hi) -> str:

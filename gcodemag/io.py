@@ -369,7 +369,11 @@ class Outputs:
 
     def check(self, path: str | None, label: str) -> None:
         """Refuse ``path`` if it names an input or an output already added."""
-        if path is None or path == "-":
+        if path is None:
+            return
+        if path == "-":
+            if any(s.path == "-" for s in self.staged):
+                raise InputError(f"{label} and another output both go to stdout; give a file name")
             return
         for what, p in self.inputs:
             if same_file(path, p) and not (self.in_place is not None and what == "input"

@@ -126,25 +126,34 @@ class _Feeder:
         self.path, self.data = path, data
         self.done = threading.Event()
         self.opens = 0
+        self.short_read = False
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
     def _run(self) -> None:
-        with open(self.path, "wb") as f:  # blocks until the first reader opens
-            self.opens = 1
-            # A one-page pipe: the write returns only after the reader has read, so its descriptor
-            # is in place when _still_read first looks (a woken writer can outrun the reader's open).
-            fcntl.fcntl(f.fileno(), F_SETPIPE_SZ, 4096)
-            assert len(self.data) > 2 * 4096
-            f.write(self.data)
+        fd = os.open(self.path, os.O_WRONLY)  # blocks until the first reader opens
+        self.opens = 1
+        # A one-page pipe: the writes end only after the reader has read, so its descriptor is
+        # in place when _still_read first looks (a woken writer can outrun the reader's open).
+        fcntl.fcntl(fd, F_SETPIPE_SZ, 4096)
+        assert len(self.data) > 2 * 4096
+        view = memoryview(self.data)
+        try:
+            while view:
+                view = view[os.write(fd, view):]
+        except BrokenPipeError:
+            self.short_read = True  # the reader closed before the end
+        finally:
+            os.close(fd)
         while not self.done.is_set():
             if self._still_read():  # the first reader is not done yet: wait for its close
                 time.sleep(0.002)
                 continue
-            with open(self.path, "wb"):  # blocks until another reader opens
-                if self.done.is_set():
-                    return
-                self.opens += 1  # a second open: it reads an empty file
+            fd = os.open(self.path, os.O_WRONLY)  # blocks until another reader opens
+            os.close(fd)
+            if self.done.is_set():
+                return
+            self.opens += 1  # a second open: it reads an empty file
 
     def _still_read(self) -> bool:
         target = str(self.path)
@@ -294,8 +303,9 @@ def _snapshot(folder: Path) -> dict:
     (["-o", "{out}", "--report", "{srchard}"], "report would overwrite the input"),
     (["--in-place", "--report", "{src}"], "report would overwrite the input"),
     (["-o", "{src}", "--report", "{srclink}"], "report would overwrite the input"),
+    (["-o", "-", "--report", "-"], "both go to stdout"),
 ], ids=["report=input", "out=map", "report=map", "out=profile", "report=out", "report=symlink",
-        "report=hardlink", "in-place-report=input", "out=input-report=link"])
+        "report=hardlink", "in-place-report=input", "out=input-report=link", "both-stdout"])
 def test_an_output_naming_an_input_is_refused(work, extra, what):
     tmp, src, mp, prof = work
     (tmp / "link.gcode").symlink_to(src)
@@ -446,13 +456,21 @@ def _heating_csv(path: Path) -> None:
     path.write_text("\n".join(rows) + "\n")
 
 
+def _bed_map(tmp: Path) -> Path:
+    """The bar's map in bed coordinates (with a bed map nothing reads the G-code early)."""
+    m = tmp / "bed-map.toml"
+    m.write_text('version = 1\nframe = "bed"\n[[region]]\nname = "bar"\n'
+                 'box = { min = [90, 95, 0], max = [110, 100, 2] }\npolarity = "N"\n')
+    return m
+
+
 def _valid(tmp: Path) -> dict[str, dict[str, str]]:
     """A command line per command with every other path valid (positional first)."""
     csv = tmp / "heating.csv"
     _heating_csv(csv)
     g = str(BAR_GCODE)
     return {
-        "process": {"": g, "--pole-map": str(BAR), "-o": str(tmp / "out.gcode")},
+        "process": {"": g, "--pole-map": str(_bed_map(tmp)), "-o": str(tmp / "out.gcode")},
         "check": {"": g, "--pole-map": str(BAR), "--json": str(tmp / "check.json")},
         "preview": {"": g, "--pole-map": str(BAR), "-o": str(tmp / "p.png")},
         "coil fit": {"": str(csv)},
@@ -494,12 +512,15 @@ def test_bad_path_one_line_exit_2_nothing_written(tmp_path, command, param, kind
     assert {p for p in tmp_path.rglob("*")} == before  # no output, no temporary file
 
 
-def test_missing_input_real_subprocess(tmp_path):
-    """The issue's reproducer, exactly (a FileNotFoundError traceback from os.path.getsize)."""
-    r = _script("process", "nope.gcode", "--pole-map", BAR, "-o", "x.gcode", cwd=tmp_path)
+@pytest.mark.parametrize("frame", ["part", "bed"])
+def test_missing_input_real_subprocess(tmp_path, frame):
+    """The issue's reproducer (a FileNotFoundError traceback from os.path.getsize: with a
+    bed-frame map nothing opened the file before that)."""
+    m = _bed_map(tmp_path) if frame == "bed" else Path(shutil.copy(BAR, tmp_path / "map.toml"))
+    r = _script("process", "nope.gcode", "--pole-map", m, "-o", "x.gcode", cwd=tmp_path)
     assert r.returncode == 2
     assert _one_error_line(r.stderr.decode()) == "gcodemag: error: nope.gcode: no such file"
-    assert list(tmp_path.iterdir()) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == [m.name]
 
 
 def test_dangling_symlink_input(tmp_path):
@@ -555,7 +576,7 @@ def test_bed_map_far_from_the_part_exits_2_with_bounds_and_hint(tmp_path):
     assert r.exit_code == 2
     line = _one_error_line(r.output)
     assert "X 0.00..20.00 Y 0.00..5.00 Z 0.00..2.00" in line  # the map's bounds
-    assert "part X " in line and "Z 0.20..2.00" in line        # the part's bounds
+    assert "the part's extrusion X " in line and "Z 0.20..2.00" in line  # the part's bounds
     assert 'did you mean frame = "part"' in line and "--allow-unmagnetised" in line
     assert not out.exists()
     r = run("process", BAR_GCODE, "--pole-map", m, "-o", out, "--allow-unmagnetised")
