@@ -110,8 +110,9 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         2 MB where there is a second CPU and no other thread in this process (so not in a Jupyter
         kernel, where forking is unsafe), else 1.
     allow_unmagnetised : bool
-        Write the output even when no extrusion falls in any region of the map (otherwise an
-        :class:`InputError` names the map's and the part's bounds, and nothing is written).
+        Write the output even when no extrusion falls in any region of the map and nothing is
+        magnetised (otherwise an :class:`InputError` names the map's and the part's bounds, and
+        nothing is written).
 
     Returns
     -------
@@ -246,6 +247,8 @@ def _check_map_reached(pmap: PoleMap, summary: ProcessSummary, path: str, name: 
         return
     if any(d.moves and d.region is not None for d in summary.domains):
         return
+    if summary.length_mm["N"] or summary.length_mm["S"]:
+        return  # the map's default (or painted tools) magnetises the part: the warnings say the rest
     part = _extrusion_bounds(path, name, prof)
     if part is None:
         return

@@ -347,7 +347,7 @@ def test_in_place_with_an_unwritable_report_changes_nothing(work):
     assert {k: v for k, v in _snapshot(tmp).items()} == before
 
 
-def test_a_failing_report_leaves_no_output(work):
+def test_a_failing_report_leaves_no_output(work, dev_full):
     """The G-code is complete before the report fails (/dev/full): neither is written."""
     tmp, src, mp, _ = work
     before = _snapshot(tmp)
@@ -602,18 +602,35 @@ def test_allow_unmagnetised_api_keyword(tmp_path):
 
 
 # == 6. environment: full disk, signals ============================================================
-def test_stdout_on_a_full_disk(tmp_path):
+@pytest.fixture
+def dev_full():
+    if not stat.S_ISCHR(os.stat("/dev/full").st_mode):
+        pytest.skip("/dev/full is not the device here (something replaced it)")
+    yield
+    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)  # a device is written, never replaced
+
+
+def test_default_polarity_magnetises_without_regions_hit(tmp_path):
+    """default = "N" magnetises the part even where no region applies: a warning, not a refusal."""
+    m = _map(tmp_path, "bed", "{ min = [0, 0, 0], max = [20, 5, 2] }").read_text()
+    (tmp_path / "n.toml").write_text(m.replace('frame = "bed"\n', 'frame = "bed"\ndefault = "N"\n'))
+    s = gcodemag.process(str(BAR_GCODE), str(tmp_path / "n.toml"), output=str(tmp_path / "o.gcode"))
+    assert s.length_mm["N"] > 0
+    assert any('region "bar" matches no extrusion' in w for w in s.warnings)
+
+
+def test_stdout_on_a_full_disk(tmp_path, dev_full):
     with open("/dev/full", "wb") as full:
         r = _script("process", BAR_GCODE, "--pole-map", BAR, "-o", "-", stdout=full)
     assert r.returncode == 2
     assert "No space left on device" in _one_error_line(r.stderr.decode())
 
 
-def test_output_on_dev_full(tmp_path):
+def test_output_on_dev_full(tmp_path, dev_full):
+    """(gcodemag once renamed its temporary file over /dev/full, replacing the device.)"""
     r = _script("process", BAR_GCODE, "--pole-map", BAR, "-o", "/dev/full")
     assert r.returncode == 2
     assert "No space left on device" in _one_error_line(r.stderr.decode())
-    assert stat.S_ISCHR(os.stat("/dev/full").st_mode)  # a device is written, never replaced
 
 
 @pytest.fixture

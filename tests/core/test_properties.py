@@ -103,7 +103,8 @@ def test_pieces_partition_moves(tmp_path, text, map_text):
     src.write_text(text)
     pmap = gcodemag.parse_pole_map(map_text, source="m.toml")
     out = tmp_path / "out.gcode"
-    gcodemag.process(str(src), pmap, output=str(out))
+    # a random map may miss the toolpath; this test is about the pieces, not that refusal
+    gcodemag.process(str(src), pmap, output=str(out), allow_unmagnetised=True)
     res = out.read_text()
     pin = list(walk(text, COIL))
     pout = list(walk(res, COIL))
@@ -129,7 +130,7 @@ def test_pieces_partition_moves(tmp_path, text, map_text):
         assert pmap.polarity_of[ids[3]] == state
     # stable under --reprocess
     again = tmp_path / "again.gcode"
-    gcodemag.process(str(out), pmap, output=str(again), reprocess=True)
+    gcodemag.process(str(out), pmap, output=str(again), reprocess=True, allow_unmagnetised=True)
     assert again.read_text() == res
     assert res.count(MARK) >= 2
 
