@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 
 import click
 
@@ -46,8 +47,9 @@ class _Group(click.Group):
     """Turns every GcodemagError into a message and exit code 2 (no tracebacks for users)."""
 
     def invoke(self, ctx):
-        if ctx.obj is None and threading_main():
-            signal.signal(signal.SIGTERM, _on_sigterm)
+        previous = None
+        if threading.current_thread() is threading.main_thread():  # signals go to the main thread
+            previous = signal.signal(signal.SIGTERM, _on_sigterm)
         try:
             return super().invoke(ctx)
         except GcodemagError as exc:
@@ -69,11 +71,8 @@ class _Group(click.Group):
             sys.exit(EXIT_INPUT)
         finally:
             remove_spools()
-
-
-def threading_main() -> bool:
-    import threading
-    return threading.current_thread() is threading.main_thread()
+            if previous is not None:  # called from Python (a test, a notebook): leave it as it was
+                signal.signal(signal.SIGTERM, previous)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
