@@ -42,7 +42,9 @@ def input_files(input: str | None = None, pole_map=None, profile=None) -> dict[s
     if input is not None:
         files["input"] = [str(input)]
     if pole_map is not None:
-        files["pole map"] = _map_files(pole_map)
+        map_files = _map_files(pole_map)
+        files["pole map"] = map_files[:1]
+        files["mesh of the pole map"] = map_files[1:]
     files["profile"] = list(resolve_profile(profile).files)
     return files
 

@@ -724,3 +724,18 @@ def test_ctrl_c_gives_one_line_and_130(tmp_path, when):
     assert p.returncode == 130
     assert err.decode().strip() == "gcodemag: interrupted"
     assert sorted(os.listdir(tmp_path)) == ["in.gcode", "tmp"]
+
+
+def test_output_naming_a_mesh_of_the_map_is_refused(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.creation.box(extents=(20, 5, 2)).export(tmp_path / "box.stl")
+    before = (tmp_path / "box.stl").read_bytes()
+    m = tmp_path / "mesh.toml"
+    m.write_text('version = 1\nframe = "bed"\n[[region]]\nname = "m"\nmesh = { file = "box.stl" }\n'
+                 'polarity = "N"\n')
+    r = run("process", BAR_GCODE, "--pole-map", m, "-o", tmp_path / "o.gcode", "--report",
+            tmp_path / "box.stl")
+    assert r.exit_code == 2
+    assert "report would overwrite the mesh of the pole map" in _one_error_line(r.output)
+    assert (tmp_path / "box.stl").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["box.stl", "mesh.toml"]
