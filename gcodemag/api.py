@@ -155,6 +155,10 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         report_file = outs.add(report, "report") if report else None
         input_path = stack.enter_context(spooled(input))
         warnings: list[str] = []
+        for staged in (out_file, report_file):
+            for name in staged.stale if staged is not None else ():
+                warnings.append(f"{name}: a temporary file left by an earlier run that was killed; "
+                                "remove it unless another gcodemag is writing it now")
         if in_place and out_file.links > 1:
             warnings.append(f"{input} had {out_file.links} hard links: the processed file replaces "
                             "it under this name only, the other names keep the slicer's file")

@@ -238,6 +238,7 @@ class _Staged:
         self.direct = path == "-"
         self.target = path
         self.links = 1
+        self.stale: list[str] = []
         if self.direct:
             return
         try:
@@ -268,6 +269,13 @@ class _Staged:
         except OSError as exc:
             raise InputError(f"cannot write {label} here: {exc.strerror}", file=path) from None
         self.stream = os.fdopen(fd, "w", encoding=ENCODING, errors=ERRORS, newline="")
+        #: temporaries of this target left by a run that was killed (SIGKILL, a power cut); they
+        #: are reported, not removed, as another run may be writing one right now
+        prefix = f".{os.path.basename(self.target)}."
+        with contextlib.suppress(OSError):
+            self.stale = sorted(os.path.join(directory, n) for n in os.listdir(directory)
+                                if n.startswith(prefix) and n.endswith(".tmp")
+                                and os.path.join(directory, n) != self.tmp)
 
     def write(self, chunks: Iterable[str]) -> None:
         try:

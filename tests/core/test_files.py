@@ -739,3 +739,24 @@ def test_output_naming_a_mesh_of_the_map_is_refused(tmp_path):
     assert "report would overwrite the mesh of the pole map" in _one_error_line(r.output)
     assert (tmp_path / "box.stl").read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["box.stl", "mesh.toml"]
+
+
+def test_sigkill_leaves_a_temporary_file_that_the_next_run_reports(tmp_path):
+    """SIGKILL cannot be handled: the staged temporary file stays. The next run names it."""
+    p, fifo, spools = _blocked_on_fifo(tmp_path)
+    try:
+        _wait_for(lambda: any(n.startswith(".out.gcode.") for n in os.listdir(tmp_path)),
+                  "the staged output")
+        p.send_signal(signal.SIGKILL)
+        p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    (stale,) = [n for n in os.listdir(tmp_path) if n.startswith(".out.gcode.")]
+    r = run("process", BAR_GCODE, "--pole-map", BAR, "-o", tmp_path / "out.gcode")
+    assert r.exit_code == 0
+    assert f"warning: {tmp_path / stale}: a temporary file left by an earlier run" in r.output
+    assert (tmp_path / stale).exists()  # reported, not removed
+    for d in spools.iterdir():  # the killed run's spool folder (nothing could remove it)
+        shutil.rmtree(d)
