@@ -155,21 +155,14 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         report_file = outs.add(report, "report") if report else None
         input_path = stack.enter_context(spooled(input))
         warnings: list[str] = []
-        for staged in (out_file, report_file):
-            for name in staged.stale if staged is not None else ():
-                warnings.append(f"{name}: a temporary file left by an earlier run that was killed; "
-                                "remove it unless another gcodemag is writing it now")
-        if in_place and out_file.links > 1:
-            warnings.append(f"{input} had {out_file.links} hard links: the processed file replaces "
-                            "it under this name only, the other names keep the slicer's file")
         name = "<stdin>" if input == "-" else input
         if pmap.frame == "part" and pole_map is not None:
             with open_gcode_lines(input_path) as lines:
                 if tool_polarity is not None:  # the part's place without what the cleaner removes
                     lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
-                offset, warnings_offset = part_offset(lines, pmap, file=name, firmware=prof.firmware)
-            warnings += warnings_offset
+                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
             pmap = pmap.translated(offset)
+        warnings += _file_warnings(input, in_place, out_file, report_file)
         header = header_text(__version__, Path(str(pmap.source)).name, prof.name,
                              note="coil lines end in '; gcodemag'; run with --reprocess to redo")
         options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
@@ -226,6 +219,16 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                 data["tool_cleanup"] = cleaner.report.to_dict()
             report_file.write([_json_text(data)])
     return summary
+
+
+def _file_warnings(input: str, in_place: bool, *staged) -> list[str]:
+    out = [f"{stale}: a temporary file left by an earlier run that was killed; remove it unless "
+           "another gcodemag is writing it now"
+           for s in staged if s is not None for stale in s.stale]
+    if in_place and staged[0].links > 1:
+        out.append(f"{input} had {staged[0].links} hard links: the processed file replaces it under "
+                   "this name only, the other names keep the slicer's file")
+    return out
 
 
 def _map_files(pole_map) -> list[str]:

@@ -23,7 +23,6 @@ import os
 import stat
 import sys
 import tempfile
-from pathlib import Path
 from typing import Iterable, Iterator
 
 from .errors import InputError
