@@ -758,5 +758,5 @@ def test_sigkill_leaves_a_temporary_file_that_the_next_run_reports(tmp_path):
     assert r.exit_code == 0
     assert f"warning: {tmp_path / stale}: a temporary file left by an earlier run" in r.output
     assert (tmp_path / stale).exists()  # reported, not removed
-    for d in spools.iterdir():  # the killed run's spool folder (nothing could remove it)
-        shutil.rmtree(d)
+    for d in spools.iterdir():  # what the killed run left in its TMPDIR (nothing could remove it)
+        shutil.rmtree(d) if d.is_dir() else d.unlink()
