@@ -7,6 +7,7 @@ on an error (the message says why and where), 130 it was cancelled (Ctrl-C, SIGT
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -142,7 +143,12 @@ def add_commands(group: click.Group, *,
         from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.source import scan
 
+        from gcodemag.io import Outputs, readable_path
         prof = resolve(profile)
+        # the log is written as the job runs: it may not be an input, and its folder must exist
+        Outputs({"input": input, "pole map": pole_map, "profile": profile}).probe(log_path, "log")
+        # a FIFO or /dev/fd/N is read once into a spool: the stream reads its source more than once
+        input = readable_path(input) if input != "-" else input
         dialect = dialect or prof.dialect
         config = StreamConfig(
             port=port, baud=baud, dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
@@ -233,8 +239,16 @@ def add_commands(group: click.Group, *,
                         reconnect_after_s, coil_log_path, run_for_s):
         """Run a Marlin-like virtual printer on a pseudo-terminal and print its path."""
         from gcodemag.emulate import EmulatorConfig, Faults, VirtualPrinter
+        from gcodemag.io import Outputs
 
         prof = resolve(profile)
+        Outputs({"profile": profile}).probe(coil_log_path, "coil log")
+        if link_path is not None:
+            if os.path.isdir(link_path) and not os.path.islink(link_path):
+                raise StreamError("--link is a directory; give the path of the link to make",
+                                  file=link_path)
+            if not os.path.isdir(os.path.dirname(os.path.abspath(link_path))):
+                raise StreamError("--link: its folder does not exist", file=link_path)
         config = EmulatorConfig(
             dialect=dialect or prof.dialect, bufsize=bufsize or prof.command_buffer,
             planner_blocks=planner_blocks, advanced_ok=advanced_ok, ok_after_resend=not no_ok_after_resend,
@@ -245,7 +259,15 @@ def add_commands(group: click.Group, *,
                           resend_without_ok_rate=resend_without_ok_rate, reset_at_line=reset_at_line,
                           disconnect_at_line=disconnect_at_line, reconnect_after_s=reconnect_after_s))
         printer = VirtualPrinter(config)
-        port = printer.start()
+        try:
+            port = printer.start()
+        except OSError as exc:  # making the --link symlink (a read-only folder, say)
+            try:
+                printer.stop()
+            except Exception:  # noqa: BLE001 - the first error is the one to report
+                pass
+            raise StreamError(f"cannot start the virtual printer: {exc.strerror or exc}",
+                              file=link_path) from None
         click.echo(port)
         sys.stdout.flush()
         click.echo(f"gcodemag: virtual {config.dialect} printer on {port}"
