@@ -3,7 +3,7 @@
 This is the only module that prints, reads the terminal or exits. Exit codes: 0 success, 1 a check
 failed (``check``), 2 bad input (a clear message, never a traceback), 130 interrupted (Ctrl-C).
 SIGTERM is handled as Ctrl-C is (temporary files removed, nothing written), then the process ends
-by SIGTERM as the sender expects. The console script is :mod:`gcodemag_entry`, which also turns a
+by SIGTERM as the sender expects. The console script is :mod:`gcodemag._entry`, which also turns a
 Ctrl-C during the imports into one line and exit 130.
 """
 

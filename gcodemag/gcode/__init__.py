@@ -1,6 +1,21 @@
-"""Reading and writing G-code: a stateless lexer, a modal reader, and writing helpers."""
+"""Reading and writing G-code: a stateless lexer, a modal reader, and writing helpers.
 
-from .lexer import Words, lex
-from .reader import MOVE_DTYPE, Chunk, GcodeReader, Kind
+Lazy like the package root: the lexer is plain Python, the reader needs numpy, and a module that
+only lexes (the streamer's protocol) should not load numpy through this package.
+"""
 
-__all__ = ["lex", "Words", "GcodeReader", "Chunk", "Kind", "MOVE_DTYPE"]
+import importlib
+
+_LAZY = {"lex": "lexer", "Words": "lexer",
+         "GcodeReader": "reader", "Chunk": "reader", "Kind": "reader", "MOVE_DTYPE": "reader"}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value

@@ -474,7 +474,7 @@ def _valid(tmp: Path) -> dict[str, dict[str, str]]:
         "check": {"": g, "--pole-map": str(BAR), "--json": str(tmp / "check.json")},
         "preview": {"": g, "--pole-map": str(BAR), "-o": str(tmp / "p.png")},
         "coil fit": {"": str(csv)},
-        "stream": {"": g, "--port": "loop://", "--startup-wait": "0", "--no-keys": None},
+        "stream": {"": g, "--port": "loop://", "--startup-wait": "0", "--no-keys": None, "--allow-no-coil": None},
         "emulate": {"--time-scale": "0", "--run-for-s": "0", "--coil-log": str(tmp / "coil.tsv")},
         "profiles": {},
     }
