@@ -321,3 +321,222 @@ def _sampled_section(shape: Shape, z_mm: float, step_mm: float = 0.25):
         return None
     h = step_mm / 2
     return unary_union([sbox(x - h, y - h, x + h, y + h) for x, y, _ in pts[inside]])
+
+
+# -- distance to where membership changes (for the check's independent placement) -----------------
+#
+# Every shape below is an AND of closed predicates g(q) >= 0 (half-spaces, a cylinder's wall, a
+# polygon in XY, a mesh's solid). ``_membership_bound`` gives, per point, whether it is inside and a
+# lower bound on how far from it the shape's membership can change:
+#
+# - inside, membership changes only where some predicate turns false: the minimum of the predicates'
+#   bounds;
+# - outside, it can turn true only once every false predicate is true: the maximum of the false
+#   predicates' bounds.
+#
+# Two kinds of bound: along a ray p + t u (t >= 0, ``direction`` given: straight beads) or anywhere in
+# the open ball around p (arcs). A hull [hull_lo, hull_hi] (the axis-aligned box holding the rest of
+# the bead) drops predicates that are constant over it, so a bead lying *in* a face's plane is not held
+# at distance 0 by that face: its edges are still edges of the other predicates.
+
+
+def halfspace_ray_mm(g: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    """How far along a ray the closed predicate g >= 0 keeps its value, with g(t) = g + rate t.
+
+    inf where it never changes; 0 where it holds with equality and the ray leaves it at once."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where((g >= 0) & (rate < 0), g / -rate, np.inf)
+        return np.where((g < 0) & (rate > 0), -g / rate, out)
+
+
+def _linear_bound(g, rate, gmin, gmax):
+    """Bound for the linear predicates g >= 0 (n unit): along the ray (rate = n . u), or in the ball
+    (|g|, the distance to the plane), inf where the predicate is constant over the hull [gmin, gmax]."""
+    if rate is not None:
+        return halfspace_ray_mm(g, rate)
+    b = np.abs(g)
+    if gmin is not None:
+        b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
+    return b
+
+
+def _and_bound(g: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(inside, bound) of the AND of predicates with values g (n, k) and bounds b (n, k)."""
+    inside = np.all(g >= 0, axis=1)
+    b_in = b.min(axis=1)
+    b_out = np.where(g < 0, b, 0.0).max(axis=1)
+    return inside, np.where(inside, b_in, b_out)
+
+
+def _hull_range(normal: np.ndarray, offset, hull_lo, hull_hi):
+    """Range of normal . q - offset over the boxes [hull_lo, hull_hi] (rows), or (None, None)."""
+    if hull_lo is None:
+        return None, None
+    c = (hull_lo + hull_hi) * 0.5
+    h = (hull_hi - hull_lo) * 0.5
+    mid = c @ normal - offset
+    w = h @ np.abs(normal)
+    return mid - w, mid + w
+
+
+def box_membership_bound(lo, hi, pts, direction=None, hull_lo=None, hull_hi=None):
+    """(inside, bound) for axis-aligned boxes; lo, hi (3,) or one row per point (many boxes at once)."""
+    lo = np.asarray(lo, dtype=float)
+    hi = np.asarray(hi, dtype=float)
+    g = np.concatenate([pts - lo, hi - pts], axis=1)  # the same comparisons as Box.contains
+    if direction is not None:
+        b = halfspace_ray_mm(g, np.concatenate([direction, -direction], axis=1))
+    else:
+        b = np.abs(g)
+        if hull_lo is not None:
+            gmin = np.concatenate([hull_lo - lo, hi - hull_hi], axis=1)
+            gmax = np.concatenate([hull_hi - lo, hi - hull_lo], axis=1)
+            b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
+    return _and_bound(g, b)
+
+
+def _shape_boundary_distance(shape, pts, direction=None, hull_lo=None, hull_hi=None) -> np.ndarray:
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    return shape._membership_bound(pts, direction, hull_lo, hull_hi)[1]
+
+
+def _box_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    return box_membership_bound(self.lo, self.hi, pts, direction, hull_lo, hull_hi)
+
+
+def _halfspace_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    g = (pts - self.point) @ self.normal  # as Halfspace.contains
+    rate = None if direction is None else direction @ self.normal
+    gmin, gmax = _hull_range(self.normal, float(self.point @ self.normal), hull_lo, hull_hi)
+    return g >= 0, _linear_bound(g, rate, gmin, gmax)
+
+
+def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    a = self.axis
+    v = pts - self.base
+    s, r2 = self._axial_radial2(pts)  # as Cylinder.contains
+    rr = self.radius * self.radius
+    g = np.column_stack([s, self.length - s, rr - r2])
+    d0 = float(self.base @ a)
+    if direction is not None:
+        ua = direction @ a
+        caps = halfspace_ray_mm(g[:, :2], np.column_stack([ua, -ua]))
+        # Wall along the ray: |v_perp + t u_perp|^2 = r^2, roots in their cancellation-free forms.
+        up = direction - np.outer(ua, a)
+        vp = v - np.outer(s, a)
+        qa = np.einsum("ij,ij->i", up, up)
+        qb = 2.0 * np.einsum("ij,ij->i", vp, up)
+        qc = -g[:, 2]
+        disc = qb * qb - 4.0 * qa * qc
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # inside (qc <= 0): the larger root, where the ray leaves the wall
+            t_out = np.where(qb > 0, -2.0 * qc / (qb + sq), (-qb + sq) / (2.0 * qa))
+            # outside (qc > 0): the smaller root if the ray meets the wall ahead
+            t_in = np.where(qb < 0, 2.0 * qc / (-qb + sq), (-qb - sq) / (2.0 * qa))
+        ok = qa > 0
+        wall = np.where(qc <= 0, np.where(ok, t_out, np.inf),
+                        np.where(ok & (disc >= 0) & (t_in >= 0), t_in, np.inf))
+        wall = np.where(np.isnan(wall), np.inf, wall)
+        b = np.column_stack([caps, np.maximum(wall, 0.0)])
+    else:
+        g0min, g0max = _hull_range(a, d0, hull_lo, hull_hi)
+        caps = np.column_stack([
+            _linear_bound(g[:, 0], None, g0min, g0max),
+            _linear_bound(g[:, 1], None, None if g0min is None else self.length - g0max,
+                          None if g0min is None else self.length - g0min)])
+        wall = np.abs(np.sqrt(np.maximum(r2, 0.0)) - self.radius)
+        if hull_lo is not None:
+            # the disc is convex: a hull whose 8 corners are within the radius never meets the wall
+            corners = np.stack([np.column_stack([np.where(k & 1, hull_hi[:, 0], hull_lo[:, 0]),
+                                                 np.where(k & 2, hull_hi[:, 1], hull_lo[:, 1]),
+                                                 np.where(k & 4, hull_hi[:, 2], hull_lo[:, 2])])
+                                for k in range(8)])
+            cv = corners - self.base
+            cs = cv @ a
+            cr2 = np.einsum("kij,kij->ki", cv, cv) - cs * cs
+            wall = np.where(np.all(cr2 <= rr, axis=0), np.inf, wall)
+        b = np.column_stack([caps, wall])
+    return _and_bound(g, b)
+
+
+def _prism_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    import shapely
+    n = len(pts)
+    zg = np.column_stack([pts[:, 2] - self.z0, self.z1 - pts[:, 2]])
+    inxy = shapely.intersects_xy(self.polygon, pts[:, 0], pts[:, 1])  # as Prism.contains
+    dxy = shapely.distance(self.polygon.boundary, shapely.points(pts[:, 0], pts[:, 1]))
+    if direction is not None:
+        zb = halfspace_ray_mm(zg, np.column_stack([direction[:, 2], -direction[:, 2]]))
+        pb = _polygon_ray_mm(self.polygon, pts, direction)
+    else:
+        if hull_lo is None:
+            zb = np.abs(zg)
+        else:
+            zmin = np.column_stack([hull_lo[:, 2] - self.z0, self.z1 - hull_hi[:, 2]])
+            zmax = np.column_stack([hull_hi[:, 2] - self.z0, self.z1 - hull_lo[:, 2]])
+            zb = np.where((zmin >= 0) | (zmax < 0), np.inf, np.abs(zg))
+        pb = dxy.astype(float)
+    if hull_lo is not None and n:
+        # The hull's XY extent all inside or all outside the polygon: the XY predicate is constant.
+        xs = np.column_stack([hull_lo[:, 0], hull_hi[:, 0], hull_hi[:, 0], hull_lo[:, 0]]).ravel()
+        ys = np.column_stack([hull_lo[:, 1], hull_lo[:, 1], hull_hi[:, 1], hull_hi[:, 1]]).ravel()
+        hull = shapely.convex_hull(shapely.multipoints(shapely.points(xs, ys),
+                                                       indices=np.repeat(np.arange(n), 4)))
+        const = shapely.covers(self.polygon, hull) | shapely.disjoint(self.polygon, hull)
+        pb = np.where(const, np.inf, pb)
+    g = np.column_stack([zg, np.where(inxy, 1.0, -1.0)])
+    return _and_bound(g, np.column_stack([zb, pb]))
+
+
+def _polygon_ray_mm(polygon, pts, direction) -> np.ndarray:
+    """How far along each ray its XY trace first meets an edge of the polygon (rings and holes).
+
+    Edges parallel to the trace are skipped: a trace along an edge stays on the (closed) boundary
+    until it reaches an end of that edge, which a neighbouring, non-parallel edge shares."""
+    rings = [polygon.exterior, *polygon.interiors]
+    xy = [np.asarray(r.coords)[:, :2] for r in rings]
+    a = np.concatenate([c[:-1] for c in xy])
+    e = np.concatenate([c[1:] - c[:-1] for c in xy])
+    o = pts[:, None, :2] - a[None]                      # (n, k, 2) from each edge's start
+    w = direction[:, None, :2]
+    den = w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]     # cross(w, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (e[None, :, 0] * o[..., 1] - e[None, :, 1] * o[..., 0]) / den   # cross(e, o) / cross(w, e)
+        lam = (w[..., 0] * o[..., 1] - w[..., 1] * o[..., 0]) / den         # cross(w, o) / cross(w, e)
+    slack = 1e-9
+    hit = (den != 0) & (t >= -slack) & (lam >= -slack) & (lam <= 1 + slack)
+    return np.maximum(np.where(hit, t, np.inf).min(axis=1), 0.0)
+
+
+def _mesh_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    inside = self.contains(pts)
+    b = np.full(len(pts), np.inf)
+    lo, hi = self.mesh.bounds
+    near = np.ones(len(pts), dtype=bool) if hull_lo is None else \
+        np.all((hull_hi >= lo) & (hull_lo <= hi), axis=1)
+    if near.any():
+        _, dist, _ = self.mesh.nearest.on_surface(pts[near])
+        b[near] = dist
+    return inside, b
+
+
+def _everywhere_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+    return np.ones(len(pts), dtype=bool), np.full(len(pts), np.inf)
+
+
+def _add_bounds() -> None:
+    doc = """Lower bound (mm) on how far from each point the shape's membership can change.
+
+        pts : (n, 3). With ``direction`` (n, 3, unit rows): along the ray p + t u, t >= 0; without it,
+        anywhere in the open ball around p. With ``hull_lo``/``hull_hi`` (n, 3): only changes at points
+        of that axis-aligned box count (the rest of the bead lies in it). inf where none can happen.
+        """
+    for cls, fn in ((Box, _box_mb), (Halfspace, _halfspace_mb), (Cylinder, _cylinder_mb),
+                    (Prism, _prism_mb), (MeshShape, _mesh_mb), (Everywhere, _everywhere_mb)):
+        cls._membership_bound = fn
+    Shape.boundary_distance = _shape_boundary_distance
+    Shape.boundary_distance.__doc__ = doc
+
+
+_add_bounds()

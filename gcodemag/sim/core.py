@@ -3,7 +3,7 @@
 One pass over the file, chunk by chunk, in four stages that each keep only a bounded tail:
 
 1. **read**: the reader's moves, the planner statics of every block (:func:`.planner.block_statics`),
-   the pole-map domain of every extrusion (:func:`gcodemag.split.line_pieces`), and the events (limit
+   the pole-map domain of every extrusion (:mod:`.targets`, from point membership alone), and the events (limit
    commands, drains and dwells, coil requests, fan, layers);
 2. **plan**: :class:`.planner.StreamPlanner` gives the speeds of the blocks whose look-ahead is final
    (about ``planner_blocks`` behind the reader), then their start and end times; the layer and
@@ -30,10 +30,10 @@ from ..coilstate import CoilMatcher
 from ..gcode.reader import GcodeReader, Kind
 from ..gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
 from ..profiles import Profile
-from ..split import arc_pieces, line_pieces
 from . import planner as pl
 from .planner import distance_at
 from .sync import Switches
+from .targets import TargetPlacer, coordinate_decimals, tolerance_mm
 from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
 
 __all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "part_offset", "classify"]
@@ -246,11 +246,13 @@ def part_offset(lines, profile: Profile, pmap, file: str) -> np.ndarray:
     return np.array([centre[0] - mc[0], centre[1] - mc[1], 0.0]), bool(reader.features)
 
 
-def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int
-             ) -> dict[int, list]:
-    """Fill ``domain`` and ``target`` of the extrusion rows of one chunk (exactly, by
-    :func:`gcodemag.split.line_pieces` and :func:`~gcodemag.split.arc_pieces`); return the pieces of
-    the moves that cross a boundary, keyed by global move index (``base`` + row)."""
+def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int,
+             placer: TargetPlacer | None = None, tol_mm: float = 0.0) -> dict[int, list]:
+    """Fill ``domain`` and ``target`` of the extrusion rows of one chunk, by the check's own
+    placement (:class:`.targets.TargetPlacer`, point membership only, nothing of the splitter); return
+    the pieces of the moves that change domain, keyed by global move index (``base`` + row). Pieces
+    shorter than ``tol_mm`` (the file's coordinate precision) are not targets of their own."""
+    placer = placer if placer is not None else TargetPlacer(pmap)
     is_ext = rows["kind"] == Kind.EXTRUDE
     straight = is_ext.copy()
     if len(arc_rows):
@@ -260,14 +262,14 @@ def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap,
     if len(ext):
         p0 = np.column_stack([rows["x0"][ext], rows["y0"][ext], rows["z0"][ext]])
         p1 = np.column_stack([rows["x1"][ext], rows["y1"][ext], rows["z1"][ext]])
-        dom, sp = line_pieces(pmap, p0, p1)
+        dom, sp = placer.lines(p0, p1, tol_mm)
         rows["domain"][ext] = dom
         for r, pieces in sp.items():
             splits[int(ext[r])] = pieces
     if len(arc_rows):
         keep = is_ext[arc_rows]
         if keep.any():
-            dom, sp = arc_pieces(pmap, arc_recs[keep])
+            dom, sp = placer.arcs(arc_recs[keep], tol_mm)
             sel = arc_rows[keep]
             rows["domain"][sel] = dom
             for r, pieces in sp.items():
@@ -514,7 +516,12 @@ class Core:
         rows["domain"] = -1
         if self.pmap is not None:
             arc = np.nonzero(mv["arc"] != 0)[0]
-            self.splits_q.update(classify(rows, arc, mv[arc], self.pmap, self.pol_code, base))
+            if getattr(self, "placer", None) is None or self.placer.pmap is not self.pmap:
+                self.placer, self.decimals = TargetPlacer(self.pmap), 0
+            # the finest coordinate precision seen so far (a chunk of round numbers says little)
+            self.decimals = max(self.decimals, coordinate_decimals(mv[mv["kind"] == Kind.EXTRUDE]))
+            self.splits_q.update(classify(rows, arc, mv[arc], self.pmap, self.pol_code, base,
+                                          self.placer, tolerance_mm(self.decimals)))
         self.home_s += float(st["fixed_s"].sum())
         # Drain flags of this chunk's moves are final (later events come after its last move); the
         # events at the next move boundary (k = base + m) stay in self.ev for the next chunk.
