@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -13,10 +12,10 @@ from . import __version__
 from .errors import InputError
 from .gcode.header import header_text
 from .gcode.reader import marks_features
-from .io import atomic_write, open_gcode_lines
-from .polemap import PoleMap, load_pole_map
+from .io import atomic_write, open_gcode_lines, write_json
+from .polemap import PoleMap, resolve_map
 from .process import ProcessOptions, ProcessSummary, Processor, part_offset
-from .profiles import Profile, load_profile
+from .profiles import Profile, resolve_profile
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
            "resolve_profile", "write_json"]
@@ -26,30 +25,9 @@ __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "
 AUTO_JOBS_MIN_BYTES = 2_000_000
 
 
-def resolve_profile(profile: str | Profile | None) -> Profile:
-    return profile if isinstance(profile, Profile) else load_profile(profile)
-
-
-def resolve_map(pole_map: str | os.PathLike | PoleMap) -> PoleMap:
-    return pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
-
-
 def default_output_path(input_path: str) -> str:
     p = Path(input_path)
     return str(p.with_name(p.stem + ".mag" + (p.suffix or ".gcode")))
-
-
-def write_json(path: str, data: dict) -> None:
-    atomic_write(path, [json.dumps(data, indent=2, default=_json_default) + "\n"])
-
-
-def _json_default(o):
-    import numpy as np
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import sys
 import tempfile
@@ -11,7 +12,7 @@ from typing import Iterable, Iterator
 
 from .errors import InputError
 
-__all__ = ["open_gcode_lines", "atomic_write", "BINARY_MAGIC", "read_text_lines"]
+__all__ = ["open_gcode_lines", "atomic_write", "BINARY_MAGIC", "read_text_lines", "write_json"]
 
 BINARY_MAGIC = b"GCDE"
 ENCODING = "utf-8"
@@ -95,3 +96,17 @@ def atomic_write(path: str, chunks: Iterable[str]) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def write_json(path: str, data: dict) -> None:
+    """Write ``data`` as indented JSON, atomically (numpy scalars and arrays as plain values)."""
+    atomic_write(path, [json.dumps(data, indent=2, default=_json_default) + "\n"])
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)

@@ -19,7 +19,8 @@ from typing import Any, Mapping
 
 from .errors import ProfileError
 
-__all__ = ["Profile", "SCHEMA", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs"]
+__all__ = ["Profile", "SCHEMA", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs",
+           "resolve_profile"]
 
 DEFAULT_PROFILE = "sandraw-s180"
 SYNC_MODES = ("stop", "inline", "immediate")
@@ -212,6 +213,11 @@ def load_profile(name_or_path: str | None = None, *, _seen: tuple[str, ...] = ()
     raw = _resolve(path, _seen)
     data = _validate(raw, str(path))
     return Profile(data["profile"]["name"], str(path), MappingProxyType(data))
+
+
+def resolve_profile(profile: "str | Profile | None") -> Profile:
+    """A Profile as given, or loaded by name or path (None: the default profile)."""
+    return profile if isinstance(profile, Profile) else load_profile(profile)
 
 
 def _resolve(path: Path, seen: tuple[str, ...]) -> dict:

@@ -13,7 +13,7 @@ from ..errors import MapError
 from .model import POLARITIES, PoleMap, Region, Stripes
 from .shapes import Box, Cylinder, Everywhere, Halfspace, MeshShape, Prism
 
-__all__ = ["load_pole_map", "parse_pole_map"]
+__all__ = ["load_pole_map", "parse_pole_map", "resolve_map"]
 
 _TOP_KEYS = ("version", "frame", "default", "extent", "region")
 _REGION_KEYS = ("name", "box", "halfspace", "cylinder", "polygon", "mesh", "everywhere", "polarity",
@@ -41,6 +41,11 @@ def load_pole_map(path: str | Path) -> PoleMap:
     except UnicodeDecodeError:
         raise MapError("pole map is not UTF-8 text", file=str(path)) from None
     return parse_pole_map(text, source=str(path), base_dir=path.parent)
+
+
+def resolve_map(pole_map) -> PoleMap:
+    """A PoleMap as given, or loaded from its path."""
+    return pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
 
 
 def parse_pole_map(text: str, *, source: str = "<map>", base_dir: Path | None = None) -> PoleMap:

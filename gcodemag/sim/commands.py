@@ -35,7 +35,7 @@ def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
 
     Exit 0 when every limit of the profile passes, 1 when one fails, 2 on bad input.
     """
-    from ..api import write_json
+    from ..io import write_json
     from .report import check
     report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
     click.echo(report.text())
@@ -63,7 +63,7 @@ def coil_fit(csv_path, profile, fan):
     HEATING.csv has a header and columns time_s, temp_c and optionally current_a and voltage_v
     (or resistance_ohm). Prints the profile lines to paste.
     """
-    from ..api import resolve_profile
+    from ..profiles import resolve_profile
     from .fit import fit_coil, read_heating_csv
     data = read_heating_csv(csv_path)
     fit = fit_coil(data, resolve_profile(profile))

@@ -186,7 +186,8 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
         Lines per range of the report's ``line_ranges`` (:meth:`CheckReport.to_dict`), timed while
         the file streams by.
     """
-    from ..api import resolve_map, resolve_profile
+    from ..polemap import resolve_map
+    from ..profiles import resolve_profile
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map) if pole_map is not None else None
     name = str(path)
