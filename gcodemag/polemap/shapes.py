@@ -383,15 +383,30 @@ def box_membership_bound(lo, hi, pts, direction=None, hull_lo=None, hull_hi=None
     """(inside, bound) for axis-aligned boxes; lo, hi (3,) or one row per point (many boxes at once)."""
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
-    g = np.concatenate([pts - lo, hi - pts], axis=1)  # the same comparisons as Box.contains
     if direction is not None:
-        b = halfspace_ray_mm(g, np.concatenate([direction, -direction], axis=1))
-    else:
-        b = np.abs(g)
-        if hull_lo is not None:
-            gmin = np.concatenate([hull_lo - lo, hi - hull_hi], axis=1)
-            gmax = np.concatenate([hull_hi - lo, hi - hull_lo], axis=1)
-            b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
+        # The six face predicates along the ray, per axis (the same bound as _and_bound's, in half
+        # the passes: the check runs this on every bead).
+        d_lo = pts - lo                      # the same comparisons as Box.contains
+        d_hi = hi - pts
+        inside = np.all(d_lo >= 0, axis=1) & np.all(d_hi >= 0, axis=1)
+        u = direction
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # inside: where the ray reaches the face it is heading for (nan: in the face's plane)
+            t_exit = np.where(u > 0, d_hi, d_lo) / np.abs(u)
+            exit_ = np.fmin.reduce(t_exit, axis=1)
+            # outside: when every violated face predicate holds again (inf: moving away)
+            below, above = d_lo < 0, d_hi < 0
+            gap = np.where(below, -d_lo, np.where(above, -d_hi, 0.0))
+            toward = np.where(below, u, np.where(above, -u, 1.0))
+            entry = np.where(toward > 0, gap / toward, np.inf).max(axis=1)
+        b = np.where(inside, exit_, entry)
+        return inside, np.where(np.isnan(b), np.inf, b)
+    g = np.concatenate([pts - lo, hi - pts], axis=1)  # the same comparisons as Box.contains
+    b = np.abs(g)
+    if hull_lo is not None:
+        gmin = np.concatenate([hull_lo - lo, hi - hull_hi], axis=1)
+        gmax = np.concatenate([hull_hi - lo, hi - hull_lo], axis=1)
+        b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
     return _and_bound(g, b)
 
 
@@ -411,7 +426,9 @@ def _halfspace_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
     return g >= 0, _linear_bound(g, rate, gmin, gmax)
 
 
-def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
+def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None, coaxial=None):
+    """``coaxial`` (n,) bool: the rest of the bead keeps its distance to the axis (an arc about
+    it), so the wall predicate is constant along it."""
     a = self.axis
     v = pts - self.base
     s, r2 = self._axial_radial2(pts)  # as Cylinder.contains
@@ -456,6 +473,8 @@ def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
             cs = cv @ a
             cr2 = np.einsum("kij,kij->ki", cv, cv) - cs * cs
             wall = np.where(np.all(cr2 <= rr, axis=0), np.inf, wall)
+        if coaxial is not None:
+            wall = np.where(coaxial, np.inf, wall)
         b = np.column_stack([caps, wall])
     return _and_bound(g, b)
 

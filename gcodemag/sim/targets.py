@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from ..gcode.arcs import arc_geometry, arc_point
-from ..polemap.shapes import Box, box_membership_bound, halfspace_ray_mm
+from ..polemap.shapes import Box, Cylinder, MeshShape, Prism, box_membership_bound, halfspace_ray_mm
 
 __all__ = ["TargetPlacer", "FLOOR_MM", "STEP_PAST_MM"]
 
@@ -50,13 +50,16 @@ class TargetPlacer:
         self.pmap = pmap
         regs = pmap.regions
         self.n_regions = len(regs)
+        # straight beads need hulls only for shapes whose ray bound is not exact
+        self._arc_centres = None   # (cx, cy) per bead while arcs are traced
+        self.needs_hull = any(isinstance(r.shape, (Prism, MeshShape)) for r in regs)
         self.is_box = np.array([isinstance(r.shape, Box) for r in regs], dtype=bool)
         self.box_lo = np.array([r.shape.lo if isinstance(r.shape, Box) else np.zeros(3) for r in regs]
                                ).reshape(-1, 3)
         self.box_hi = np.array([r.shape.hi if isinstance(r.shape, Box) else np.zeros(3) for r in regs]
                                ).reshape(-1, 3)
-        self.striped = [k for k, r in enumerate(regs) if r.stripes is not None]
         bounds = [r.shape.bounds() for r in regs]
+        self.striped = [k for k, r in enumerate(regs) if r.stripes is not None and bounds[k] is not None]
         self.unbounded = np.array([k for k, b in enumerate(bounds) if b is None], dtype=np.int64)
         self.bounded = np.array([k for k, b in enumerate(bounds) if b is not None], dtype=np.int64)
         self.lo = np.array([bounds[k][0] for k in self.bounded]).reshape(-1, 3)
@@ -88,54 +91,67 @@ class TargetPlacer:
         self.grid = (g, glo, ghi, cell, table)
 
     def _pairs(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(bead, region) pairs, sorted by bead, of every region whose bounds meet the bead's box.
+        """(bead, region) pairs, sorted by bead, of every bounded region whose bounds meet the bead's
+        box (a pair may repeat: that costs time, never correctness). Unbounded regions meet every
+        bead and are not listed.
 
         A region whose bounds miss a bead's box holds none of the bead: its membership is constant
         (false) along it, so it cannot change the domain there."""
-        n = len(blo)
-        beads, regs = [], []
-        if len(self.bounded):
-            if self.grid is None:
-                hit = np.all((bhi[:, None, :] >= self.lo[None]) & (blo[:, None, :] <= self.hi[None]),
-                             axis=2)
-                b, j = np.nonzero(hit)
-            else:
-                b, j = self._grid_pairs(blo, bhi)
-            beads.append(b)
-            regs.append(self.bounded[j])
-        if len(self.unbounded):
-            beads.append(np.repeat(np.arange(n), len(self.unbounded)))
-            regs.append(np.tile(self.unbounded, n))
-        if not beads:
+        if not len(self.bounded):
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-        key = np.unique(np.concatenate(beads) * self.n_regions + np.concatenate(regs))
-        return key // self.n_regions, key % self.n_regions
+        if self.grid is None:
+            hit = np.all((bhi[:, None, :] >= self.lo[None]) & (blo[:, None, :] <= self.hi[None]), axis=2)
+            b, j = np.nonzero(hit)
+        else:
+            b, j = self._grid_pairs(blo, bhi)
+        return b, self.bounded[j]
 
     def _grid_pairs(self, blo, bhi):
         g, glo, ghi, cell, table = self.grid
-        inside = np.all((bhi[:, :2] >= glo) & (blo[:, :2] <= ghi), axis=1)
-        idx = np.nonzero(inside)[0]
-        c0 = np.clip(np.floor((blo[idx, :2] - glo) / cell).astype(np.int64), 0, g - 1)
-        c1 = np.clip(np.floor((bhi[idx, :2] - glo) / cell).astype(np.int64), 0, g - 1)
-        ny = c1[:, 1] - c0[:, 1] + 1
-        ncell = (c1[:, 0] - c0[:, 0] + 1) * ny
-        rep = np.repeat(np.arange(len(idx)), ncell)
-        k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-        cells = (c0[rep, 0] + k // ny[rep]) * g + c0[rep, 1] + k % ny[rep]
-        cand = table[cells]
-        bb = np.repeat(idx[rep], cand.shape[1])
-        jj = cand.ravel()
-        ok = jj >= 0
-        bb, jj = bb[ok], jj[ok]
-        key = np.unique(bb * len(self.bounded) + jj)
-        bb, jj = key // len(self.bounded), key % len(self.bounded)
-        meet = np.all((bhi[bb] >= self.lo[jj]) & (blo[bb] <= self.hi[jj]), axis=1)
-        return bb[meet], jj[meet]
+        c0 = np.clip(np.floor((blo[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
+        c1 = np.clip(np.floor((bhi[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
+        meets_grid = np.all((bhi[:, :2] >= glo) & (blo[:, :2] <= ghi), axis=1)
+        one = meets_grid & np.all(c0 == c1, axis=1)
+        # beads within one cell (most): that cell's list, all at once
+        i1 = np.nonzero(one)[0]
+        cand = table[c0[i1, 0] * g + c0[i1, 1]]
+        jj = np.maximum(cand, 0)
+        ok = (cand >= 0) & np.all((bhi[i1, None, :] >= self.lo[jj]) & (blo[i1, None, :] <= self.hi[jj]),
+                                  axis=2)
+        r, c = np.nonzero(ok)
+        bb, jj = i1[r], cand[r, c]
+        many = np.nonzero(meets_grid & ~one)[0]
+        if len(many):
+            # beads over several cells: every cell of their box (a region may come twice)
+            a0, a1 = c0[many], c1[many]
+            ny = a1[:, 1] - a0[:, 1] + 1
+            ncell = (a1[:, 0] - a0[:, 0] + 1) * ny
+            rep = np.repeat(np.arange(len(many)), ncell)
+            k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+            cells = (a0[rep, 0] + k // ny[rep]) * g + a0[rep, 1] + k % ny[rep]
+            cm = table[cells]
+            mb = np.repeat(many[rep], cm.shape[1])
+            mj = cm.ravel()
+            keep = mj >= 0
+            mb, mj = mb[keep], mj[keep]
+            meet = np.all((bhi[mb] >= self.lo[mj]) & (blo[mb] <= self.hi[mj]), axis=1)
+            bb = np.concatenate([bb, mb[meet]])
+            jj = np.concatenate([jj, mj[meet]])
+            order = np.argsort(bb, kind="stable")
+            bb, jj = bb[order], jj[order]
+        return bb, jj
 
     # -- the bound at a set of points ----------------------------------------------------------------
-    def _bound(self, pb, pr, pts, direction, hull_lo, hull_hi, n_beads, first) -> np.ndarray:
+    def _bound(self, pb, pr, pts, direction, hull_lo, hull_hi, n_beads, first, bead_pts,
+               bead_dir, bead_hlo, bead_hhi) -> np.ndarray:
         """Per bead, the least bound over its pairs (pb, pr: bead and region of each pair, sorted by
-        bead; pts, direction, hulls: one row per pair; first: index of each bead's first pair)."""
+        bead; pts, direction, hulls: one row per pair; first: index of each bead's first pair) and
+        over the unbounded regions (bead_*: one row per bead)."""
+        out = np.full(n_beads, np.inf)
+        for k in self.unbounded.tolist():
+            out = np.minimum(out, self._region_bound(k, bead_pts, bead_dir, bead_hlo, bead_hhi))
+        if not len(pb):
+            return out
         inside = np.ones(len(pb), dtype=bool)
         b = np.full(len(pb), np.inf)
         box = self.is_box[pr]
@@ -150,19 +166,35 @@ class TargetPlacer:
         if len(other):
             for k in np.unique(pr[other]).tolist():
                 sel = other[pr[other] == k]
-                inside[sel], b[sel] = regions[k].shape._membership_bound(
-                    pts[sel], _rows(direction, sel), _rows(hull_lo, sel), _rows(hull_hi, sel))
+                shape = regions[k].shape
+                extra = {}
+                if isinstance(shape, Cylinder) and self._arc_centres is not None \
+                        and abs(abs(shape.axis[2]) - 1.0) < 1e-12:
+                    # an arc about a vertical cylinder's axis runs at a fixed distance from it
+                    cx, cy = self._arc_centres
+                    beads = pb[sel]
+                    extra["coaxial"] = (np.abs(cx[beads] - shape.base[0]) <= 1e-9) & \
+                        (np.abs(cy[beads] - shape.base[1]) <= 1e-9)
+                inside[sel], b[sel] = shape._membership_bound(
+                    pts[sel], _rows(direction, sel), _rows(hull_lo, sel), _rows(hull_hi, sel), **extra)
         for k in self.striped:
             sel = np.nonzero((pr == k) & inside)[0]
             if len(sel):
                 sb = _stripe_bound(regions[k].stripes, pts[sel], _rows(direction, sel),
                                    _rows(hull_lo, sel), _rows(hull_hi, sel))
                 b[sel] = np.minimum(b[sel], sb)
-        out = np.full(n_beads, np.inf)
-        if len(pb):
-            has = np.nonzero(np.diff(np.append(first, len(pb))) > 0)[0]
-            out[has] = np.minimum.reduceat(b, first[has])
+        has = np.nonzero(np.diff(np.append(first, len(pb))) > 0)[0]
+        out[has] = np.minimum(out[has], np.minimum.reduceat(b, first[has]))
         return out
+
+    def _region_bound(self, k, pts, direction, hull_lo, hull_hi) -> np.ndarray:
+        r = self.pmap.regions[k]
+        inside, b = r.shape._membership_bound(pts, direction, hull_lo, hull_hi)
+        if r.stripes is not None and inside.any():
+            sel = np.nonzero(inside)[0]
+            b[sel] = np.minimum(b[sel], _stripe_bound(r.stripes, pts[sel], _rows(direction, sel),
+                                                      _rows(hull_lo, sel), _rows(hull_hi, sel)))
+        return b
 
     # -- beads ---------------------------------------------------------------------------------------
     def lines(self, p0: np.ndarray, p1: np.ndarray, tol_mm: float = 0.0
@@ -204,22 +236,29 @@ class TargetPlacer:
         def hull(rows, s):
             return blo[rows], bhi[rows]
 
-        return self._trace(length, point, hull, None, tol_mm)
+        self._arc_centres = (cx, cy)
+        try:
+            return self._trace(length, point, hull, None, tol_mm)
+        finally:
+            self._arc_centres = None
 
     def _trace(self, length, point, hull, u, tol_mm):
         m = len(length)
         domain_ids = self.pmap.domain_ids
         allr = np.arange(m)
         zero = np.zeros(m)
-        dom = domain_ids(point(allr, zero)).astype(np.int64)
+        # Tracing starts (and stops) STEP_PAST_MM inside the bead: a bead that starts or ends on a
+        # boundary (every piece of a processed file does) is not given a piece of no length there.
+        s0 = np.where(length > 2 * STEP_PAST_MM, STEP_PAST_MM, length * 0.5)
+        dom = domain_ids(point(allr, s0)).astype(np.int64)
         out: dict[int, Pieces] = {}
         if m == 0 or not self.n_regions:
             return dom.astype(np.int32), out
         blo, bhi = hull(allr, zero)
         pb, pr = self._pairs(blo, bhi)
         # active beads: rows, their position s, current domain, stall counter
-        rows = allr[length > 0]
-        s = np.zeros(len(rows))
+        rows = allr[length > 2 * STEP_PAST_MM]
+        s = s0[rows]
         cur = dom[rows].copy()
         stall = np.zeros(len(rows), dtype=np.int64)
         br_bead, br_s, br_dom = [], [], []
@@ -231,11 +270,13 @@ class TargetPlacer:
             spb, spr = pb[sel], pr[sel]
             local = np.searchsorted(rows, spb)           # pair -> position in rows
             first = np.searchsorted(local, np.arange(len(rows)))
-            hlo, hhi = hull(rows, s)
-            rho = self._bound(spb, spr, point(rows, s)[local], None if u is None else u[spb],
-                              hlo[local], hhi[local], len(rows), first)
+            pts = point(rows, s)
+            hlo, hhi = hull(rows, s) if self.needs_hull or u is None else (None, None)
+            ur = None if u is None else u[rows]
+            rho = self._bound(spb, spr, pts[local], _rows(ur, local), _rows(hlo, local),
+                              _rows(hhi, local), len(rows), first, pts, ur, hlo, hhi)
             L = length[rows]
-            go = s + rho < L
+            go = s + rho < L - STEP_PAST_MM
             rows, s, cur, stall, rho, L = rows[go], s[go], cur[go], stall[go], rho[go], L[go]
             if not len(rows):
                 break
@@ -290,8 +331,11 @@ class TargetPlacer:
         short_b[bead[(s - start < tol) | (last & (L - s < tol))]] = True
         prev_dom = np.where(first, dom[bead], np.concatenate([[0], new[:-1]]))
         keep = ~short_b[bead]
-        heads = np.nonzero(first & keep)[0].tolist()
-        kb = bead[keep]
+        two = first & last & keep                  # one change: two pieces, the common case
+        t2 = (s[two] / L[two]).tolist()
+        out.update({b: [(0.0, t, d0), (t, 1.0, d1)] for b, t, d0, d1 in zip(
+            bead[two].tolist(), t2, prev_dom[two].tolist(), new[two].tolist())})
+        heads = np.nonzero(first & keep & ~two)[0].tolist()
         # fractions: every bead's pieces are [start_k, s_k] with the previous domain, then [s_last, L]
         t_s = (s / L).tolist()
         t_start = (start / L).tolist()
@@ -309,7 +353,6 @@ class TargetPlacer:
                     break
                 j += 1
             out[b] = pieces
-        del kb
         for b in np.nonzero(short_b)[0].tolist():
             sel = bead == b
             Lb = float(length[b])
