@@ -1,5 +1,6 @@
-"""The simulator classifies extrusions with the core's exact lookups (gcodemag.split.line_pieces),
-chunk by chunk: the same answers as one call over the whole file."""
+"""The simulator classifies extrusions with its own placement (gcodemag.sim.targets), chunk by chunk:
+the same answers as one call over the whole file, and the domains a dense sampling of the map's
+membership finds along every move."""
 
 import numpy as np
 import pytest
@@ -7,7 +8,7 @@ import pytest
 from gcodemag.gcode.reader import Kind
 from gcodemag.polemap import load_pole_map, parse_pole_map
 from gcodemag.sim.core import SIM_DTYPE, classify
-from gcodemag.split import line_pieces
+from gcodemag.sim.targets import TargetPlacer
 
 from .conftest import SAMPLES
 
@@ -40,7 +41,7 @@ def _maps():
 
 
 @pytest.mark.parametrize("k", [0, 1, 2])
-def test_chunked_classification_is_the_exact_lookup(k):
+def test_chunked_classification_is_one_placement_and_the_sampled_map(k):
     pmap = _maps()[k]
     rng = np.random.default_rng(7 + k)
     n = 20000
@@ -51,7 +52,7 @@ def test_chunked_classification_is_the_exact_lookup(k):
     p1[3000:4000] = p0[3000:4000] + rng.normal(0.0, 30.0, (1000, 3))   # long moves
     p1[4000:4500] = p0[4000:4500]                                       # zero-length
     p0[5001:8000] = p1[5000:7999]                                       # continuing paths
-    d_ref, s_ref = line_pieces(pmap, p0, p1)
+    p1[8000:9000, 2] = p0[8000:9000, 2] = 10.1                          # in the bands' bottom face
     pol_code = np.array([{"off": 0, "N": 1, "S": 2}[p] for p in pmap.polarity_of], dtype=np.int8)
     rows = np.zeros(n, dtype=SIM_DTYPE)
     rows["kind"] = Kind.EXTRUDE
@@ -61,13 +62,13 @@ def test_chunked_classification_is_the_exact_lookup(k):
         rows[name + "1"] = p1[:, a]
     rows["domain"] = rows["target"] = -1
     splits = {}
+    placer = TargetPlacer(pmap)
     for a in range(0, n, 3001):                 # chunks as the reader gives them
         part = rows[a:a + 3001]
-        splits.update(classify(part, np.zeros(0, np.int64), None, pmap, pol_code, a))
+        splits.update(classify(part, np.zeros(0, np.int64), None, pmap, pol_code, a, placer))
     ext = rows["kind"] == Kind.EXTRUDE
-    # The exact lookup on the extrusions alone (travel is not classified).
-    d_ext, s_ext = line_pieces(pmap, p0[ext], p1[ext])
     idx = np.nonzero(ext)[0]
+    d_ext, s_ext = TargetPlacer(pmap).lines(p0[ext], p1[ext])   # one call, fresh placer
     want = d_ext.copy()
     for r, pieces in s_ext.items():
         want[r] = max(pieces, key=lambda p: p[1] - p[0])[2]
@@ -75,4 +76,15 @@ def test_chunked_classification_is_the_exact_lookup(k):
     assert (rows["target"][ext] == pol_code[want]).all()
     assert (rows["domain"][~ext] == -1).all()
     assert splits == {int(idx[r]): pieces for r, pieces in s_ext.items()}
-    assert len(d_ref) == n and len(s_ref) >= 0
+    assert len(splits) > 500
+    # every 25th extrusion against the map sampled every 0.02 mm (away from the pieces' ends)
+    for j in idx[::25].tolist():
+        L = float(np.linalg.norm(p1[j] - p0[j]))
+        if L == 0:
+            continue
+        s = np.arange(0.01, L, 0.02)
+        got = pmap.domain_ids(p0[j] + (s / L)[:, None] * (p1[j] - p0[j]))
+        plist = splits.get(j, [(0.0, 1.0, int(rows["domain"][j]))])
+        for a0, a1, d in plist:
+            inner = (s > a0 * L + 1e-4) & (s < a1 * L - 1e-4)
+            assert (got[inner] == d).all(), (j, plist)

@@ -1,0 +1,50 @@
+"""Done-when figure of issue 10: every shipped sample with its map, and every corpus file with the
+bed-stripe map, processed by `process`, realises its map with fidelity >= 0.99999 as `check`'s own
+placement sees it (top and bottom layers included)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+import gcodemag
+from gcodemag.sim import check
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+SAMPLES = ROOT / "samples"
+CORPUS = ROOT / "tests" / "corpus"
+BED = ROOT / "tests" / "core" / "golden" / "bed_stripes.toml"
+BAR = SAMPLES / "bar-snns.toml"
+CAPSULE = SAMPLES / "capsule-nssn-snns.toml"
+CAPSULE8 = SAMPLES / "capsule-nssnnssn.toml"
+
+# which map goes with which file: as in tests/core/test_samples.py
+CASES = [(p, BAR if "bar" in p.name else CAPSULE) for p in sorted(SAMPLES.glob("*.gcode"))
+         if "2tool" not in p.name]
+CASES.append((SAMPLES / "prusaslicer_capsule_vase.gcode", CAPSULE8))
+CASES += [(p, BED) for p in sorted(CORPUS.glob("*.gcode"))]
+
+#: Files with layers in a plane of the map's boundaries, where today's splitter leaves moves that
+#: cross a stripe edge in that plane whole (fixed on branch split): the bars' top layer at the box's
+#: max z = 2, and the corpus layers at z = 3 and 5, the band cylinder's cap planes (also outside it).
+FACE_BUG = {"cura_bar.gcode", "prusaslicer_bar.gcode", "prusaslicer_bar_fwretract.gcode",
+            "prusaslicer_bar_reprap.gcode", "prusaslicer_bar_smoothie.gcode", "slic3r_bar.gcode",
+            "orcaslicer2.3.0b2_arcs_thumbnails.gcode", "prusaslicer2.6.1_benchy_thumbnails.gcode"}
+
+MIN_FIDELITY = 0.99999
+
+
+def _param(src, pmap):
+    marks = [pytest.mark.xfail(strict=True, reason="splitter face bug, fixed on branch split")] \
+        if src.name in FACE_BUG else []
+    return pytest.param(src, pmap, id=f"{src.name}:{pmap.stem}", marks=marks)
+
+
+@pytest.mark.parametrize("src,pmap", [_param(s, m) for s, m in CASES])
+def test_processed_file_realises_its_map(tmp_path, src, pmap):
+    out = tmp_path / "out.gcode"
+    gcodemag.process(str(src), str(pmap), output=str(out))
+    report = check(str(out), str(pmap), min_fidelity=MIN_FIDELITY)
+    s = report.summary
+    assert s["fidelity_r"] >= MIN_FIDELITY, (s["fidelity_r"], s["worst_moves"][:3])
