@@ -388,17 +388,20 @@ def box_membership_bound(lo, hi, pts, direction=None, hull_lo=None, hull_hi=None
         # the passes: the check runs this on every bead).
         d_lo = pts - lo                      # the same comparisons as Box.contains
         d_hi = hi - pts
-        inside = np.all(d_lo >= 0, axis=1) & np.all(d_hi >= 0, axis=1)
         u = direction
+        below, above = d_lo < 0, d_hi < 0
+        out = below | above
+        # (column by column: numpy reduces short trailing axes slowly, and this runs on every bead)
+        inside = ~(out[:, 0] | out[:, 1] | out[:, 2])
         with np.errstate(divide="ignore", invalid="ignore"):
             # inside: where the ray reaches the face it is heading for (nan: in the face's plane)
             t_exit = np.where(u > 0, d_hi, d_lo) / np.abs(u)
-            exit_ = np.fmin.reduce(t_exit, axis=1)
+            exit_ = np.fmin(np.fmin(t_exit[:, 0], t_exit[:, 1]), t_exit[:, 2])
             # outside: when every violated face predicate holds again (inf: moving away)
-            below, above = d_lo < 0, d_hi < 0
             gap = np.where(below, -d_lo, np.where(above, -d_hi, 0.0))
             toward = np.where(below, u, np.where(above, -u, 1.0))
-            entry = np.where(toward > 0, gap / toward, np.inf).max(axis=1)
+            t_in = np.where(toward > 0, gap / toward, np.inf)
+            entry = np.maximum(np.maximum(t_in[:, 0], t_in[:, 1]), t_in[:, 2])
         b = np.where(inside, exit_, entry)
         return inside, np.where(np.isnan(b), np.inf, b)
     g = np.concatenate([pts - lo, hi - pts], axis=1)  # the same comparisons as Box.contains

@@ -64,6 +64,8 @@ class TargetPlacer:
         self.bounded = np.array([k for k, b in enumerate(bounds) if b is not None], dtype=np.int64)
         self.lo = np.array([bounds[k][0] for k in self.bounded]).reshape(-1, 3)
         self.hi = np.array([bounds[k][1] for k in self.bounded]).reshape(-1, 3)
+        self.lo_cols = [self.lo[:, k].copy() for k in range(3)]
+        self.hi_cols = [self.hi[:, k].copy() for k in range(3)]
         self._grid()
 
     # -- which regions can matter to which bead ------------------------------------------------------
@@ -73,7 +75,7 @@ class TargetPlacer:
         self.grid = None
         if nb < 8:
             return
-        g = int(min(64, max(4, round(2 * math.sqrt(nb)))))
+        g = int(min(64, max(4, round(math.sqrt(nb)))))
         glo = self.lo[:, :2].min(axis=0)
         ghi = self.hi[:, :2].max(axis=0)
         cell = np.maximum((ghi - glo) / g, 1e-9)
@@ -108,16 +110,19 @@ class TargetPlacer:
 
     def _grid_pairs(self, blo, bhi):
         g, glo, ghi, cell, table = self.grid
+        # (column by column: numpy reduces short trailing axes slowly, and this runs on every bead)
         c0 = np.clip(np.floor((blo[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
         c1 = np.clip(np.floor((bhi[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
-        meets_grid = np.all((bhi[:, :2] >= glo) & (blo[:, :2] <= ghi), axis=1)
-        one = meets_grid & np.all(c0 == c1, axis=1)
+        meets_grid = (bhi[:, 0] >= glo[0]) & (blo[:, 0] <= ghi[0]) & (bhi[:, 1] >= glo[1]) & \
+            (blo[:, 1] <= ghi[1])
+        one = meets_grid & (c0[:, 0] == c1[:, 0]) & (c0[:, 1] == c1[:, 1])
         # beads within one cell (most): that cell's list, all at once
         i1 = np.nonzero(one)[0]
         cand = table[c0[i1, 0] * g + c0[i1, 1]]
         jj = np.maximum(cand, 0)
-        ok = (cand >= 0) & np.all((bhi[i1, None, :] >= self.lo[jj]) & (blo[i1, None, :] <= self.hi[jj]),
-                                  axis=2)
+        ok = cand >= 0
+        for k in range(3):
+            ok &= (bhi[i1, k][:, None] >= self.lo_cols[k][jj]) & (blo[i1, k][:, None] <= self.hi_cols[k][jj])
         r, c = np.nonzero(ok)
         bb, jj = i1[r], cand[r, c]
         many = np.nonzero(meets_grid & ~one)[0]
