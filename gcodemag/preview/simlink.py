@@ -53,6 +53,7 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         seg = _segments_from_sim(res, pmap)
         tp = None
     seg = _realise(seg, res)
+    _tolerate(seg, res.moves)
     if tp is None:
         tp = _finish(seg, path, float(res.filament_diameter_mm or 1.75), pmap, "", [])
     else:
@@ -80,6 +81,20 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         extra["undefined after switches"] = f"{s['undefined_mm']:.1f} mm"
     tp.summary.update(extra)
     return tp
+
+
+def _tolerate(seg: np.ndarray, moves: np.ndarray) -> None:
+    """A piece shorter than the file's coordinate precision is not misplacement (as in ``check``):
+    it takes the realised polarity as its target, so it is not drawn as a mismatch (the highlight is
+    drawn at a minimum width, which made such slivers look like bands)."""
+    from ..sim.targets import coordinate_decimals, tolerance_mm
+    ext = np.nonzero((seg["target"] >= 0) & (seg["realised"] != seg["target"]))[0]
+    if not len(ext):
+        return
+    tol = tolerance_mm(coordinate_decimals(moves))   # the file's own coordinates, not the pieces'
+    d = np.column_stack([seg[a + "1"][ext] - seg[a + "0"][ext] for a in "xyz"])
+    short = ext[np.sqrt(np.einsum("ij,ij->i", d, d)) < tol]
+    seg["target"][short] = seg["realised"][short]
 
 
 _ARC_LINE = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?G0?[23](?![0-9.])", re.M | re.I)
