@@ -62,6 +62,8 @@ class TargetPlacer:
         self.striped = [k for k, r in enumerate(regs) if r.stripes is not None and bounds[k] is not None]
         self.unbounded = np.array([k for k, b in enumerate(bounds) if b is None], dtype=np.int64)
         self.bounded = np.array([k for k, b in enumerate(bounds) if b is not None], dtype=np.int64)
+        #: every region a pair can name is a box (pairs list bounded regions only)
+        self.all_boxes = bool(len(self.bounded)) and bool(self.is_box[self.bounded].all())
         self.lo = np.array([bounds[k][0] for k in self.bounded]).reshape(-1, 3)
         self.hi = np.array([bounds[k][1] for k in self.bounded]).reshape(-1, 3)
         self.lo_cols = [self.lo[:, k].copy() for k in range(3)]
@@ -157,17 +159,21 @@ class TargetPlacer:
             out = np.minimum(out, self._region_bound(k, bead_pts, bead_dir, bead_hlo, bead_hhi))
         if not len(pb):
             return out
-        inside = np.ones(len(pb), dtype=bool)
-        b = np.full(len(pb), np.inf)
         box = self.is_box[pr]
-        if box.any():
+        if self.all_boxes:          # (a map of boxes: no copies of the pair rows)
+            inside, b = box_membership_bound(self.box_lo[pr], self.box_hi[pr], pts, direction,
+                                             hull_lo, hull_hi)
+        else:
+            inside = np.ones(len(pb), dtype=bool)
+            b = np.full(len(pb), np.inf)
             sel = np.nonzero(box)[0]
-            r = pr[sel]
-            inside[sel], b[sel] = box_membership_bound(
-                self.box_lo[r], self.box_hi[r], pts[sel], _rows(direction, sel), _rows(hull_lo, sel),
-                _rows(hull_hi, sel))
+            if len(sel):
+                r = pr[sel]
+                inside[sel], b[sel] = box_membership_bound(
+                    self.box_lo[r], self.box_hi[r], pts[sel], _rows(direction, sel),
+                    _rows(hull_lo, sel), _rows(hull_hi, sel))
         regions = self.pmap.regions
-        other = np.nonzero(~box)[0]
+        other = np.zeros(0, dtype=np.int64) if self.all_boxes else np.nonzero(~box)[0]
         if len(other):
             for k in np.unique(pr[other]).tolist():
                 sel = other[pr[other] == k]
@@ -267,13 +273,13 @@ class TargetPlacer:
         cur = dom[rows].copy()
         stall = np.zeros(len(rows), dtype=np.int64)
         br_bead, br_s, br_dom = [], [], []
-        active = np.zeros(m, dtype=bool)
+        pos = np.full(m, -1, dtype=np.int64)
         while len(rows):
-            active[:] = False
-            active[rows] = True
-            sel = np.nonzero(active[pb])[0]
-            spb, spr = pb[sel], pr[sel]
-            local = np.searchsorted(rows, spb)           # pair -> position in rows
+            pos[:] = -1
+            pos[rows] = np.arange(len(rows))
+            local = pos[pb]                              # pair -> position in rows (-1: done)
+            sel = np.nonzero(local >= 0)[0]
+            spb, spr, local = pb[sel], pr[sel], local[sel]
             first = np.searchsorted(local, np.arange(len(rows)))
             pts = point(rows, s)
             hlo, hhi = hull(rows, s) if self.needs_hull or u is None else (None, None)
