@@ -50,8 +50,8 @@ class TargetPlacer:
         self.pmap = pmap
         regs = pmap.regions
         self.n_regions = len(regs)
-        # straight beads need hulls only for shapes whose ray bound is not exact
         self._arc_centres = None   # (cx, cy) per bead while arcs are traced
+        # straight beads need hulls only for shapes whose ray bound is not exact
         self.needs_hull = any(isinstance(r.shape, (Prism, MeshShape)) for r in regs)
         self.is_box = np.array([isinstance(r.shape, Box) for r in regs], dtype=bool)
         self.box_lo = np.array([r.shape.lo if isinstance(r.shape, Box) else np.zeros(3) for r in regs]
