@@ -15,10 +15,10 @@ from .gcode.header import header_text, round_offset
 from .gcode.reader import marks_features
 import numpy as np
 
-from .io import Outputs, atomic_write, check_input, open_gcode_lines, spooled
-from .polemap import PoleMap, load_pole_map
+from .io import Outputs, atomic_write, check_input, input_files, open_gcode_lines, spooled, write_json
+from .polemap import PoleMap, load_pole_map, resolve_map
 from .process import ProcessOptions, ProcessSummary, Processor, restore_lines
-from .profiles import Profile, load_profile, profile_dirs
+from .profiles import Profile, load_profile, profile_dirs, resolve_profile
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
            "resolve_profile", "write_json", "profile_ref", "input_files"]
@@ -28,48 +28,9 @@ __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "
 AUTO_JOBS_MIN_BYTES = 2_000_000
 
 
-def resolve_profile(profile: str | Profile | None) -> Profile:
-    return profile if isinstance(profile, Profile) else load_profile(profile)
-
-
-def resolve_map(pole_map: str | os.PathLike | PoleMap) -> PoleMap:
-    return pole_map if isinstance(pole_map, PoleMap) else load_pole_map(pole_map)
-
-
-def input_files(input: str | None = None, pole_map=None, profile=None) -> dict[str, list[str]]:
-    """The files a command reads, by label, for :class:`gcodemag.io.Outputs` (no output may name
-    one): the G-code, the pole map and its meshes, the profile and the profiles it extends."""
-    files: dict[str, list[str]] = {}
-    if input is not None:
-        files["input"] = [str(input)]
-    if pole_map is not None:
-        map_files = _map_files(pole_map)
-        files["pole map"] = map_files[:1]
-        files["mesh of the pole map"] = map_files[1:]
-    files["profile"] = list(resolve_profile(profile).files)
-    return files
-
-
 def default_output_path(input_path: str) -> str:
     p = Path(input_path)
     return str(p.with_name(p.stem + ".mag" + (p.suffix or ".gcode")))
-
-
-def write_json(path: str, data: dict) -> None:
-    atomic_write(path, [_json_text(data)])
-
-
-def _json_text(data: dict) -> str:
-    return json.dumps(data, indent=2, default=_json_default) + "\n"
-
-
-def _json_default(o):
-    import numpy as np
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
@@ -255,24 +216,6 @@ def _file_warnings(input: str, in_place: bool, *staged) -> list[str]:
         out.append(f"{input} had {staged[0].links} hard links: the processed file replaces it under "
                    "this name only, the other names keep the slicer's file")
     return out
-
-
-def _map_files(pole_map) -> list[str]:
-    """The pole map's file and the mesh files its regions name (outputs may not overwrite them)."""
-    if pole_map is None or isinstance(pole_map, PoleMap):
-        return []
-    path = Path(pole_map)
-    files = [str(path)]
-    try:
-        import tomllib
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-        for region in data.get("region", []) if isinstance(data.get("region"), list) else []:
-            mesh = region.get("mesh") if isinstance(region, dict) else None
-            if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
-                files.append(str(path.parent / mesh["file"]))
-    except (OSError, ValueError):
-        pass  # the map loaded already; this only widens the check
-    return files
 
 
 def _check_map_reached(pmap: PoleMap, summary: ProcessSummary, path: str, name: str,

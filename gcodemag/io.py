@@ -19,16 +19,19 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io as _io
+import json
 import os
 import stat
 import sys
 import tempfile
+from pathlib import Path
 from typing import Iterable, Iterator
 
 from .errors import InputError
 
 __all__ = ["open_gcode_lines", "atomic_write", "BINARY_MAGIC", "read_text_lines", "check_input",
-           "readable_path", "spooled", "display_name", "remove_spools", "Outputs", "same_file"]
+           "readable_path", "spooled", "display_name", "remove_spools", "Outputs", "same_file",
+           "write_json", "json_text", "input_files"]
 
 BINARY_MAGIC = b"GCDE"
 ENCODING = "utf-8"
@@ -436,3 +439,55 @@ def atomic_write(path: str, chunks: Iterable[str]) -> None:
     """
     with Outputs() as outs:
         outs.add(path, "output").write(chunks)
+
+
+def write_json(path: str, data: dict) -> None:
+    """Write ``data`` as indented JSON, atomically (numpy scalars and arrays as plain values)."""
+    atomic_write(path, [json_text(data)])
+
+
+def json_text(data: dict) -> str:
+    return json.dumps(data, indent=2, default=_json_default) + "\n"
+
+
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+def input_files(input: str | None = None, pole_map=None, profile=None) -> dict[str, list[str]]:
+    """The files a command reads, by label, for :class:`gcodemag.io.Outputs` (no output may name
+    one): the G-code, the pole map and its meshes, the profile and the profiles it extends."""
+    files: dict[str, list[str]] = {}
+    if input is not None:
+        files["input"] = [str(input)]
+    if pole_map is not None:
+        map_files = _map_files(pole_map)
+        files["pole map"] = map_files[:1]
+        files["mesh of the pole map"] = map_files[1:]
+    from .profiles import resolve_profile
+    files["profile"] = list(resolve_profile(profile).files)
+    return files
+
+
+def _map_files(pole_map) -> list[str]:
+    """The pole map's file and the mesh files its regions name (outputs may not overwrite them)."""
+    from .polemap import PoleMap
+    if pole_map is None or isinstance(pole_map, PoleMap):
+        return []
+    path = Path(pole_map)
+    files = [str(path)]
+    try:
+        import tomllib
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        for region in data.get("region", []) if isinstance(data.get("region"), list) else []:
+            mesh = region.get("mesh") if isinstance(region, dict) else None
+            if isinstance(mesh, dict) and isinstance(mesh.get("file"), str):
+                files.append(str(path.parent / mesh["file"]))
+    except (OSError, ValueError):
+        pass  # the map loaded already; this only widens the check
+    return files

@@ -30,7 +30,7 @@ def add_commands(group: click.Group) -> None:
     @click.option("--travel", is_flag=True, help="Draw travel moves as thin dashed lines.")
     def preview(file, pole_map, profile, output, layer, z_mm, layers, side_axis, palette, travel):
         """Draw FILE's magnetisation: layer map, side view, 3D (GLB) or an HTML report."""
-        from ..api import input_files
+        from ..io import input_files
         from ..io import Outputs, check_input, readable_path
         from .api import preview as run
         check_input(file, "G-code file")

@@ -35,8 +35,7 @@ def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
 
     Exit 0 when every limit of the profile passes, 1 when one fails, 2 on bad input.
     """
-    from ..api import _json_text, input_files
-    from ..io import Outputs, check_input
+    from ..io import Outputs, check_input, input_files, json_text
     from .report import check
     check_input(file, "G-code file")
     # the JSON is staged before the file is read (its folder proven writable, not an input)
@@ -45,7 +44,7 @@ def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
         report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
         click.echo(report.text())
         if staged is not None:
-            staged.write([_json_text(report.to_dict(every_lines=every_lines))])
+            staged.write([json_text(report.to_dict(every_lines=every_lines))])
     if json_path:
         click.echo(f"wrote {json_path}")
     if not report.ok:
@@ -69,8 +68,8 @@ def coil_fit(csv_path, profile, fan):
     HEATING.csv has a header and columns time_s, temp_c and optionally current_a and voltage_v
     (or resistance_ohm). Prints the profile lines to paste.
     """
-    from ..api import resolve_profile
     from ..io import check_input
+    from ..profiles import resolve_profile
     from .fit import fit_coil, read_heating_csv
     check_input(csv_path, "CSV file")
     data = read_heating_csv(csv_path)
