@@ -395,13 +395,17 @@ def _hull_range(normal: np.ndarray, offset, hull_lo, hull_hi):
     h = (hull_hi - hull_lo) * 0.5
     mid = c @ normal - offset
     w = h @ np.abs(normal)
+    # widened by rounding's worth, so no point of the hull falls outside the range
+    w = w + 1e-12 * np.maximum(1.0, np.abs(mid) + w)
     return mid - w, mid + w
 
 
 def box_membership_bound(lo, hi, pts, direction=None, hull_lo=None, hull_hi=None):
-    """(inside, bound) for axis-aligned boxes; lo, hi (3,) or one row per point (many boxes at once)."""
-    lo = np.asarray(lo, dtype=float)
-    hi = np.asarray(hi, dtype=float)
+    """(inside, bound) for axis-aligned boxes; lo, hi (3,) or one row per point (many boxes at once).
+
+    The faces are where :meth:`Box.contains` changes: _ON_MM outside the box's own."""
+    lo = np.asarray(lo, dtype=float) - _ON_MM
+    hi = np.asarray(hi, dtype=float) + _ON_MM
     if direction is not None:
         # The six face predicates along the ray, per axis (the same bound as _and_bound's, in half
         # the passes: the check runs this on every bead).
@@ -442,9 +446,9 @@ def _box_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
 
 
 def _halfspace_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
-    g = (pts - self.point) @ self.normal  # as Halfspace.contains
+    g = (pts - self.point) @ self.normal + _ON_MM  # as Halfspace.contains
     rate = None if direction is None else direction @ self.normal
-    gmin, gmax = _hull_range(self.normal, float(self.point @ self.normal), hull_lo, hull_hi)
+    gmin, gmax = _hull_range(self.normal, float(self.point @ self.normal) - _ON_MM, hull_lo, hull_hi)
     return g >= 0, _linear_bound(g, rate, gmin, gmax)
 
 
@@ -453,10 +457,13 @@ def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None, coaxial=
     it), so the wall predicate is constant along it."""
     a = self.axis
     v = pts - self.base
-    s, r2 = self._axial_radial2(pts)  # as Cylinder.contains
-    rr = self.radius * self.radius
-    g = np.column_stack([s, self.length - s, rr - r2])
-    d0 = float(self.base @ a)
+    s, r2 = self._axial_radial2(pts)  # as Cylinder.contains, _ON_MM outside the nominal surface
+    rad = self.radius + _ON_MM
+    rr = rad * rad
+    length = self.length + 2.0 * _ON_MM
+    s_on = s + _ON_MM
+    g = np.column_stack([s_on, length - s_on, rr - r2])
+    d0 = float(self.base @ a) - _ON_MM
     if direction is not None:
         ua = direction @ a
         caps = halfspace_ray_mm(g[:, :2], np.column_stack([ua, -ua]))
@@ -482,9 +489,9 @@ def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None, coaxial=
         g0min, g0max = _hull_range(a, d0, hull_lo, hull_hi)
         caps = np.column_stack([
             _linear_bound(g[:, 0], None, g0min, g0max),
-            _linear_bound(g[:, 1], None, None if g0min is None else self.length - g0max,
-                          None if g0min is None else self.length - g0min)])
-        wall = np.abs(np.sqrt(np.maximum(r2, 0.0)) - self.radius)
+            _linear_bound(g[:, 1], None, None if g0min is None else length - g0max,
+                          None if g0min is None else length - g0min)])
+        wall = np.abs(np.sqrt(np.maximum(r2, 0.0)) - rad)
         if hull_lo is not None:
             # the disc is convex: a hull whose 8 corners are within the radius never meets the wall
             corners = np.stack([np.column_stack([np.where(k & 1, hull_hi[:, 0], hull_lo[:, 0]),
@@ -492,7 +499,7 @@ def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None, coaxial=
                                                  np.where(k & 4, hull_hi[:, 2], hull_lo[:, 2])])
                                 for k in range(8)])
             cv = corners - self.base
-            cs = cv @ a
+            cs = cv @ a  # (the radial part only: the axial shift does not matter)
             cr2 = np.einsum("kij,kij->ki", cv, cv) - cs * cs
             wall = np.where(np.all(cr2 <= rr, axis=0), np.inf, wall)
         if coaxial is not None:
@@ -504,18 +511,19 @@ def _cylinder_mb(self, pts, direction=None, hull_lo=None, hull_hi=None, coaxial=
 def _prism_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
     import shapely
     n = len(pts)
-    zg = np.column_stack([pts[:, 2] - self.z0, self.z1 - pts[:, 2]])
-    inxy = shapely.intersects_xy(self.polygon, pts[:, 0], pts[:, 1])  # as Prism.contains
-    dxy = shapely.distance(self.polygon.boundary, shapely.points(pts[:, 0], pts[:, 1]))
+    poly = self._closed_polygon()  # as Prism.contains: the faces _ON_MM outside the nominal ones
+    zg = np.column_stack([pts[:, 2] - (self.z0 - _ON_MM), (self.z1 + _ON_MM) - pts[:, 2]])
+    inxy = shapely.intersects_xy(poly, pts[:, 0], pts[:, 1])
+    dxy = shapely.distance(poly.boundary, shapely.points(pts[:, 0], pts[:, 1]))
     if direction is not None:
         zb = halfspace_ray_mm(zg, np.column_stack([direction[:, 2], -direction[:, 2]]))
-        pb = _polygon_ray_mm(self.polygon, pts, direction)
+        pb = _polygon_ray_mm(poly, pts, direction)
     else:
         if hull_lo is None:
             zb = np.abs(zg)
         else:
-            zmin = np.column_stack([hull_lo[:, 2] - self.z0, self.z1 - hull_hi[:, 2]])
-            zmax = np.column_stack([hull_hi[:, 2] - self.z0, self.z1 - hull_lo[:, 2]])
+            zmin = np.column_stack([hull_lo[:, 2] - (self.z0 - _ON_MM), (self.z1 + _ON_MM) - hull_hi[:, 2]])
+            zmax = np.column_stack([hull_hi[:, 2] - (self.z0 - _ON_MM), (self.z1 + _ON_MM) - hull_lo[:, 2]])
             zb = np.where((zmin >= 0) | (zmax < 0), np.inf, np.abs(zg))
         pb = dxy.astype(float)
     if hull_lo is not None and n:
@@ -524,7 +532,7 @@ def _prism_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
         ys = np.column_stack([hull_lo[:, 1], hull_lo[:, 1], hull_hi[:, 1], hull_hi[:, 1]]).ravel()
         hull = shapely.convex_hull(shapely.multipoints(shapely.points(xs, ys),
                                                        indices=np.repeat(np.arange(n), 4)))
-        const = shapely.covers(self.polygon, hull) | shapely.disjoint(self.polygon, hull)
+        const = shapely.covers(poly, hull) | shapely.disjoint(poly, hull)
         pb = np.where(const, np.inf, pb)
     g = np.column_stack([zg, np.where(inxy, 1.0, -1.0)])
     return _and_bound(g, np.column_stack([zb, pb]))
@@ -557,8 +565,12 @@ def _mesh_mb(self, pts, direction=None, hull_lo=None, hull_hi=None):
     near = np.ones(len(pts), dtype=bool) if hull_lo is None else \
         np.all((hull_hi >= lo) & (hull_lo <= hi), axis=1)
     if near.any():
-        _, dist, _ = self.mesh.nearest.on_surface(pts[near])
-        b[near] = dist
+        q = pts[near]
+        # in batches: trimesh's query holds every candidate triangle of every point at once
+        dist = np.concatenate([self.mesh.nearest.on_surface(q[k:k + 256])[1]
+                               for k in range(0, len(q), 256)]) if len(q) else np.zeros(0)
+        # contains() takes points within _ON_MM of the surface as on it
+        b[near] = np.where(inside[near], dist, np.maximum(dist - _ON_MM, 0.0))
     return inside, b
 
 

@@ -225,7 +225,7 @@ def _missing_text(m: dict) -> str:
 def _profile_for(profile, opener, name: str) -> tuple[Profile, str]:
     """The profile to simulate with, and where it came from: the one given (``"option"``), else the
     one the file's header names (``"header"``), else the default (``"default"``)."""
-    from ..api import resolve_profile
+    from ..profiles import resolve_profile
     from ..errors import ProfileError
     from ..gcode.header import find_header
     from .timeline import _lines

@@ -27,7 +27,8 @@ import math
 import numpy as np
 
 from ..gcode.arcs import arc_geometry, arc_point
-from ..polemap.shapes import Box, Cylinder, MeshShape, Prism, box_membership_bound, halfspace_ray_mm
+from ..polemap.shapes import (_ON_MM, Box, Cylinder, MeshShape, Prism, box_membership_bound,
+                              halfspace_ray_mm)
 
 __all__ = ["TargetPlacer", "FLOOR_MM", "STEP_PAST_MM"]
 
@@ -418,8 +419,9 @@ def _rows(a, sel):
 def _stripe_bound(st, pts, direction, hull_lo, hull_hi) -> np.ndarray:
     """Bound for a region's stripe index and its [from, to] range at points inside its shape: the
     closed predicates c >= e for every edge but the last, and c <= to."""
-    c = pts @ st.axis
+    c = pts @ st.axis + _ON_MM  # as Stripes.index: an edge counts _ON_MM early
     e = st.edges
+    e = np.concatenate([e[:-1], [e[-1] + 2.0 * _ON_MM]])
     g = np.concatenate([c[:, None] - e[None, :-1], (e[-1] - c)[:, None]], axis=1)
     if direction is not None:
         rate = direction @ st.axis
@@ -427,9 +429,13 @@ def _stripe_bound(st, pts, direction, hull_lo, hull_hi) -> np.ndarray:
             [np.repeat(rate[:, None], len(e) - 1, axis=1), -rate[:, None]], axis=1)).min(axis=1)
     b = np.abs(g)
     if hull_lo is not None:
-        mid = ((hull_lo + hull_hi) * 0.5) @ st.axis
-        w = ((hull_hi - hull_lo) * 0.5) @ np.abs(st.axis)
-        cmin, cmax = (mid - w)[:, None], (mid + w)[:, None]
+        # the hull's range of c, shifted as c is (exact for an axis-aligned stripe axis), widened by
+        # rounding's worth so that no point of the bead falls outside it
+        a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
+        cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
+        cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
+        pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
+        cmin, cmax = (cmin - pad)[:, None], (cmax + pad)[:, None]
         gmin = np.concatenate([cmin - e[None, :-1], e[-1] - cmax], axis=1)
         gmax = np.concatenate([cmax - e[None, :-1], e[-1] - cmin], axis=1)
         b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)

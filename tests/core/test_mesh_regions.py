@@ -118,6 +118,16 @@ def test_closed_box_mesh_equals_the_box(tmp_path):
     box_out = tmp_path / "box.gcode"
     gcodemag.process(str(BAR), pole_map=str(tmp_path / "map.toml"), output=str(box_out))
     assert box_out.read_text() == text
+    _check_passes(tmp_path, tmp_path / "map.toml")
+
+
+def _check_passes(tmp_path, map_path):
+    """check, with its own placement (mesh distance bounds), agrees with process on a mesh map."""
+    from gcodemag.sim import check
+    out = tmp_path / "checked.gcode"
+    gcodemag.process(str(BAR), pole_map=str(map_path), output=str(out))
+    s = check(str(out), str(map_path), min_fidelity=0.99999).summary
+    assert s["fidelity_r"] >= 0.99999, (s["fidelity_r"], s["worst_moves"][:3])
 
 
 def test_sphere_mesh_over_stripes(tmp_path):
@@ -127,6 +137,7 @@ def test_sphere_mesh_over_stripes(tmp_path):
     truth = oracle_map(placed, {"ball": _Convex(mesh, placed.offset_mm)})
     assert summary.length_mm["N"] > 0
     assert disagreements(text, truth.polarity_at) == []
+    _check_passes(tmp_path, tmp_path / "map.toml")
 
 
 BIG = """
@@ -135,6 +146,14 @@ import gcodemag
 s = gcodemag.process(sys.argv[1], pole_map=sys.argv[2], output=sys.argv[3], jobs=1)
 print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "offset": list(s.frame_offset_mm)}))
+"""
+
+BIG_CHECK = """
+import json, resource, sys
+from gcodemag.sim import check
+c = check(sys.argv[1], sys.argv[2]).summary
+print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "fidelity_r": c["fidelity_r"]}))
 """
 
 
@@ -149,6 +168,15 @@ def test_300k_face_sphere_in_bounded_memory(tmp_path):
                            capture_output=True, text=True, check=True)
     report = json.loads(child.stdout.splitlines()[-1])
     assert report["rss_mb"] < 700, report
+    # check places the targets with its own distance bounds: trimesh's nearest-surface query, whose
+    # r-tree and caches over 328k faces (and the mesh placed on the part, a second copy) take most
+    # of this figure, measured at 2.1 GB. It grows with the faces, not with the G-code; bringing it
+    # down to process's figure is open work.
+    checked = subprocess.run([sys.executable, "-c", BIG_CHECK, str(out), str(map_path)],
+                             capture_output=True, text=True, check=True)
+    creport = json.loads(checked.stdout.splitlines()[-1])
+    assert creport["fidelity_r"] >= 0.99999, creport
+    assert creport["rss_mb"] < 2600, creport
     # Oracle: inside the faces' inner radius is in, beyond the vertices' radius is out; the shell
     # between (under 0.0003 mm thick) is left undecided.
     placed = load_pole_map(map_path)

@@ -23,7 +23,6 @@ RELAXED = "[limits]\nmax_duty_r = 1.0\n"   # the bar keeps the coil on for more 
 
 #: These assume the processed bar is exact; its top layer (z = 2, the box's max) is not, by the
 #: splitter's face bug (issue 10), which check now sees.
-FACE_BUG = pytest.mark.xfail(strict=True, reason="splitter face bug, fixed on branch split")
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +38,6 @@ def _group():
     return g
 
 
-@FACE_BUG
 def test_check_passes_exit_0_and_writes_json(bar_mag, make_profile, tmp_path):
     prof = make_profile(RELAXED)
     out = tmp_path / "report.json"
@@ -108,7 +106,6 @@ def test_coil_fit_prints_profile_lines(tmp_path):
 HOT = "[thermal]\nr_th_fan_k_w = 25.0\nheat_capacity_j_k = 3.0\n[limits]\nmax_duty_r = 1.0\n"
 
 
-@FACE_BUG
 def test_thermal_guard_inserts_cool_downs_and_check_passes(bar_mag, make_profile):
     prof = make_profile(HOT)
     lines = read_text_lines(str(bar_mag))
@@ -154,7 +151,6 @@ def test_klipper_file_fails_the_toggle_interval_limit(tmp_path):
     assert res.exit_code == 1 and "[FAIL] " in res.output and "toggles closer than 0.1 s" in res.output
 
 
-@FACE_BUG
 def test_thermal_guard_on_an_inline_profile(tmp_path, make_profile):
     prof = make_profile(HOT.replace("max_duty_r = 1.0", "max_duty_r = 1.0\nmin_toggle_interval_s = 0"),
                         extends="reprapfirmware")

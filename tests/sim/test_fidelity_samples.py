@@ -25,20 +25,14 @@ CASES = [(p, BAR if "bar" in p.name else CAPSULE) for p in sorted(SAMPLES.glob("
 CASES.append((SAMPLES / "prusaslicer_capsule_vase.gcode", CAPSULE8))
 CASES += [(p, BED) for p in sorted(CORPUS.glob("*.gcode"))]
 
-#: Files with layers in a plane of the map's boundaries, where today's splitter leaves moves that
-#: cross a stripe edge in that plane whole (fixed on branch split): the bars' top layer at the box's
-#: max z = 2, and the corpus layers at z = 3 and 5, the band cylinder's cap planes (also outside it).
-FACE_BUG = {"cura_bar.gcode", "prusaslicer_bar.gcode", "prusaslicer_bar_fwretract.gcode",
-            "prusaslicer_bar_reprap.gcode", "prusaslicer_bar_smoothie.gcode", "slic3r_bar.gcode",
-            "orcaslicer2.3.0b2_arcs_thumbnails.gcode", "prusaslicer2.6.1_benchy_thumbnails.gcode"}
-
+#: The bars' top layer lies in the box's max-z face and the corpus layers at z = 3 and 5 in the band
+#: cylinder's cap planes: the cases where the splitter once left moves crossing a stripe edge whole
+#: (issue 10), and this check, which shares no code with it, caught them.
 MIN_FIDELITY = 0.99999
 
 
 def _param(src, pmap):
-    marks = [pytest.mark.xfail(strict=True, reason="splitter face bug, fixed on branch split")] \
-        if src.name in FACE_BUG else []
-    return pytest.param(src, pmap, id=f"{src.name}:{pmap.stem}", marks=marks)
+    return pytest.param(src, pmap, id=f"{src.name}:{pmap.stem}")
 
 
 @pytest.mark.parametrize("src,pmap", [_param(s, m) for s, m in CASES])

@@ -17,7 +17,6 @@ BAR_MAP = SAMPLES / "bar-snns.toml"
 
 #: These assume the processed bar is exact; its top layer (z = 2, the box's max) is not, by the
 #: splitter's face bug (issue 10), which check now sees.
-FACE_BUG = pytest.mark.xfail(strict=True, reason="splitter face bug, fixed on branch split")
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +30,6 @@ def _coil_lines(lines):
     return [i for i, raw in enumerate(lines) if raw.startswith(("M3 ", "M4 ", "M5"))]
 
 
-@FACE_BUG
 def test_processed_file_is_exact(bar_processed):
     r = simulate(bar_processed, load_profile("sandraw-s180"), load_pole_map(BAR_MAP))
     s = r.summary
@@ -55,7 +53,6 @@ def test_unprocessed_file_is_all_off(make_profile):
     assert s["boundaries"]["landed"] == 0 and s["boundaries"]["missing"] == s["boundaries"]["count"]
 
 
-@FACE_BUG
 def test_removed_toggle_is_caught_with_its_lines(bar_processed):
     prof, pmap = load_profile("sandraw-s180"), load_pole_map(BAR_MAP)
     good = simulate(bar_processed, prof, pmap)
@@ -82,7 +79,6 @@ def test_removed_toggle_is_caught_with_its_lines(bar_processed):
     assert worst["distance_mm"] is None or worst["distance_mm"] > 0
 
 
-@FACE_BUG
 def test_toggle_one_move_late_is_caught_on_that_move(bar_processed):
     prof, pmap = load_profile("sandraw-s180"), load_pole_map(BAR_MAP)
     good = simulate(bar_processed, prof, pmap)

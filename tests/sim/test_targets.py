@@ -138,7 +138,8 @@ def test_hull_in_a_face_plane_does_not_stall():
     """A bead lying in the box's top face: that face is constant over it and does not bound it."""
     box = SHAPES["box"]
     p = np.array([[0.0, 0.0, 2.0]])
-    assert box.boundary_distance(p)[0] == 0.0
+    # on the face: the membership changes _ON_MM beyond it (the closed set, as contains() reads it)
+    assert box.boundary_distance(p)[0] == pytest.approx(0.0, abs=2e-9)
     # the whole bead inside the closed box: nothing changes over its hull
     b = box.boundary_distance(p, hull_lo=np.array([[-1.0, 0.0, 2.0]]), hull_hi=np.array([[1.0, 0.0, 2.0]]))
     assert b[0] == math.inf
