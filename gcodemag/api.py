@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from pathlib import Path
 from typing import Iterator
@@ -15,10 +14,11 @@ from .gcode.header import header_text, round_offset
 from .gcode.reader import marks_features
 import numpy as np
 
-from .io import Outputs, atomic_write, check_input, input_files, open_gcode_lines, spooled, write_json
-from .polemap import PoleMap, load_pole_map, resolve_map
+from .io import (Outputs, check_input, input_files, json_text, open_gcode_lines, spooled,
+                 write_json)
+from .polemap import PoleMap, resolve_map
 from .process import ProcessOptions, ProcessSummary, Processor, restore_lines
-from .profiles import Profile, load_profile, profile_dirs, resolve_profile
+from .profiles import Profile, profile_dirs, resolve_profile
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
            "resolve_profile", "write_json", "profile_ref", "input_files"]
@@ -186,7 +186,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
                     "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
             if cleaner is not None:
                 data["tool_cleanup"] = cleaner.report.to_dict()
-            report_file.write([_json_text(data)])
+            report_file.write([json_text(data)])
     return summary
 
 
