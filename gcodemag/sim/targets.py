@@ -34,8 +34,11 @@ __all__ = ["TargetPlacer", "FLOOR_MM", "STEP_PAST_MM"]
 
 #: Shortest step when the bounds stall: the width of the narrowest domain that may be missed.
 FLOOR_MM = 1e-4
-#: A certified step lands this far past its bound, so the tracer crosses a boundary it reaches.
-STEP_PAST_MM = 1e-9
+#: A certified step lands this far past its bound, so the tracer crosses a boundary it reaches. More
+#: than twice the shapes' on-boundary band (``_ON_MM``, 1e-9 mm): a bead that starts on a boundary
+#: (every piece of a processed file does) is past the band at its first point, not given a sliver
+#: of the neighbouring domain there.
+STEP_PAST_MM = 4e-9
 #: Bisection of a floor step down to STEP_PAST_MM.
 _BISECT = math.ceil(math.log2(FLOOR_MM / STEP_PAST_MM))
 #: Bounds below the floor this many times running switch a bead to floor steps.
