@@ -27,6 +27,7 @@ from __future__ import annotations
 import bisect
 import math
 import os
+import pickle
 import sys
 import threading
 import traceback
@@ -223,7 +224,11 @@ class _AnalysisWorker:
         self.close()
         if kind == "error":
             raise value
-        raise RuntimeError(f"gcodemag analysis worker failed:\n{value}")
+        exc, frames = value
+        # A bug in the worker is reported once, as in one process: the worker's exception itself,
+        # carrying the worker's frames as a note (not a second traceback of its own).
+        exc.add_note("raised in the analysis worker process (--jobs 2), at:\n" + frames.rstrip())
+        raise exc.with_traceback(None) from None
 
     def finish(self, summary: "ProcessSummary") -> None:
         kind, value = self._get()
@@ -261,8 +266,13 @@ def _analysis_main(proc: "Processor", reopen: Callable[[], Iterable[str]], conn,
     except KeyboardInterrupt:
         pass  # Ctrl-C reaches the whole process group: the main process reports it
     except BaseException:
+        exc = sys.exc_info()[1]
+        frames = "".join(traceback.format_tb(exc.__traceback__))
         try:
-            conn.send(("crash", traceback.format_exc()))
+            try:
+                conn.send(("crash", (exc.with_traceback(None), frames)))
+            except (pickle.PicklingError, TypeError, AttributeError):  # an exception pickle refuses
+                conn.send(("crash", (RuntimeError(f"{type(exc).__name__}: {exc}"), frames)))
         except OSError:  # the main process is gone already (a broken pipe): nobody to tell
             pass
     finally:

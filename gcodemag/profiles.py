@@ -22,7 +22,7 @@ from typing import Any, Mapping
 
 from .errors import ProfileError
 
-__all__ = ["Profile", "SCHEMA", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs"]
+__all__ = ["Profile", "SCHEMA", "BOUNDS", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs"]
 
 DEFAULT_PROFILE = "sandraw-s180"
 SYNC_MODES = ("stop", "inline", "immediate")
@@ -93,6 +93,75 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
         "dialect": (str, "marlin", "marlin | klipper host protocol"),
     },
 }
+
+# section -> numeric key -> bounds, in Klipper's config vocabulary (klippy/configfile.py:
+# ``minval``/``maxval`` inclusive, ``above``/``below`` exclusive). Every numeric key of SCHEMA has an
+# entry (a test holds it to that); a table of axes ({x, y, z, e}) is bounded axis by axis. The upper
+# bounds are far beyond any printer; they keep the simulator's arithmetic finite.
+BOUNDS: dict[str, dict[str, dict[str, float]]] = {
+    "coil": {
+        "turns": {"minval": 1, "maxval": 1_000_000},
+        "current_a": {"above": 0, "maxval": 1000},
+        "field_mt": {"minval": 0, "maxval": 10_000},
+        "min_align_field_mt": {"minval": 0, "maxval": 10_000},
+        "resistance_20c_ohm": {"above": 0, "maxval": 1e6},
+        "switch_time_s": {"minval": 0, "maxval": 60},
+        "transition_mm": {"minval": 0, "maxval": 1000},
+        "min_interval_s": {"minval": 0, "maxval": 3600},
+    },
+    "planner": {
+        # Klipper (toolhead.py): max_velocity and max_accel above=0.
+        "max_feedrate_mm_s": {"above": 0, "maxval": 1e5},
+        "max_accel_mm_s2": {"above": 0, "maxval": 1e7},
+        "print_accel_mm_s2": {"above": 0, "maxval": 1e7},
+        "retract_accel_mm_s2": {"above": 0, "maxval": 1e7},
+        "travel_accel_mm_s2": {"above": 0, "maxval": 1e7},
+        "jerk_mm_s": {"above": 0, "maxval": 1e4},
+        # Marlin (gcode/config/M200-M205.cpp, M205 J): "?J out of range (0.01 to 0.3)".
+        "junction_deviation_mm": {"minval": 0.01, "maxval": 0.3},
+        # Klipper (toolhead.py): square_corner_velocity minval=0.
+        "square_corner_velocity_mm_s": {"minval": 0, "maxval": 1e4},
+        "planner_blocks": {"minval": 1, "maxval": 1024},
+        "min_segment_time_s": {"minval": 0, "maxval": 10},
+        "min_feedrate_mm_s": {"minval": 0, "maxval": 1e5},
+        "min_travel_feedrate_mm_s": {"minval": 0, "maxval": 1e5},
+        "retract_length_mm": {"minval": 0, "maxval": 1000},
+        "retract_speed_mm_s": {"above": 0, "maxval": 1e5},
+        "home_time_s": {"minval": 0, "maxval": 86_400},
+    },
+    "thermal": {
+        "r_th_fan_k_w": {"above": 0, "maxval": 1e6},
+        "r_th_nofan_k_w": {"above": 0, "maxval": 1e6},
+        "heat_capacity_j_k": {"above": 0, "maxval": 1e9},
+        "ambient_c": {"minval": -273.15, "maxval": 1000},
+        "alpha_per_k": {"minval": 0, "maxval": 1},
+    },
+    "limits": {
+        "max_coil_temp_c": {"above": -273.15, "maxval": 10_000},
+        "max_duty_r": {"minval": 0, "maxval": 1},
+        "duty_window_s": {"above": 0, "maxval": 1e7},
+        "min_toggle_interval_s": {"minval": 0, "maxval": 3600},
+        "max_toggles": {"minval": 0, "maxval": 10 ** 12},
+        "min_fidelity_r": {"minval": 0, "maxval": 1},
+    },
+    "stream": {
+        "command_buffer": {"minval": 1, "maxval": 1024},
+        "max_line_bytes": {"minval": 8, "maxval": 1_000_000},
+    },
+}
+
+#: How deep ``extends`` may chain (a profile extending one extending one ...).
+MAX_EXTENDS_DEPTH = 32
+
+
+def _check_bounds(value, bounds: dict, what: str, source: str) -> None:
+    """Klipper's configfile checks, with its wording, naming the section and key in ``what``."""
+    for word, fails, text in (("minval", lambda v, b: v < b, "must have minimum of"),
+                              ("maxval", lambda v, b: v > b, "must have maximum of"),
+                              ("above", lambda v, b: v <= b, "must be above"),
+                              ("below", lambda v, b: v >= b, "must be below")):
+        if word in bounds and fails(value, bounds[word]):
+            raise ProfileError(f"{what} = {value!r}: {text} {bounds[word]:g}", file=source)
 
 
 @dataclass(frozen=True)
@@ -198,6 +267,9 @@ def _find(name_or_path: str) -> Path:
 def _read(path: Path) -> dict:
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise ProfileError("TOML nested too deeply (arrays or tables within each other)",
+                           file=str(path)) from None
     except OSError as exc:
         raise ProfileError(f"cannot read profile: {exc.strerror}", file=str(path)) from None
     except UnicodeDecodeError:
@@ -235,6 +307,10 @@ def _resolve(path: Path, seen: tuple[str, ...], files: list[str]) -> dict:
     key = str(path.resolve())
     if key in seen:
         raise ProfileError("profiles extend each other in a loop", file=str(path))
+    if len(seen) >= MAX_EXTENDS_DEPTH:
+        raise ProfileError(f"[profile] extends: more than {MAX_EXTENDS_DEPTH} profiles extend each "
+                           f"other in a chain (this file is at depth {len(seen) + 1})",
+                           file=str(path))
     files.append(str(path))
     raw = _read(path)
     parent = raw.get("profile", {}).get("extends") if isinstance(raw.get("profile"), dict) else None
@@ -280,6 +356,8 @@ def _validate(raw: dict, source: str) -> dict:
                                        file=source)
                 if isinstance(v, float) and not math.isfinite(v):
                     raise ProfileError(f"[{section}] {k} must be finite", file=source)
+                if k in BOUNDS.get(section, {}) and typ is not dict:
+                    _check_bounds(v, BOUNDS[section][k], f"[{section}] {k}", source)
                 values[k] = v
             elif default is ...:
                 raise ProfileError(f"[{section}] is missing required option '{k}'", file=source)
@@ -313,19 +391,14 @@ def _check_semantics(d: dict, source: str) -> None:
     if d["stream"]["dialect"] not in ("marlin", "klipper"):
         raise err("[stream] dialect must be marlin or klipper")
     for k in ("max_feedrate_mm_s", "max_accel_mm_s2"):
-        _axes_table(d["planner"], k, err)
+        _axes_table(d["planner"], k, err, source)
     if d["planner"]["jerk_mm_s"] is not None:
-        _axes_table(d["planner"], "jerk_mm_s", err)
+        _axes_table(d["planner"], "jerk_mm_s", err, source)
     if (d["planner"]["jerk_mm_s"] is None and d["planner"]["junction_deviation_mm"] is None
             and d["planner"]["square_corner_velocity_mm_s"] is None):
         raise err("[planner] needs jerk_mm_s, junction_deviation_mm or square_corner_velocity_mm_s")
     if d["thermal"]["fan"] not in ("always", "file"):
         raise err("[thermal] fan must be \"always\" or \"file\"")
-    for section, keys in (("thermal", ("r_th_fan_k_w", "r_th_nofan_k_w", "heat_capacity_j_k")),
-                          ("coil", ("current_a", "resistance_20c_ohm"))):
-        for k in keys:
-            if d[section][k] <= 0:
-                raise err(f"[{section}] {k} must be > 0")
     # The longest values the fields take (duty 0-255, duty_r 0-1 with 3 decimals).
     variables = dict(d["variables"], duty=255, duty_r=0.333)
     limit = d["stream"]["max_line_bytes"] - 1  # what the firmware keeps of a line (MAX_CMD_SIZE - 1)
@@ -372,12 +445,13 @@ def _check_template(cmd: str, key: str, source: str) -> None:
                                "index or conversion", file=source)
 
 
-def _axes_table(planner: dict, key: str, err) -> None:
+def _axes_table(planner: dict, key: str, err, source: str) -> None:
     table = planner[key]
     for axis in table:
         if axis not in ("x", "y", "z", "e"):
             raise err(f"[planner] {key}: unknown axis '{axis}' (use x, y, z, e)")
     for axis in "xyze":
         v = table.get(axis)
-        if not isinstance(v, _NUM) or isinstance(v, bool) or v <= 0:
+        if not isinstance(v, _NUM) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
             raise err(f"[planner] {key}.{axis} must be a positive number")
+        _check_bounds(v, BOUNDS["planner"][key], f"[planner] {key}.{axis}", source)

@@ -24,7 +24,7 @@ from typing import Iterable
 import numpy as np
 
 from ..errors import ParseError
-from .lexer import lex
+from .lexer import _col_of, lex
 
 __all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "BOM",
            "FLAG_REL_XYZ", "FLAG_REL_E", "FLAG_INCH"]
@@ -65,6 +65,10 @@ MOVE_DTYPE = np.dtype([
     ("tool", np.int8),         # active tool (T0, T1, ...), -1 before any T command
 ])
 
+#: The highest tool number the ``tool`` column holds (int8).
+MAX_TOOL = 127
+#: Marlin's bound on a G2/G3 P word (gcode/motion/G2_G3.cpp, ARC_P_CIRCLES).
+MAX_ARC_P = 100
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 BOM = "\ufeff"  # UTF-8 byte-order mark, as Python decodes it
 _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
@@ -319,6 +323,8 @@ class GcodeReader:
         table = np.full((6, n + 1), np.nan)
         table[:, 0] = (x, y, z, e, np.nan, 0.0)
         table[_COLUMN_OF[tags], line_of + 1] = vals
+        if (table[4] <= 0).any():
+            return None  # F0 or a negative F: the careful path follows the firmware's rule
         relative = (rel, rel, rel, rel_e, False)
         steps = np.arange(n + 1)
         for k in range(5):
@@ -447,7 +453,14 @@ class GcodeReader:
         elif code == "G21":
             self.inch = False
         elif code[0] == "T" and code[1:].isdigit():
-            self.tool = int(code[1:])
+            tool = int(code[1:])
+            if tool > MAX_TOOL:
+                # Marlin refuses T<n> at or above EXTRUDERS (at most 8, tool_change.cpp:
+                # invalid_extruder_error); the tool column holds T0..T127.
+                raise ParseError(f"tool {code} out of range (gcodemag follows tools T0..T{MAX_TOOL})",
+                                 file=self.file, line=line_no, col=_col_of(raw, "T"),
+                                 source_line=raw)
+            self.tool = tool
         elif code == "G92":
             self._set_position(words, line_no)
         elif code == "G28":
@@ -505,15 +518,37 @@ class GcodeReader:
         nz = (z + vals["Z"] * k if rel else vals["Z"] * k) if "Z" in vals else z
         ne = (e + vals["E"] * k if self.rel_e else vals["E"] * k) if "E" in vals else e
         if "F" in vals:
-            self.feed_mm_s = vals["F"] * k / 60.0
+            if vals["F"] > 0:
+                self.feed_mm_s = vals["F"] * k / 60.0
+            elif self.firmware == "klipper":
+                # Klipper (klippy/extras/gcode_move.py, cmd_G1): `if gcode_speed <= 0.: raise
+                # gcmd.error("Invalid speed in '%s'")`: the move is refused.
+                raise ParseError(f"invalid speed F{words['F']}: Klipper refuses a feed rate <= 0",
+                                 file=self.file, line=line_no, col=_col_of(raw, "F"),
+                                 source_line=raw)
+            # Marlin (gcode/gcode.cpp, get_destination_from_command: `if (parser.floatval('F') > 0)
+            # feedrate_mm_s = ...`) ignores F <= 0: the feed rate in force stays.
         if motion < 2:
             self._emit(i, line_no, rows, nx, ny, nz, ne, 0, 0.0, 0.0, 0)
             return
-        turns = max(int(vals.get("P", 1)) - 1, 0)
+        p_word = vals.get("P", 1.0)
+        if not 0 <= p_word <= MAX_ARC_P:
+            # Marlin (gcode/motion/G2_G3.cpp, ARC_P_CIRCLES) refuses P outside 0..100 with
+            # STR_ERR_ARC_ARGS and moves nothing.
+            raise ParseError(f"G{motion} P{words['P']}: the number of turns must be 0..{MAX_ARC_P}",
+                             file=self.file, line=line_no, col=_col_of(raw, "P"), source_line=raw)
+        turns = max(int(p_word) - 1, 0)
         if "R" in vals:
             cx, cy = _centre_from_radius(x, y, nx, ny, vals["R"] * k, motion == 2, raw, line_no,
                                          self.file)
         elif "I" in vals or "J" in vals:
+            if vals.get("I", 0.0) == 0.0 and vals.get("J", 0.0) == 0.0:
+                # A zero centre offset is no arc: Marlin (gcode/motion/G2_G3.cpp: `if (arc_offset)
+                # ... else SERIAL_ERROR_MSG(STR_ERR_ARC_ARGS)`) refuses it, as Klipper
+                # (extras/gcode_arcs.py) refuses an arc without a usable I/J offset.
+                raise ParseError(f"G{motion} with a zero I/J centre offset is not an arc",
+                                 file=self.file, line=line_no,
+                                 col=_col_of(raw, "I" if "I" in words else "J"), source_line=raw)
             cx, cy = x + vals.get("I", 0.0) * k, y + vals.get("J", 0.0) * k
         else:
             raise ParseError(f"G{motion} needs I/J or R", file=self.file, line=line_no, col=1,

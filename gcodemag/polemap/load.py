@@ -30,6 +30,18 @@ _SHAPE_KEYS = {
 _OPTIONAL = {"polygon": ("holes",)}
 _STRIPE_KEYS = ("axis", "from", "to", "pattern", "widths")
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+#: Bound on every length and coordinate of a map, in mm (1 km): far beyond any bed, and small
+#: enough that squares and sums of them stay finite (a radius of 1e308 overflows when squared).
+MAX_MM = 1e6
+
+
+def _show(value, limit: int = 80) -> str:
+    """``repr`` for a message: shortened, and safe on values nested too deep to print."""
+    try:
+        text = repr(value)
+    except RecursionError:
+        return f"a {type(value).__name__} nested too deeply"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def load_pole_map(path: str | Path) -> PoleMap:
@@ -48,6 +60,9 @@ def parse_pole_map(text: str, *, source: str = "<map>", base_dir: Path | None = 
     """Parse pole-map TOML text (see the README's pole-map reference)."""
     try:
         data = tomllib.loads(text)
+    except RecursionError:  # tomllib parses nested arrays and inline tables recursively
+        raise MapError("TOML nested too deeply (arrays or tables within each other)",
+                       file=source) from None
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         line = col = None
@@ -92,34 +107,38 @@ class _Builder:
     def vec(self, value, where: str, n: int = 3) -> np.ndarray:
         if not isinstance(value, list) or len(value) != n or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-            raise self.fail(where, f"expected a list of {n} numbers, got {value!r}")
+            raise self.fail(where, f"expected a list of {n} numbers, got {_show(value)}")
         arr = np.array(value, dtype=float)
         if not np.all(np.isfinite(arr)):
-            raise self.fail(where, f"numbers must be finite, got {value!r}")
+            raise self.fail(where, f"numbers must be finite, got {_show(value)}")
+        if np.any(np.abs(arr) > MAX_MM):
+            raise self.fail(where, f"numbers must be within +-{MAX_MM:g} mm, got {_show(value)}")
         return arr
 
     def num(self, value, where: str, positive: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(where, f"expected a number, got {value!r}")
+            raise self.fail(where, f"expected a number, got {_show(value)}")
         if positive and value <= 0:
             raise self.fail(where, f"must be > 0, got {value!r}")
+        if abs(value) > MAX_MM:
+            raise self.fail(where, f"must be within +-{MAX_MM:g} mm, got {value!r}")
         return float(value)
 
     def polarity(self, value, where: str) -> str:
         if value not in POLARITIES:
-            near = difflib.get_close_matches(str(value), POLARITIES, n=1, cutoff=0.0)
-            raise self.fail(where, f"polarity must be \"N\", \"S\" or \"off\", got {value!r}"
+            near = difflib.get_close_matches(_show(value), POLARITIES, n=1, cutoff=0.0)
+            raise self.fail(where, f"polarity must be \"N\", \"S\" or \"off\", got {_show(value)}"
                                    + (f" (did you mean \"{near[0]}\"?)" if near else ""))
         return value
 
     def build(self, data: dict) -> PoleMap:
         self.check_keys(data, _TOP_KEYS, "map")
         version = data.get("version")
-        if version != 1:
-            raise self.fail("key 'version'", f"must be 1, got {version!r}")
+        if type(version) is not int or version != 1:  # bool is an int in Python: true == 1
+            raise self.fail("key 'version'", f"must be 1, got {_show(version)}")
         frame = data.get("frame", "bed")
         if frame not in ("bed", "part"):
-            raise self.fail("key 'frame'", f"must be \"bed\" or \"part\", got {frame!r}")
+            raise self.fail("key 'frame'", f"must be \"bed\" or \"part\", got {_show(frame)}")
         default = self.polarity(data.get("default", "off"), "key 'default'")
         extent = None
         if "extent" in data:
@@ -195,10 +214,8 @@ class _Builder:
                 raise self.fail(where, f"min {spec['min']} exceeds max {spec['max']}")
             return Box(lo, hi)
         if kind == "halfspace":
-            n = self.vec(spec["normal"], where + ".normal")
-            if np.linalg.norm(n) == 0:
-                raise self.fail(where + ".normal", "must not be zero")
-            return Halfspace(self.vec(spec["point"], where + ".point"), n / np.linalg.norm(n))
+            n = self.unit(spec["normal"], where + ".normal", "normal")
+            return Halfspace(self.vec(spec["point"], where + ".point"), n)
         if kind == "cylinder":
             a = self.axis(spec["axis"], where + ".axis")
             return Cylinder(self.vec(spec["base"], where + ".base"), a,
@@ -213,11 +230,16 @@ class _Builder:
             if value.lower() not in _AXES:
                 raise self.fail(where, f"axis must be \"x\", \"y\", \"z\" or [ax, ay, az], got {value!r}")
             return np.array(_AXES[value.lower()])
+        return self.unit(value, where, "axis")
+
+    def unit(self, value, where: str, what: str) -> np.ndarray:
+        """A direction, normalised; refused when it has no length (or none left once normalised)."""
         a = self.vec(value, where)
-        norm = np.linalg.norm(a)
-        if norm == 0:
-            raise self.fail(where, "axis must not be zero")
-        return a / norm
+        norm = float(np.linalg.norm(a))
+        u = a / norm if norm > 0 else a
+        if norm == 0 or not np.all(np.isfinite(u)) or abs(float(np.linalg.norm(u)) - 1.0) > 1e-9:
+            raise self.fail(where, f"{what} must not be zero, got {_show(value)}")
+        return u
 
     def prism(self, spec: dict, where: str) -> Prism:
         from shapely.geometry import Polygon
