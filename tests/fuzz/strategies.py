@@ -41,13 +41,16 @@ def move(draw, wellformed: bool = False):
     code = draw(st.sampled_from(["G1", "G1", "G1", "G0", "G2", "G3"]))
     d = draw(st.sampled_from([3, 3, 5, 1, 0]))
     words = [code]
-    if draw(st.booleans()):
+    # A well-formed arc is a full circle (no X/Y: it ends where it starts, so the end is on its
+    # circle whatever the position); an arc to a random X/Y is a malformed line (exit 2).
+    full_circle = wellformed and code in ("G2", "G3")
+    if draw(st.booleans()) and not full_circle:
         words.append("X" + _fmt(draw(xs), d))
-    if draw(st.booleans()):
+    if draw(st.booleans()) and not full_circle:
         words.append("Y" + _fmt(draw(ys), d))
     if draw(st.integers(0, 5)) == 0:
         words.append("Z" + _fmt(draw(zs), d))
-    if code in ("G2", "G3") and wellformed:  # a centre off the start point: always a valid arc
+    if full_circle:  # a centre off the start point
         i = draw(st.floats(0.5, 8)) * draw(st.sampled_from([1, -1]))
         words += ["I" + _fmt(i, 3), "J" + _fmt(draw(st.floats(-8, 8)), 3)]
     elif code in ("G2", "G3"):
