@@ -64,7 +64,7 @@ def _bad(message: str, raw: str, col: int, file: str | None, line_no: int | None
 
 
 def _check_number(letter: str, text: str, raw: str, file, line_no) -> None:
-    if _is_plain_number(text):
+    if _is_plain_number(text) and (len(text) <= _LONGEST_FINITE or math.isfinite(float(text))):
         return
     col = _col_of(raw, letter + text)
     if not text:
@@ -76,6 +76,11 @@ def _check_number(letter: str, text: str, raw: str, file, line_no) -> None:
     if not math.isfinite(value):
         raise _bad(f"number '{text}' in word '{letter}{text}' is not finite", raw, col, file, line_no)
     raise _bad(f"malformed number '{text}' in word '{letter}{text}'", raw, col, file, line_no)
+
+
+#: Plain digits this long or shorter are always a finite float (1e308 is the largest double);
+#: longer ones ("X" and 400 nines) may be infinite.
+_LONGEST_FINITE = 300
 
 
 def _col_of(raw: str, token: str) -> int:
@@ -157,7 +162,8 @@ def _is_plain_number(text: str) -> bool:
 def _words(text: str, raw: str, file, line_no, allow_empty: bool = False) -> dict[str, str]:
     words: dict[str, str] = {}
     for w in text.split():  # fast path: space-separated words, plain numbers
-        if len(w) < 2 or w[0] not in _LETTERS or not _is_plain_number(w[1:]):
+        if (len(w) < 2 or len(w) > _LONGEST_FINITE or w[0] not in _LETTERS
+                or not _is_plain_number(w[1:])):
             break
         words[w[0].upper()] = w[1:]
     else:

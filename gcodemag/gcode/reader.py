@@ -65,6 +65,9 @@ MOVE_DTYPE = np.dtype([
     ("tool", np.int8),         # active tool (T0, T1, ...), -1 before any T command
 ])
 
+#: Bounds on machine positions (X, Y, Z, an arc's centre; 1 km) and on E (1,000 km of filament).
+MAX_POSITION_MM = 1e6
+MAX_E_MM = 1e9
 #: The highest tool number the ``tool`` column holds (int8).
 MAX_TOOL = 127
 #: Marlin's bound on a G2/G3 P word (gcode/motion/G2_G3.cpp, ARC_P_CIRCLES).
@@ -307,6 +310,8 @@ class GcodeReader:
             vals = np.array(raw.translate(_LETTERS_TO_SPACE).split(), dtype=np.float64)
         except ValueError:
             return None
+        if not np.isfinite(vals).all():
+            return None  # 400 digits make an infinite float: the lexer refuses it, with a column
         ends = codes == 10
         words = ~ends
         tags = codes[words]
@@ -338,6 +343,10 @@ class GcodeReader:
                     np.maximum.accumulate(last, out=last)
                     table[k] = col[last]
         nx, ny, nz, ne = table[0, 1:], table[1, 1:], table[2, 1:], table[3, 1:]
+        ox, oy, oz = self.offset
+        if (max(np.abs(nx + ox).max(), np.abs(ny + oy).max(), np.abs(nz + oz).max()) > MAX_POSITION_MM
+                or np.abs(ne).max() > MAX_E_MM):
+            return None  # out of range: the careful path names the line and the word
         px, py, pz, pe = table[0, :-1], table[1, :-1], table[2, :-1], table[3, :-1]
         fcol = table[4, 1:]
         feed = np.where(np.isnan(fcol), self.feed_mm_s, fcol / 60.0)
@@ -351,7 +360,6 @@ class GcodeReader:
         keep = kind >= 0
         idx = run
         out = np.zeros(int(keep.sum()), dtype=MOVE_DTYPE)
-        ox, oy, oz = self.offset
         out["idx"] = idx[keep]
         out["line"] = out["idx"] + first
         out["kind"] = kind[keep]
@@ -431,6 +439,19 @@ class GcodeReader:
                      x + ox, y + oy, z + oz, nx + ox, ny + oy, nz + oz, de, e, self.feed_mm_s,
                      cx + ox, cy + oy, turns, self.tool))
         self.pos = [nx, ny, nz, ne]
+
+    def _check_range(self, nx, ny, nz, ne, words, raw, line_no, letters="XYZ") -> None:
+        """A position no printer reaches is refused, as Klipper refuses a move out of its axes'
+        range (klippy/toolhead.py move_error "Move out of range"). The bound keeps every length
+        and time computed from positions finite (X1e308 to X-1e308 is an infinite move)."""
+        ox, oy, oz = self.offset
+        for letter, v in zip(letters + "E", (nx + ox, ny + oy, nz + oz, ne)):
+            bound = MAX_E_MM if letter == "E" else MAX_POSITION_MM
+            if abs(v) > bound:
+                col = _col_of(raw, letter) if letter in words else 1
+                raise ParseError(f"move out of range: {letter} reaches {v:.10g} mm (gcodemag takes "
+                                 f"positions within +-{bound:g} mm)", file=self.file, line=line_no,
+                                 col=col, source_line=raw)
 
     def _number(self, words: dict[str, str], letter: str) -> float:
         return float(words[letter])
@@ -528,6 +549,7 @@ class GcodeReader:
                                  source_line=raw)
             # Marlin (gcode/gcode.cpp, get_destination_from_command: `if (parser.floatval('F') > 0)
             # feedrate_mm_s = ...`) ignores F <= 0: the feed rate in force stays.
+        self._check_range(nx, ny, nz, ne, words, raw, line_no)
         if motion < 2:
             self._emit(i, line_no, rows, nx, ny, nz, ne, 0, 0.0, 0.0, 0)
             return
@@ -550,6 +572,7 @@ class GcodeReader:
                                  file=self.file, line=line_no,
                                  col=_col_of(raw, "I" if "I" in words else "J"), source_line=raw)
             cx, cy = x + vals.get("I", 0.0) * k, y + vals.get("J", 0.0) * k
+            self._check_range(cx, cy, 0.0, 0.0, words, raw, line_no, letters="IJ")
         else:
             raise ParseError(f"G{motion} needs I/J or R", file=self.file, line=line_no, col=1,
                              source_line=raw)

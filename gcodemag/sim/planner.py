@@ -38,6 +38,10 @@ _AX = "XYZE"
 LIMIT_CODES = frozenset({"M201", "M203", "M204", "M205", "M566", "SET_VELOCITY_LIMIT"})
 _TINY = 1e-9
 MIN_PLANNER_SPEED_MM_S = 0.05  # Marlin's MINIMUM_PLANNER_SPEED
+# Marlin floors every block's step rate at MINIMAL_STEP_RATE (120 steps/s, module/planner.h): at
+# 10,000 steps/mm, more than any axis has, that is 0.012 mm/s. Below this floor no printer moves,
+# and a feed such as F0.000...1 cannot make a time infinite (a sum of 1e307 s moves overflows).
+MIN_BLOCK_FEED_MM_S = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,6 +304,7 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     has_e = d[:, 3] != 0
     feed = np.maximum(feed, np.where(has_e, min_f, min_tf))
     feed = np.where(feed > 0, feed, 1.0)  # no F ever given: Marlin would use its default
+    feed = np.maximum(feed, MIN_BLOCK_FEED_MM_S)
     inv = 1.0 / np.where(length > 0, length, 1.0)
     frac = np.abs(d) * inv[:, None]   # axis share of the path speed
     with np.errstate(divide="ignore", invalid="ignore"):

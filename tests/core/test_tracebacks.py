@@ -317,3 +317,46 @@ def test_profile_deep_nesting(tmp_path):
 
 def test_template_index_field(tmp_path):  # fixed on main: kept as a check
     _profile_refused(tmp_path, '[coil]\nn = ["M3 S{duty[0]}"]\n', "must be a plain {name}")
+
+
+# -- non-finite times in check: found by the fuzzer (format_time got infinity) ---------------------
+
+NINES = "9" * 400  # plain digits, no exponent: a float of infinity
+
+
+@pytest.mark.parametrize("body,where,message", [
+    (f"G1 X{NINES}\n", "in.gcode:5:4: ", "is not finite"),
+    (f"G1 X60 E{NINES}\n", "in.gcode:5:8: ", "is not finite"),
+    (f"G1 X60 E1 F{NINES}\n", "in.gcode:5:11: ", "is not finite"),
+    ("G1 X1000001 E1\n", "in.gcode:5:4: ", "move out of range: X reaches 1000001 mm"),
+    ("G1 X1000 Y-2000000 E1\n", "in.gcode:5:10: ", "move out of range: Y reaches -2000000 mm"),
+    ("G92 X-999999\nG1 X10 E1\n", "in.gcode:6:4: ", "move out of range: X reaches 1000009 mm"),
+    ("G2 X0 Y0 I2000000 J0 E1\n", "in.gcode:5:10: ", "move out of range: I reaches 2000000 mm"),
+    ("G1 X10 E2000000000\n", "in.gcode:5:8: ", "move out of range: E reaches 2000000000 mm"),
+])
+@pytest.mark.parametrize("command", ["process", "check"])
+def test_numbers_no_move_can_reach(tmp_path, body, where, message, command):
+    src, mp = _gcode(tmp_path, body)
+    args = [command, src, "--pole-map", mp] + (["-o", tmp_path / "out.gcode"] if command == "process"
+                                                else [])
+    assert message in _refused(tmp_path, args, where)
+
+
+def test_fuzz_found_infinite_time(tmp_path):
+    """The fuzzer's case: a plain 400-digit X made the estimate infinite and format_time raised."""
+    src, mp = _gcode(tmp_path, "")
+    src.write_text("G21\nG90\nM83\nG1 Z0.2 F600\nG1 X85 Y90 F3000\nG1 Z0.000 F60\nG1 X" + NINES)
+    _refused(tmp_path, ["check", src, "--pole-map", mp], "in.gcode:7:4: ")
+
+
+def test_crawling_feed_gives_a_finite_time(tmp_path):
+    """F0.000...1 (a feed of 1e-300 mm/min) is taken, but the planner floors a block's feed as
+    Marlin floors its step rate: the estimate stays finite and is printed."""
+    tiny = "0." + "0" * 299 + "1"
+    moves = "".join(f"G1 X{x} E1\n" for x in (999999, -999999) * 4)
+    src, mp = _gcode(tmp_path, f"M205 S0 T0\nG1 X50 E1 F{tiny}\n" + moves)
+    res = _cli(["check", src, "--pole-map", mp, "--json", tmp_path / "r.json"])
+    assert res.exit_code in (0, 1), res.output
+    assert "estimated time" in res.output
+    t = json.loads((tmp_path / "r.json").read_text())["summary"]["total_time_s"]
+    assert 1e8 < t < 1e10  # 16e6 mm at 0.01 mm/s
