@@ -178,7 +178,9 @@ def apply_limit_command(lim: Limits, code: str, words: dict[str, str], raw: str,
         if b is not None:
             kw["min_segment_time_s"] = b * 1e-6
         j = _num(words, "J")
-        if j is not None and lim.junction_deviation_mm is not None and j > 0:
+        # Marlin (gcode/config/M200-M205.cpp): `if (WITHIN(junc_dev, 0.01f, 0.3f)) ... else
+        # SERIAL_ERROR_MSG("?J out of range (0.01 to 0.3)")`: the value in force stays.
+        if j is not None and lim.junction_deviation_mm is not None and 0.01 <= j <= 0.3:
             kw["junction_deviation_mm"] = j
         return replace(lim, **kw)
     if code == "M566" and lim.jerk_mm_s is not None:

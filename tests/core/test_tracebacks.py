@@ -360,3 +360,18 @@ def test_crawling_feed_gives_a_finite_time(tmp_path):
     assert "estimated time" in res.output
     t = json.loads((tmp_path / "r.json").read_text())["summary"]["total_time_s"]
     assert 1e8 < t < 1e10  # 16e6 mm at 0.01 mm/s
+
+
+@pytest.mark.parametrize("j,taken", [("0.02", True), ("0.3", True), ("0.01", True), ("-0.1", False),
+                                     ("0", False), ("0.5", False), ("0.009", False)])
+def test_m205_j_in_a_file_follows_marlin(tmp_path, j, taken):
+    """A negative junction deviation reached check through M205 J as well: Marlin takes J only
+    within 0.01..0.3 (M200-M205.cpp, "?J out of range"), otherwise the value in force stays."""
+    from gcodemag.profiles import load_profile
+    from gcodemag.sim.planner import apply_limit_command, limits_from_profile
+    prof = tmp_path / "jd.toml"
+    prof.write_text('[profile]\nname = "jd"\nextends = "sandraw-s180"\n'
+                    "[planner]\njunction_deviation_mm = 0.05\n")
+    lim = limits_from_profile(load_profile(str(prof)))
+    after = apply_limit_command(lim, "M205", {"J": j}, f"M205 J{j}", "marlin")
+    assert after.junction_deviation_mm == (float(j) if taken else 0.05)
