@@ -375,3 +375,33 @@ def test_m205_j_in_a_file_follows_marlin(tmp_path, j, taken):
     lim = limits_from_profile(load_profile(str(prof)))
     after = apply_limit_command(lim, "M205", {"J": j}, f"M205 J{j}", "marlin")
     assert after.junction_deviation_mm == (float(j) if taken else 0.05)
+
+
+def test_arc_after_an_infinite_position(tmp_path):
+    """split.py _trig_roots raised "cannot convert float NaN to integer": an arc starting at the
+    infinite X a 400-digit number gave (its sweep is NaN). The number is refused where it is read."""
+    src, mp = _gcode(tmp_path, f"G1 X50 E1\nG1 X{NINES}\nG2 X0 Y0 I1 J0 E1\n")
+    line = _refused(tmp_path, ["process", src, "--pole-map", mp, "-o", tmp_path / "out.gcode",
+                               "--allow-unmagnetised"], "in.gcode:6:4: ")
+    assert "is not finite" in line
+
+
+def test_summary_has_no_infinite_length(tmp_path):
+    """On main an arc with a 400-digit I was accepted and the summary said "off inf mm"."""
+    src, mp = _gcode(tmp_path, f"G1 X50 E1\nG2 X0 Y0 I{NINES} J0 E1\n")
+    _refused(tmp_path, ["process", src, "--pole-map", mp, "-o", tmp_path / "out.gcode"],
+             "in.gcode:6:10: ")
+
+
+# -- Environment (fixed on main; full disk and Ctrl-C at import are tests/core/test_files.py) ------
+
+@pytest.mark.parametrize("flag", ["-o", "--report"])
+def test_output_is_a_directory(tmp_path, flag):
+    src, mp = _gcode(tmp_path, "G1 X60 E5\n")
+    (tmp_path / "adir").mkdir()
+    args = ["process", src, "--pole-map", mp, flag, tmp_path / "adir"]
+    if flag == "--report":
+        args += ["-o", tmp_path / "out.gcode"]
+    line = _refused(tmp_path, args, "adir: ")
+    assert "is a directory" in line
+    assert list((tmp_path / "adir").iterdir()) == []
