@@ -6,7 +6,7 @@ from __future__ import annotations
 import pathlib
 import random
 
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 
 from .conftest import FUZZ
 from .harness import ROOT, SHIPPED
@@ -62,6 +62,8 @@ def mutate(lines: list[str], rng: random.Random, n: int) -> list[str]:
 
 @FUZZ
 @given(st.sampled_from(SOURCES), st.integers(0, 2 ** 32 - 1), st.sampled_from(SHIPPED))
+# Found by this test (issue 11): a ZeroDivisionError in check's planner (a zero I/J arc).
+@example(ROOT / "samples" / "cura_bar.gcode", 8808, "sandraw-s180")
 def test_mutated_real_files(path, seed, profile):
     rng = random.Random(seed)
     lines = _lines(path)

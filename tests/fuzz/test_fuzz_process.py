@@ -6,7 +6,7 @@ from __future__ import annotations
 import pathlib
 import tempfile
 
-from hypothesis import event, given, strategies as st
+from hypothesis import event, example, given, strategies as st
 
 from .conftest import FUZZ
 from .harness import SHIPPED, assert_clean_exit, check_process_output, leftovers, run_cli
@@ -51,6 +51,12 @@ def _process_and_check(text: str, profile: str, extra=(), must_pass: bool = Fals
 
 @FUZZ
 @given(program(), st.sampled_from(SHIPPED))
+# Found by this test (issue 11): a zero I/J arc (ZeroDivisionError in check's planner), and a
+# 400-digit X (an infinite time, OverflowError in format_time).
+@example("G21\nG90\nM83\nG1 Z0.2 F600\nG1 X85 Y90 F3000\nG1 Z0.000 F60\nG2 Z0.000 I0.000 J0.000 P0",
+         "sandraw-s180")
+@example("G21\nG90\nM83\nG1 Z0.2 F600\nG1 X85 Y90 F3000\nG1 Z0.000 F60\nG1 X" + "9" * 400,
+         "sandraw-s180")
 def test_generated_programs_keep_every_invariant(text, profile):
     _process_and_check(text, profile)
 
@@ -58,6 +64,9 @@ def test_generated_programs_keep_every_invariant(text, profile):
 @FUZZ
 @given(program(hostile_share=False), st.sampled_from(SHIPPED),
        st.sampled_from([(), ("--coil-off-on-travel", "2"), ("--thermal-guard",)]))
+# Found by this test: the strategy's "well-formed" arc ended off its circle (fixed in the strategy;
+# this full circle is what it now draws).
+@example("G21\nG90\nM83\nG1 Z0.2 F600\nG1 X85 Y90 F3000\nG2 I1.000 J0.000 F60", "sandraw-s180", ())
 def test_wellformed_programs_with_options(text, profile, extra):
     _process_and_check(text, profile, extra, must_pass=True)
 
