@@ -483,7 +483,7 @@ class GcodeReader:
                                  source_line=raw)
             self.tool = tool
         elif code == "G92":
-            self._set_position(words, line_no)
+            self._set_position(words, line_no, raw)
         elif code == "G28":
             self._home(i, line_no, words, rows)
         elif code in ("G10", "G11") and not words:
@@ -500,10 +500,17 @@ class GcodeReader:
         if tuple(self.offset) != self.offset_log[-1][1]:
             self.offset_log.append((line_no, tuple(self.offset)))
 
-    def _set_position(self, words: dict[str, str], line_no: int) -> None:
+    def _set_position(self, words: dict[str, str], line_no: int, raw: str = "") -> None:
         k = self._scale()
         if not words:  # bare G92: all axes to zero
             words = {"X": "0", "Y": "0", "Z": "0", "E": "0"}
+        for letter in "XYZE":
+            v = float(words.get(letter) or 0) * k
+            bound = MAX_E_MM if letter == "E" else MAX_POSITION_MM
+            if abs(v) > bound:
+                raise ParseError(f"G92 {letter}{words[letter]}: out of range (gcodemag takes positions "
+                                 f"within +-{bound:g} mm)", file=self.file, line=line_no,
+                                 col=_col_of(raw, letter), source_line=raw)
         for axis, letter in enumerate("XYZ"):
             if letter in words:
                 machine = self.pos[axis] + self.offset[axis]

@@ -333,6 +333,8 @@ NINES = "9" * 400  # plain digits, no exponent: a float of infinity
     ("G92 X-999999\nG1 X10 E1\n", "in.gcode:6:4: ", "move out of range: X reaches 1000009 mm"),
     ("G2 X0 Y0 I2000000 J0 E1\n", "in.gcode:5:10: ", "move out of range: I reaches 2000000 mm"),
     ("G1 X10 E2000000000\n", "in.gcode:5:8: ", "move out of range: E reaches 2000000000 mm"),
+    ("M82\nG92 E-2000000000\nG1 X10 E1\n", "in.gcode:6:5: ", "G92 E-2000000000: out of range"),
+    ("G92 Z9000000\n", "in.gcode:5:5: ", "G92 Z9000000: out of range"),
 ])
 @pytest.mark.parametrize("command", ["process", "check"])
 def test_numbers_no_move_can_reach(tmp_path, body, where, message, command):
