@@ -28,6 +28,7 @@ PROFILES = ROOT / "profiles"
 SHIPPED = ("sandraw-s180", "marlin-m42", "klipper", "reprapfirmware")
 MARK = "; gcodemag"
 SPLIT = "; gcodemag-split "
+BOM = "\ufeff"
 
 
 @dataclass
@@ -140,8 +141,12 @@ class CoilReader:
 
 def restore(text: str) -> str:
     """The README's rule. An input without a final newline gives an output whose last line (the
-    final coil-off) has none, so dropping that line leaves the text without one too."""
+    final coil-off) has none, so dropping that line leaves the text without one too. A UTF-8
+    byte-order mark written before the header is the slicer's: it stays when the header goes."""
     out = []
+    if text.startswith(BOM) and MARK in text.splitlines()[0]:
+        out.append(BOM)
+        text = text[1:]
     lines = text.splitlines(keepends=True)
     dropped_last = False
     for raw in lines:

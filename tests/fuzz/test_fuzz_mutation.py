@@ -64,6 +64,9 @@ def mutate(lines: list[str], rng: random.Random, n: int) -> list[str]:
 @given(st.sampled_from(SOURCES), st.integers(0, 2 ** 32 - 1), st.sampled_from(SHIPPED))
 # Found by this test (issue 11): a ZeroDivisionError in check's planner (a zero I/J arc).
 @example(ROOT / "samples" / "cura_bar.gcode", 8808, "sandraw-s180")
+# Found at 4,000 examples: a byte-order mark on an empty first line, which the output writes before
+# the header; the harness's restore dropped it with the header (the README now says it stays).
+@example(ROOT / "samples" / "cura_bar.gcode", 2808, "sandraw-s180")
 def test_mutated_real_files(path, seed, profile):
     rng = random.Random(seed)
     lines = _lines(path)
