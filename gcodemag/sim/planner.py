@@ -38,6 +38,10 @@ _AX = "XYZE"
 LIMIT_CODES = frozenset({"M201", "M203", "M204", "M205", "M566", "SET_VELOCITY_LIMIT"})
 _TINY = 1e-9
 MIN_PLANNER_SPEED_MM_S = 0.05  # Marlin's MINIMUM_PLANNER_SPEED
+# Marlin floors every block's step rate at MINIMAL_STEP_RATE (120 steps/s, module/planner.h): at
+# 10,000 steps/mm, more than any axis has, that is 0.012 mm/s. Below this floor no printer moves,
+# and a feed such as F0.000...1 cannot make a time infinite (a sum of 1e307 s moves overflows).
+MIN_BLOCK_FEED_MM_S = 0.01
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,7 +178,9 @@ def apply_limit_command(lim: Limits, code: str, words: dict[str, str], raw: str,
         if b is not None:
             kw["min_segment_time_s"] = b * 1e-6
         j = _num(words, "J")
-        if j is not None and lim.junction_deviation_mm is not None and j > 0:
+        # Marlin (gcode/config/M200-M205.cpp): `if (WITHIN(junc_dev, 0.01f, 0.3f)) ... else
+        # SERIAL_ERROR_MSG("?J out of range (0.01 to 0.3)")`: the value in force stays.
+        if j is not None and lim.junction_deviation_mm is not None and 0.01 <= j <= 0.3:
             kw["junction_deviation_mm"] = j
         return replace(lim, **kw)
     if code == "M566" and lim.jerk_mm_s is not None:
@@ -300,6 +306,7 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     has_e = d[:, 3] != 0
     feed = np.maximum(feed, np.where(has_e, min_f, min_tf))
     feed = np.where(feed > 0, feed, 1.0)  # no F ever given: Marlin would use its default
+    feed = np.maximum(feed, MIN_BLOCK_FEED_MM_S)
     inv = 1.0 / np.where(length > 0, length, 1.0)
     frac = np.abs(d) * inv[:, None]   # axis share of the path speed
     with np.errstate(divide="ignore", invalid="ignore"):
