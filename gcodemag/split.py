@@ -48,11 +48,11 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     out: dict[int, Pieces] = {}
     normals, offsets = pmap.planes
     extra = pmap.segment_crossings(p0, p1)
-    # Only moves that reach across some plane need the (moves x planes) work below; for the
-    # axis-aligned planes (box faces, stripes) that is a sorted search per axis.
-    count, single = _crossings(pmap, p0, p1)
+    # Only the planes of the regions a move's bounds meet are candidates (pairs, not moves x planes).
+    pair_row, pair_plane = pmap.planes_near(np.minimum(p0, p1), np.maximum(p0, p1))
+    count, single = _crossings(pmap, p0, p1, pair_row, pair_plane)
     sub = np.nonzero(count > 0)[0]
-    mid = _middle_domains(pmap, p0, p1, sub)
+    mid = _middle_domains(pmap, p0, p1, sub, pair_row, pair_plane)
     if extra:
         for rows, _ in extra:
             count[rows] += 2  # curved boundaries: the general path below
@@ -61,30 +61,30 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     t1 = single[one]
     keep = (t1 > tol_t[one]) & (t1 < 1.0 - tol_t[one])
     one, t1 = one[keep], t1[keep]
-    # Several planes, or a tilted one: every plane's t for those rows only.
-    rest = np.nonzero((count >= 2) | ((count == 1) & np.isnan(single)))[0]
+    # Several planes, or a tilted one: the t of each candidate plane of those rows.
+    is_rest = (count >= 2) | ((count == 1) & np.isnan(single))
+    rest = np.nonzero(is_rest)[0]
     if len(rest) and len(offsets):
-        sp0, sd, stol = p0[rest], d[rest], tol_t[rest]
-        nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
-        den = sd[:, 0:1] * nx + sd[:, 1:2] * ny + sd[:, 2:3] * nz
-        num = offsets[None, :] - (sp0[:, 0:1] * nx + sp0[:, 1:2] * ny + sp0[:, 2:3] * nz)
+        sel = np.flatnonzero(is_rest[pair_row])
+        r_, k_ = pair_row[sel], pair_plane[sel]
+        nx, ny, nz = normals[k_, 0], normals[k_, 1], normals[k_, 2]
+        den = d[r_, 0] * nx + d[r_, 1] * ny + d[r_, 2] * nz
+        num = offsets[k_] - (p0[r_, 0] * nx + p0[r_, 1] * ny + p0[r_, 2] * nz)
         with np.errstate(divide="ignore", invalid="ignore"):
             t = num / den
-        ok = (den != 0.0) & (t > stol[:, None]) & (t < 1.0 - stol[:, None])
-        n_ok = ok.sum(axis=1)
+        ok = (den != 0.0) & (t > tol_t[r_]) & (t < 1.0 - tol_t[r_])
+        r_, t = r_[ok], t[ok]
+        n_ok = np.bincount(r_, minlength=m)
         curved = np.zeros(m, dtype=bool)
         for rows, _ in extra:
             curved[rows] = True
-        single_ok = (n_ok == 1) & ~curved[rest]
-        if single_ok.any():
-            sel = np.nonzero(single_ok)[0]
-            one = np.concatenate([one, rest[sel]])
-            t1 = np.concatenate([t1, t[sel, np.argmax(ok[sel], axis=1)]])
-        multi = np.nonzero(~single_ok & (n_ok >= 1))[0]
-        if len(multi):
-            rr, cc = np.nonzero(ok[multi])
-            for r, tt in zip(rest[multi][rr].tolist(), t[multi[rr], cc].tolist()):
-                cand.setdefault(r, []).append(tt)
+        single_ok = (n_ok == 1) & ~curved
+        lone = single_ok[r_]
+        if lone.any():
+            one = np.concatenate([one, r_[lone]])
+            t1 = np.concatenate([t1, t[lone]])
+        for r, tt in zip(r_[~lone].tolist(), t[~lone].tolist()):
+            cand.setdefault(r, []).append(tt)
     if len(one):
         # compare the two halves' domains, all rows at once
         ha = p0[one] + (t1 * 0.5)[:, None] * d[one]
@@ -138,7 +138,8 @@ def line_pieces(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarr
     return mid, out
 
 
-def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarray) -> np.ndarray:
+def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarray,
+                    pair_row: np.ndarray, pair_plane: np.ndarray) -> np.ndarray:
     """Domain at the middle of every move.
 
     When every boundary of the map lies on its planes, a move that crosses no plane lies in one
@@ -155,7 +156,7 @@ def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarr
     anchor = crossing.copy()
     anchor[0] = True
     anchor[1:] |= crossing[:-1] | ~np.all(p0[1:] == p1[:-1], axis=1)
-    anchor |= _starts_on_plane(pmap, p0)
+    anchor |= _starts_on_plane(pmap, p0, pair_row, pair_plane)
     rows = np.nonzero(anchor)[0]
     out = np.empty(m, dtype=np.int32)
     out[rows] = pmap.domain_ids(mids[rows])
@@ -164,9 +165,12 @@ def _middle_domains(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, sub: np.ndarr
     return out[last]
 
 
-def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
+def _starts_on_plane(pmap: PoleMap, p0: np.ndarray, pair_row: np.ndarray,
+                     pair_plane: np.ndarray) -> np.ndarray:
     """Moves starting on (or within _ANCHOR_MM of) a plane: the lookups may flip there, so such a
-    move is looked up rather than inheriting. A superset only costs lookups."""
+    move is looked up rather than inheriting. A superset only costs lookups. Tilted planes are
+    those of the (move, plane) candidate pairs: a plane of a region whose bounds the move does not
+    meet cannot flip a lookup at its start."""
     normals, offsets = pmap.planes
     on = np.zeros(len(p0), dtype=bool)
     general = np.ones(len(offsets), dtype=bool)
@@ -178,39 +182,50 @@ def _starts_on_plane(pmap: PoleMap, p0: np.ndarray) -> np.ndarray:
             v = p0[:, axis]
             i = np.minimum(np.searchsorted(c, v - _ANCHOR_MM, side="left"), len(c) - 1)
             on |= np.abs(c[i] - v) <= _ANCHOR_MM
-    if general.any():
-        on |= np.any(np.abs(p0 @ normals[general].T - offsets[general]) <= _ANCHOR_MM, axis=1)
+    tilted = np.flatnonzero(general[pair_plane])
+    if len(tilted):
+        r_, k_ = pair_row[tilted], pair_plane[tilted]
+        near = np.abs(np.einsum("ij,ij->i", p0[r_], normals[k_]) - offsets[k_]) <= _ANCHOR_MM
+        on[r_[near]] = True
     return on
 
 
-def _crossings(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Planes strictly crossed by each move: (count (m,), t of the crossing where the only one is an
-    axis-aligned plane, else NaN). Axis-aligned planes (box faces, stripes) are counted with a sorted
-    search per axis; tilted planes by the sign of both ends."""
+def _crossings(pmap: PoleMap, p0: np.ndarray, p1: np.ndarray, pair_row: np.ndarray,
+               pair_plane: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planes strictly crossed by each move among its candidate (move, plane) pairs: (count (m,),
+    t of the crossing where the only one is an axis-aligned plane, else NaN). An axis-aligned plane
+    counts once per coordinate (a face's +x and -x planes are one); tilted ones by the sign of both
+    ends."""
     normals, offsets = pmap.planes
     m = len(p0)
     count = np.zeros(m, dtype=np.int64)
     single = np.full(m, np.nan)
-    if not len(offsets):
+    if not len(pair_row):
         return count, single
-    general = np.ones(len(offsets), dtype=bool)
-    for axis in range(3):
-        on_axis = np.abs(normals[:, axis]) == 1.0
-        if not on_axis.any():
-            continue
-        general &= ~on_axis
-        c = np.unique(offsets[on_axis] * normals[on_axis, axis])
-        a, b = p0[:, axis], p1[:, axis]
-        i0 = np.searchsorted(c, np.minimum(a, b), side="right")
-        # A move lying in one of the planes (a == b == c) gives -1 here: it crosses none of them,
-        # and must not cancel a real crossing of another plane on the same axis.
-        n_ax = np.maximum(np.searchsorted(c, np.maximum(a, b), side="left") - i0, 0)
-        count += n_ax
-        one = np.nonzero(n_ax == 1)[0]
-        single[one] = (c[i0[one]] - a[one]) / (b[one] - a[one])
-    if general.any():
-        n, off = normals[general], offsets[general]
-        crossed = ((p0 @ n.T - off) * (p1 @ n.T - off) < 0.0).sum(axis=1)
+    aligned_axis = np.argmax(np.abs(normals) == 1.0, axis=1)
+    aligned = np.abs(normals[np.arange(len(normals)), aligned_axis]) == 1.0
+    sel = np.flatnonzero(aligned[pair_plane])
+    if len(sel):
+        r_, k_ = pair_row[sel], pair_plane[sel]
+        ax = aligned_axis[k_]
+        c = offsets[k_] * normals[k_, ax]
+        a, b = p0[r_, ax], p1[r_, ax]
+        # Strictly between the ends: a move lying in a plane (a == b == c) crosses none.
+        hit = (np.minimum(a, b) < c) & (c < np.maximum(a, b))
+        r_, ax, c, a, b = r_[hit], ax[hit], c[hit], a[hit], b[hit]
+        _, first = np.unique(np.column_stack([r_, ax, c]), axis=0, return_index=True)
+        r_, c, a, b = r_[first], c[first], a[first], b[first]
+        n_row = np.bincount(r_, minlength=m)
+        count += n_row
+        lone = n_row[r_] == 1
+        single[r_[lone]] = (c[lone] - a[lone]) / (b[lone] - a[lone])
+    sel = np.flatnonzero(~aligned[pair_plane])
+    if len(sel):
+        r_, k_ = pair_row[sel], pair_plane[sel]
+        n, off = normals[k_], offsets[k_]
+        s0 = np.einsum("ij,ij->i", p0[r_], n) - off
+        s1 = np.einsum("ij,ij->i", p1[r_], n) - off
+        crossed = np.bincount(r_[s0 * s1 < 0.0], minlength=m)
         count += crossed
         single[crossed > 0] = np.nan
     single[count != 1] = np.nan
@@ -330,25 +345,30 @@ def _pairs(j: np.ndarray, t: np.ndarray) -> np.ndarray:
 _ARC_PAIRS = 1 << 16
 
 
+def _arc_bounds(rows: np.ndarray, geo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A box around each arc's whole circle and its z range (a superset of the arc): (n, 3) x 2."""
+    r = geo[:, 0]
+    lo = np.column_stack([rows["cx"] - r, rows["cy"] - r, np.minimum(rows["z0"], rows["z1"])])
+    hi = np.column_stack([rows["cx"] + r, rows["cy"] + r, np.maximum(rows["z0"], rows["z1"])])
+    return lo, hi
+
+
 def _arc_plane_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
-    """Where every arc meets every plane of the map: (k, 2) (arc row, t)."""
-    k = len(pmap.planes[1])
-    if k == 0:
+    """Where every arc meets the planes of the regions near it: (k, 2) (arc row, t)."""
+    if len(pmap.planes[1]) == 0:
         return np.zeros((0, 2))
-    step = max(1, _ARC_PAIRS // k)
-    found = [_arc_plane_roots_of(pmap, rows, geo, a, min(a + step, len(rows)))
-             for a in range(0, len(rows), step)]
+    j, plane = pmap.planes_near(*_arc_bounds(rows, geo))
+    found = [_arc_plane_roots_of(pmap, rows, geo, j[a:a + _ARC_PAIRS], plane[a:a + _ARC_PAIRS])
+             for a in range(0, len(j), _ARC_PAIRS)]
     return np.concatenate(found) if found else np.zeros((0, 2))
 
 
-def _arc_plane_roots_of(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray, first: int,
-                        stop: int) -> np.ndarray:
-    """_arc_plane_roots for the arcs first..stop-1 (row numbers stay those of all the arcs)."""
+def _arc_plane_roots_of(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray, j: np.ndarray,
+                        plane: np.ndarray) -> np.ndarray:
+    """_arc_plane_roots for (arc row, plane id) pairs j, plane."""
     normals, offsets = pmap.planes
-    n, k = stop - first, len(offsets)
-    j = np.repeat(np.arange(first, stop), k)
-    nx, ny, nz = (np.tile(normals[:, i], n) for i in range(3))
-    d = np.tile(offsets, n)
+    nx, ny, nz = normals[plane, 0], normals[plane, 1], normals[plane, 2]
+    d = offsets[plane]
     r, a0, sweep = geo[j, 0], geo[j, 1], geo[j, 2]
     cx, cy, z0 = rows["cx"][j], rows["cy"][j], rows["z0"][j]
     dz = (rows["z1"] - rows["z0"])[j]
@@ -394,12 +414,6 @@ def _helix_plane_roots(a0: float, sweep: float, A: float, B: float, K: float, C:
     return [t for t in roots if 0.0 < t < 1.0]
 
 
-def _z_walls(pmap: PoleMap) -> list[tuple[float, float, float]]:
-    """(x, y, radius) of the walls of every cylinder parallel to Z."""
-    return [(float(r.shape.base[0]), float(r.shape.base[1]), float(r.shape.radius))
-            for r in pmap.regions if isinstance(r.shape, Cylinder) and abs(r.shape.axis[2]) == 1.0]
-
-
 def _has_unsolved(pmap: PoleMap) -> bool:
     """Whether the map has boundaries with no closed form on an arc (meshes, tilted cylinders)."""
     return any(isinstance(r.shape, MeshShape) or
@@ -407,17 +421,30 @@ def _has_unsolved(pmap: PoleMap) -> bool:
 
 
 def _arc_wall_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:
-    """Where the arcs' circles cross the walls of Z cylinders: |c + r u(a) - b|^2 = R^2, i.e.
-    (c - b) . u(a) = (R^2 - r^2 - |c - b|^2) / 2r. (k, 2) (arc row, t)."""
+    """Where the arcs' circles cross the walls of Z cylinders near them: |c + r u(a) - b|^2 = R^2,
+    i.e. (c - b) . u(a) = (R^2 - r^2 - |c - b|^2) / 2r. (k, 2) (arc row, t)."""
     out = [np.zeros((0, 2))]
-    j = np.arange(len(rows))
-    r = geo[:, 0]
-    for bx, by, radius in _z_walls(pmap):
-        ax, ay = rows["cx"] - bx, rows["cy"] - by
+    walls = np.array([_is_z_cylinder(r.shape) for r in pmap.regions], dtype=bool)
+    if not walls.any():
+        return out[0]
+    j, reg = pmap.regions_near(*_arc_bounds(rows, geo))
+    keep = walls[reg]
+    j, reg = j[keep], reg[keep]
+    order = np.argsort(reg, kind="stable")
+    for grp in np.split(order, np.flatnonzero(np.diff(reg[order])) + 1) if len(order) else []:
+        cyl = pmap.regions[int(reg[grp[0]])].shape
+        bx, by, radius = float(cyl.base[0]), float(cyl.base[1]), float(cyl.radius)
+        jj = j[grp]
+        r = geo[jj, 0]
+        ax, ay = rows["cx"][jj] - bx, rows["cy"][jj] - by
         with np.errstate(divide="ignore", invalid="ignore"):
             C = (radius * radius - r * r - ax * ax - ay * ay) / (2.0 * r)
-        out.append(_pairs(j, _trig_roots(geo[:, 1], geo[:, 2], ax, ay, C)))
+        out.append(_pairs(jj, _trig_roots(geo[jj, 1], geo[jj, 2], ax, ay, C)))
     return np.concatenate(out)
+
+
+def _is_z_cylinder(shape) -> bool:
+    return isinstance(shape, Cylinder) and abs(shape.axis[2]) == 1.0
 
 
 def _arc_sampled_changes(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:

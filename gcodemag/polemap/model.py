@@ -11,7 +11,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .index import NON_BOX_PAD_MM, RegionIndex
 from .shapes import _ON_MM, Box, Everywhere, Halfspace, Prism, Shape
+
+#: A plane is a candidate for a box that comes this close to it along its normal: well above the
+#: rounding of a dot product, so the exact crossing test that follows sees every plane it would
+#: have seen among all of them.
+_PLANE_REACH_MM = 1e-6
 
 __all__ = ["POLARITIES", "Stripes", "Region", "Domain", "PoleMap"]
 
@@ -104,48 +110,69 @@ class PoleMap:
         self.planar = all(isinstance(r.shape, (Box, Halfspace, Prism, Everywhere))
                           for r in self.regions)
         self._planes = self._collect_planes()
-        self._boxes = _BoxIndex(self) if sum(isinstance(r.shape, Box) for r in self.regions) >= 8 \
-            else None
+        self._build_index()
 
     # -- evaluation ---------------------------------------------------------------------------------
     def domain_ids(self, pts: np.ndarray) -> np.ndarray:
-        """pts : (n, 3) float, bed mm -> (n,) int domain id (0 = default)."""
+        """pts : (n, 3) float, bed mm -> (n,) int domain id (0 = default).
+
+        Each point tests only the regions whose bounds it meets (:meth:`regions_near`); of those
+        containing it, the last in the map wins.
+        """
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
         n = len(pts)
         out = np.zeros(n, dtype=np.int32)
         if n == 0 or not self.regions:
             return out
-        if self._boxes is not None:
-            return self._boxes.domain_ids(pts)
-        # Later regions win, so walk them from the last and test only points still unclaimed; with
-        # many regions, points sorted by x let each bounded region look only at its own x slab.
-        claimed = np.zeros(n, dtype=bool)
-        sort = len(self.regions) >= 8 and n >= 64
-        if sort:
-            order = np.argsort(pts[:, 0], kind="stable")
-            xs = pts[order, 0]
-        for r, first, bounds in zip(reversed(self.regions), reversed(self._first_id),
-                                    reversed(self._bounds)):
-            if sort and bounds is not None:
-                lo = np.searchsorted(xs, bounds[0][0], side="left")
-                hi = np.searchsorted(xs, bounds[1][0], side="right")
-                cand = order[lo:hi]
-            else:
-                cand = np.arange(n)
-            cand = cand[~claimed[cand]]
-            if not len(cand):
-                continue
-            sub = pts[cand]
+        rows, regs = self._index.pairs(pts, pts)
+        if not len(rows):
+            return out
+        dom = self._pair_domains(pts, rows, regs)
+        hit = np.flatnonzero(dom >= 0)
+        rows, dom = rows[hit], dom[hit]
+        # Pairs come sorted by (point, region): the last hit of a point is its latest region.
+        last = np.concatenate([rows[1:] != rows[:-1], [True]]) if len(rows) else rows.astype(bool)
+        out[rows[last]] = dom[last]
+        return out
+
+    def _pair_domains(self, pts: np.ndarray, rows: np.ndarray, regs: np.ndarray) -> np.ndarray:
+        """Domain id of each (point, region) pair, -1 where the region does not hold the point.
+
+        A plain box holds every point its bounds test passed (that test is Box.contains); other
+        regions are asked once each, for all their points.
+        """
+        dom = np.where(self._plain_box[regs], self._first_ids[regs], -1).astype(np.int64)
+        ask = np.flatnonzero(~self._plain_box[regs])
+        if not len(ask):
+            return dom
+        order = ask[np.argsort(regs[ask], kind="stable")]
+        cut = np.flatnonzero(np.diff(regs[order])) + 1
+        for grp in np.split(order, cut):
+            k = int(regs[grp[0]])
+            r = self.regions[k]
+            sub = pts[rows[grp]]
             inside = r.shape.contains(sub)
             if r.stripes is None:
-                hit = inside
-                out[cand[hit]] = first
+                dom[grp[inside]] = self._first_ids[k]
             else:
                 idx = r.stripes.index(r.stripes.coordinate(sub))
                 hit = inside & (idx >= 0)
-                out[cand[hit]] = first + idx[hit]
-            claimed[cand[hit]] = True
-        return out
+                dom[grp[hit]] = self._first_ids[k] + idx[hit]
+        return dom
+
+    def regions_near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate regions for axis-aligned query boxes.
+
+        lo, hi : (n, 3) float, bed mm (a point: lo = hi).
+        Returns (rows, regions), both (k,) int64, sorted by row then region: every region that can
+        hold a point of box ``rows[i]`` is listed (its bounds, grown by the shapes' on-boundary
+        tolerance, meet the box); unbounded regions (half-spaces, ``everywhere``) are listed for
+        every box. A superset: test ``contains`` on the candidates. Cost and memory grow with the
+        pairs returned, not with boxes x regions.
+        """
+        lo = np.asarray(lo, dtype=float).reshape(-1, 3)
+        hi = np.asarray(hi, dtype=float).reshape(-1, 3)
+        return self._index.pairs(lo, hi)
 
     def polarity_at(self, pts: np.ndarray) -> np.ndarray:
         """(n, 3) bed mm -> (n,) array of "N" / "S" / "off"."""
@@ -162,14 +189,24 @@ class PoleMap:
 
     # -- boundaries --------------------------------------------------------------------------------
     def _collect_planes(self) -> tuple[np.ndarray, np.ndarray]:
-        seen: dict[tuple, None] = {}
+        """The map's distinct planes, and per region the ids of its shape's planes and of its
+        stripe edges (so a move's planes come from the regions near it)."""
+        seen: dict[tuple, int] = {}
+        self._shape_plane_ids: list[np.ndarray] = []
+        self._stripe_plane_ids: list[np.ndarray | None] = []
         for r in self.regions:
-            planes = list(r.shape.planes())
-            if r.stripes is not None:
-                planes += [(r.stripes.axis, float(e)) for e in r.stripes.edges]
-            for n, d in planes:
+            ids = []
+            for n, d in r.shape.planes():
                 # Exact values: a rounded plane would sit beside the face it stands for.
-                seen.setdefault((*map(float, n), float(d)), None)
+                ids.append(seen.setdefault((*map(float, n), float(d)), len(seen)))
+            self._shape_plane_ids.append(np.array(ids, dtype=np.int64))
+            if r.stripes is None:
+                self._stripe_plane_ids.append(None)
+            else:
+                n = tuple(map(float, r.stripes.axis))
+                self._stripe_plane_ids.append(np.array(
+                    [seen.setdefault((*n, float(e)), len(seen)) for e in r.stripes.edges],
+                    dtype=np.int64))
         if not seen:
             return np.zeros((0, 3)), np.zeros(0)
         arr = np.array(list(seen))
@@ -180,82 +217,94 @@ class PoleMap:
         """Every boundary plane of the map: normals (k, 3) and offsets (k,), n . p = d."""
         return self._planes
 
+    def planes_near(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate planes for query boxes: (rows, plane ids into :attr:`planes`), (k,) int64,
+        sorted by row then plane, without repeats.
+
+        lo, hi : (n, 3) float, bed mm. The planes of every region :meth:`regions_near` lists, and of
+        a striped region only the stripe edges whose coordinate the box's range along the stripe
+        axis reaches (a sorted search, so 100k stripes cost what the few near a move cost).
+        """
+        lo = np.asarray(lo, dtype=float).reshape(-1, 3)
+        hi = np.asarray(hi, dtype=float).reshape(-1, 3)
+        rows, regs = self._index.pairs(lo, hi)
+        out_rows, out_planes = [], []
+        counts = self._n_shape_planes[regs]
+        out_rows.append(np.repeat(rows, counts))
+        k = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+        out_planes.append(self._shape_plane_flat[np.repeat(self._shape_plane_start[regs], counts) + k])
+        striped = np.flatnonzero(self._striped[regs])
+        if len(striped):
+            order = striped[np.argsort(regs[striped], kind="stable")]
+            cut = np.flatnonzero(np.diff(regs[order])) + 1
+            for grp in np.split(order, cut):
+                q, ids = self._stripe_planes_near(int(regs[grp[0]]), lo[rows[grp]], hi[rows[grp]])
+                out_rows.append(rows[grp][q])
+                out_planes.append(ids)
+        r = np.concatenate(out_rows)
+        p = np.concatenate(out_planes)
+        n_planes = max(1, len(self._planes[1]))
+        key = np.unique(r * n_planes + p)
+        return key // n_planes, key % n_planes
+
+    def _stripe_planes_near(self, k: int, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stripe edges of region k within reach of each box: (box index, plane id)."""
+        st = self.regions[k].stripes
+        a = st.axis
+        # The box's range along the axis, grown so rounding never drops an edge the box reaches.
+        s_lo = np.minimum(lo * a, hi * a).sum(axis=1)
+        s_hi = np.maximum(lo * a, hi * a).sum(axis=1)
+        pad = _PLANE_REACH_MM + 1e-12 * np.maximum(np.abs(s_lo), np.abs(s_hi))
+        i0 = np.searchsorted(st.edges, s_lo - pad, side="left")
+        i1 = np.searchsorted(st.edges, s_hi + pad, side="right")
+        counts = np.maximum(i1 - i0, 0)
+        q = np.repeat(np.arange(len(lo)), counts)
+        j = np.repeat(i0, counts) + np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts,
+                                                                             counts)
+        return q, self._stripe_plane_ids[k][j]
+
     def segment_crossings(self, p0: np.ndarray, p1: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Crossings with curved boundaries (cylinder walls, meshes): a list of (rows, t). Each
+        curved region is asked only for the moves whose bounds meet its own."""
+        if not self._curved.any():
+            return []
+        rows, regs = self._index.pairs(np.minimum(p0, p1), np.maximum(p0, p1))
+        keep = self._curved[regs]
+        rows, regs = rows[keep], regs[keep]
         out = []
-        for r in self.regions:
-            out.extend(r.shape.segment_crossings(p0, p1))
+        if not len(rows):
+            return out
+        order = np.argsort(regs, kind="stable")
+        cut = np.flatnonzero(np.diff(regs[order])) + 1
+        for grp in np.split(order, cut):
+            sel = rows[grp]
+            for sub_rows, t in self.regions[int(regs[grp[0]])].shape.segment_crossings(p0[sel], p1[sel]):
+                out.append((sel[sub_rows], t))
         return out
+
+    def _build_index(self) -> None:
+        """The region grid and the per-region lookup tables the batched queries use."""
+        n = len(self.regions)
+        lo = np.full((n, 3), np.nan)
+        hi = np.full((n, 3), np.nan)
+        for k, b in enumerate(self._bounds):
+            if b is not None:
+                lo[k], hi[k] = b
+        is_box = np.array([isinstance(r.shape, Box) for r in self.regions], dtype=bool)
+        pad = np.where(is_box, 0.0, NON_BOX_PAD_MM)
+        self._index = RegionIndex(lo, hi, pad)
+        self._first_ids = np.array(self._first_id, dtype=np.int64)
+        self._striped = np.array([r.stripes is not None for r in self.regions], dtype=bool)
+        self._plain_box = is_box & ~self._striped
+        self._curved = np.array([type(r.shape).segment_crossings is not Shape.segment_crossings
+                                 for r in self.regions], dtype=bool)
+        self._n_shape_planes = np.array([len(v) for v in self._shape_plane_ids], dtype=np.int64)
+        self._shape_plane_start = np.concatenate([[0], np.cumsum(self._n_shape_planes)[:-1]]) \
+            .astype(np.int64)
+        self._shape_plane_flat = np.concatenate([np.zeros(0, dtype=np.int64), *self._shape_plane_ids])
 
     def translated(self, d) -> "PoleMap":
         d = np.asarray(d, dtype=float)
         extent = None if self.extent is None else (self.extent[0] + d, self.extent[1] + d)
         return PoleMap([r.translated(d) for r in self.regions], self.default, self.frame, extent,
                        self.source, self.offset_mm + d)
-
-
-class _BoxIndex:
-    """Domain lookup for maps of many boxes (checkerboards of domains).
-
-    A grid over the boxes' XY extent lists the (stripe-less) boxes meeting each cell; every point
-    tests only its cell's boxes, all points at once, instead of every region walking over all the
-    points. Other regions are tested as usual. The winner is the last region containing the point.
-    """
-
-    def __init__(self, pmap: PoleMap, cells: int = 48) -> None:
-        self.pmap = pmap
-        regs = pmap.regions
-        plain = [k for k, r in enumerate(regs) if isinstance(r.shape, Box) and r.stripes is None]
-        self.box_rows = np.array(plain, dtype=np.int64)
-        self.other_rows = [k for k in range(len(regs)) if k not in set(plain)]
-        self.striped_rows = [k for k, r in enumerate(regs) if r.stripes is not None]
-        lo = np.array([regs[k].shape.lo for k in plain]).reshape(-1, 3)
-        hi = np.array([regs[k].shape.hi for k in plain]).reshape(-1, 3)
-        self.lo, self.hi = lo, hi
-        self.glo = lo[:, :2].min(axis=0)
-        self.ghi = hi[:, :2].max(axis=0)
-        self.n = cells
-        self.cell = np.maximum((self.ghi - self.glo) / cells, 1e-9)
-        lists: list[list[int]] = [[] for _ in range(cells * cells)]
-        c0 = np.clip(np.floor((lo[:, :2] - self.glo) / self.cell).astype(int) - 1, 0, cells - 1)
-        c1 = np.clip(np.floor((hi[:, :2] - self.glo) / self.cell).astype(int) + 1, 0, cells - 1)
-        for j in range(len(lo)):  # one cell of margin: no point on a box face is missed
-            for cx in range(c0[j, 0], c1[j, 0] + 1):
-                for cy in range(c0[j, 1], c1[j, 1] + 1):
-                    lists[cx * cells + cy].append(j)
-        width = max(1, max(len(v) for v in lists))
-        table = np.full((cells * cells, width), -1, dtype=np.int64)
-        for c, v in enumerate(lists):
-            table[c, :len(v)] = v
-        self.table = table
-        self.first_id = np.array([0] + [pmap._first_id[k] for k in range(len(regs))], dtype=np.int32)
-
-    def domain_ids(self, pts: np.ndarray) -> np.ndarray:
-        pmap = self.pmap
-        n = len(pts)
-        region = np.full(n, -1, dtype=np.int64)
-        c = np.floor((pts[:, :2] - self.glo) / self.cell).astype(np.int64)
-        near = np.flatnonzero(np.all((c >= -1) & (c <= self.n), axis=1))
-        if len(near):
-            cc = np.clip(c[near], 0, self.n - 1)
-            cand = self.table[cc[:, 0] * self.n + cc[:, 1]]           # (r, width) box indices
-            valid = cand >= 0
-            j = np.where(valid, cand, 0)
-            p = pts[near]
-            hit = valid
-            for k in range(3):
-                v = p[:, k:k + 1]
-                hit = hit & (v >= self.lo[j, k] - _ON_MM) & (v <= self.hi[j, k] + _ON_MM)
-            region[near] = np.where(hit, self.box_rows[j], -1).max(axis=1)
-        for k in self.other_rows:  # other shapes and striped regions: later regions still win
-            r = pmap.regions[k]
-            inside = r.shape.contains(pts)
-            if r.stripes is not None:
-                inside &= r.stripes.index(r.stripes.coordinate(pts)) >= 0
-            region[inside & (region < k)] = k
-        out = self.first_id[region + 1]
-        for k in self.striped_rows:
-            sel = np.flatnonzero(region == k)
-            if len(sel):
-                st = pmap.regions[k].stripes
-                out[sel] += st.index(st.coordinate(pts[sel])).astype(np.int32)
-        return out

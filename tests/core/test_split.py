@@ -46,7 +46,7 @@ def test_inherited_domains_match_lookup(points, jumps):
                           st.sampled_from(["N", "S", "off", "stripes"])), min_size=8, max_size=20),
        st.booleans())
 def test_box_index_matches_region_walk(boxes, with_cylinder):
-    """Maps of many (overlapping) boxes use a grid index; it must agree with the plain lookup,
+    """Maps of many (overlapping) boxes use a grid index; it must agree with walking every region,
     on the boxes' faces too."""
     regions = []
     for k, (x, y, w, h, pol) in enumerate(boxes):
@@ -58,11 +58,22 @@ def test_box_index_matches_region_walk(boxes, with_cylinder):
         regions.insert(3, '[[region]]\nname = "cyl"\ncylinder = { base = [10, 10, 0], '
                           'axis = [0, 0, 1], radius = 5, length = 3 }\npolarity = "S"\n')
     pmap = gcodemag.parse_pole_map("version = 1\n" + "".join(regions))
-    assert pmap._boxes is not None
     rng = np.random.default_rng(len(boxes))
     pts = np.column_stack([rng.uniform(-2, 30, 3000), rng.uniform(-2, 30, 3000), rng.uniform(-1, 5, 3000)])
     pts[:1000, :2] = np.round(pts[:1000, :2] / 2) * 2  # on faces
     pts[1000:1300, 2] = 4.0
-    walk = gcodemag.parse_pole_map("version = 1\n" + "".join(regions))
-    walk._boxes = None
-    assert np.array_equal(pmap.domain_ids(pts), walk.domain_ids(pts))
+    assert np.array_equal(pmap.domain_ids(pts), _walk_domain_ids(pmap, pts))
+
+
+def _walk_domain_ids(pmap, pts):
+    """Every region for every point, later wins: the reference the indexed lookup must match."""
+    out = np.zeros(len(pts), dtype=np.int64)
+    for r, first in zip(pmap.regions, pmap._first_id):
+        inside = r.shape.contains(pts)
+        if r.stripes is None:
+            out[inside] = first
+        else:
+            idx = r.stripes.index(r.stripes.coordinate(pts))
+            hit = inside & (idx >= 0)
+            out[hit] = first + idx[hit]
+    return out
