@@ -189,28 +189,47 @@ class PoleMap:
 
     # -- boundaries --------------------------------------------------------------------------------
     def _collect_planes(self) -> tuple[np.ndarray, np.ndarray]:
-        """The map's distinct planes, and per region the ids of its shape's planes and of its
-        stripe edges (so a move's planes come from the regions near it)."""
-        seen: dict[tuple, int] = {}
-        self._shape_plane_ids: list[np.ndarray] = []
-        self._stripe_plane_ids: list[np.ndarray | None] = []
-        for r in self.regions:
-            ids = []
-            for n, d in r.shape.planes():
-                # Exact values: a rounded plane would sit beside the face it stands for.
-                ids.append(seen.setdefault((*map(float, n), float(d)), len(seen)))
-            self._shape_plane_ids.append(np.array(ids, dtype=np.int64))
-            if r.stripes is None:
-                self._stripe_plane_ids.append(None)
-            else:
-                n = tuple(map(float, r.stripes.axis))
-                self._stripe_plane_ids.append(np.array(
-                    [seen.setdefault((*n, float(e)), len(seen)) for e in r.stripes.edges],
-                    dtype=np.int64))
-        if not seen:
+        """The map's distinct planes in first-seen order, and per region the ids of its shape's
+        planes and of its stripe edges (so a move's planes come from the regions near it)."""
+        rows = [self._region_planes(r) for r in self.regions]
+        n_shape = [len(sp) for sp, _ in rows]
+        n_stripe = [len(ep) for _, ep in rows]
+        # + 0.0: -0.0 and 0.0 are one plane (np.unique compares rows by their bytes).
+        flat = np.concatenate([np.zeros((0, 4)), *(x for pair in rows for x in pair)]) + 0.0
+        if not len(flat):
+            self._shape_plane_ids = [np.zeros(0, dtype=np.int64) for _ in self.regions]
+            self._stripe_plane_ids = [None] * len(self.regions)
             return np.zeros((0, 3)), np.zeros(0)
-        arr = np.array(list(seen))
+        # Exact values: a rounded plane would sit beside the face it stands for.
+        uniq, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
+        order = np.argsort(first, kind="stable")
+        rank = np.empty(len(order), dtype=np.int64)
+        rank[order] = np.arange(len(order))
+        ids = rank[inverse.reshape(-1)]
+        self._shape_plane_ids, self._stripe_plane_ids = [], []
+        k = 0
+        for r, a, b in zip(self.regions, n_shape, n_stripe):
+            self._shape_plane_ids.append(ids[k:k + a])
+            self._stripe_plane_ids.append(ids[k + a:k + a + b] if r.stripes is not None else None)
+            k += a + b
+        arr = uniq[order]
         return arr[:, :3].copy(), arr[:, 3].copy()
+
+    @staticmethod
+    def _region_planes(r: Region) -> tuple[np.ndarray, np.ndarray]:
+        """(shape planes (a, 4), stripe edge planes (b, 4)) of one region, rows (nx, ny, nz, d)."""
+        if isinstance(r.shape, Box):  # many-box maps: the six faces without a call per face
+            eye = np.repeat(np.eye(3), 2, axis=0)
+            d = np.column_stack([r.shape.lo, r.shape.hi]).reshape(-1).astype(float)
+            shape = np.column_stack([eye, d])
+        else:
+            shape = np.array([(*map(float, n), float(d)) for n, d in r.shape.planes()],
+                             dtype=float).reshape(-1, 4)
+        if r.stripes is None:
+            return shape, np.zeros((0, 4))
+        e = np.asarray(r.stripes.edges, dtype=float)
+        edges = np.column_stack([np.broadcast_to(r.stripes.axis.astype(float), (len(e), 3)), e])
+        return shape, edges
 
     @property
     def planes(self) -> tuple[np.ndarray, np.ndarray]:
