@@ -191,38 +191,42 @@ class PoleMap:
     def _collect_planes(self) -> tuple[np.ndarray, np.ndarray]:
         """The map's distinct planes in first-seen order, and per region the ids of its shape's
         planes and of its stripe edges (so a move's planes come from the regions near it)."""
-        rows = [self._region_planes(r) for r in self.regions]
+        box_planes = self._box_planes()
+        rows = [self._region_planes(r, box_planes.get(k)) for k, r in enumerate(self.regions)]
         n_shape = [len(sp) for sp, _ in rows]
         n_stripe = [len(ep) for _, ep in rows]
-        # + 0.0: -0.0 and 0.0 are one plane (np.unique compares rows by their bytes).
+        # + 0.0: -0.0 and 0.0 are one plane.
         flat = np.concatenate([np.zeros((0, 4)), *(x for pair in rows for x in pair)]) + 0.0
         if not len(flat):
             self._shape_plane_ids = [np.zeros(0, dtype=np.int64) for _ in self.regions]
             self._stripe_plane_ids = [None] * len(self.regions)
             return np.zeros((0, 3)), np.zeros(0)
-        # Exact values: a rounded plane would sit beside the face it stands for.
-        uniq, first, inverse = np.unique(flat, axis=0, return_index=True, return_inverse=True)
-        order = np.argsort(first, kind="stable")
-        rank = np.empty(len(order), dtype=np.int64)
-        rank[order] = np.arange(len(order))
-        ids = rank[inverse.reshape(-1)]
+        uniq, ids = _first_seen_unique(flat)
         self._shape_plane_ids, self._stripe_plane_ids = [], []
         k = 0
         for r, a, b in zip(self.regions, n_shape, n_stripe):
             self._shape_plane_ids.append(ids[k:k + a])
             self._stripe_plane_ids.append(ids[k + a:k + a + b] if r.stripes is not None else None)
             k += a + b
-        arr = uniq[order]
-        return arr[:, :3].copy(), arr[:, 3].copy()
+        return uniq[:, :3].copy(), uniq[:, 3].copy()
+
+    def _box_planes(self) -> dict[int, np.ndarray]:
+        """The six face planes (6, 4) of every box region, built at once: maps of many boxes."""
+        boxes = [k for k, r in enumerate(self.regions) if isinstance(r.shape, Box)]
+        if not boxes:
+            return {}
+        lo = np.array([self.regions[k].shape.lo for k in boxes], dtype=float)
+        hi = np.array([self.regions[k].shape.hi for k in boxes], dtype=float)
+        out = np.empty((len(boxes), 6, 4))
+        out[:, :, :3] = np.repeat(np.eye(3), 2, axis=0)        # x lo, x hi, y lo, y hi, z lo, z hi
+        out[:, :, 3] = np.stack([lo, hi], axis=2).reshape(len(boxes), 6)
+        return dict(zip(boxes, out))
 
     @staticmethod
-    def _region_planes(r: Region) -> tuple[np.ndarray, np.ndarray]:
-        """(shape planes (a, 4), stripe edge planes (b, 4)) of one region, rows (nx, ny, nz, d)."""
-        if isinstance(r.shape, Box):  # many-box maps: the six faces without a call per face
-            eye = np.repeat(np.eye(3), 2, axis=0)
-            d = np.column_stack([r.shape.lo, r.shape.hi]).reshape(-1).astype(float)
-            shape = np.column_stack([eye, d])
-        else:
+    def _region_planes(r: Region, shape: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(shape planes (a, 4), stripe edge planes (b, 4)) of one region, rows (nx, ny, nz, d);
+        ``shape`` is given for a box (built in bulk)."""
+        if shape is None:
             shape = np.array([(*map(float, n), float(d)) for n, d in r.shape.planes()],
                              dtype=float).reshape(-1, 4)
         if r.stripes is None:
@@ -327,3 +331,17 @@ class PoleMap:
         extent = None if self.extent is None else (self.extent[0] + d, self.extent[1] + d)
         return PoleMap([r.translated(d) for r in self.regions], self.default, self.frame, extent,
                        self.source, self.offset_mm + d)
+
+
+def _first_seen_unique(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of a (n, 4) float array in the order they first appear, and each row's id."""
+    order = np.lexsort(rows.T[::-1])                      # stable: a group starts at its first row
+    s = rows[order]
+    new = np.concatenate([[True], np.any(s[1:] != s[:-1], axis=1)])
+    group = np.cumsum(new) - 1
+    first = order[new]                                    # first original row of each group
+    rank = np.empty(len(first), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(first))
+    ids = np.empty(len(rows), dtype=np.int64)
+    ids[order] = rank[group]
+    return rows[np.sort(first)], ids
