@@ -142,7 +142,7 @@ def reference_pieces(pmap, a, b):
     return pieces, tol
 
 
-def lattice_moves(data, rng, n):
+def lattice_moves(rng, n):
     p0 = lattice_points(rng, n)
     step = np.round(rng.uniform(-6, 6, (n, 3)) * 2) / 2
     flat = rng.random(n) < 0.7                 # mostly layer moves, many lying in a face
@@ -159,7 +159,7 @@ def lattice_moves(data, rng, n):
 def test_line_pieces_match_every_plane_and_every_region(data):
     pmap = random_map(data)
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
-    p0, p1 = lattice_moves(data, rng, 300)
+    p0, p1 = lattice_moves(rng, 300)
     # Chains of moves (each starting where the last ended) exercise the inherited middle domains.
     p0[1::2] = p1[::2][:len(p0[1::2])]
     dom, splits = line_pieces(pmap, p0, p1)
