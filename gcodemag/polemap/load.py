@@ -165,10 +165,11 @@ class _Builder:
         if not isinstance(raw_regions, list):
             raise self.fail("key 'region'", "regions are written as [[region]] tables")
         regions = [self.region(i, r) for i, r in enumerate(raw_regions)]
-        names = [r.name for r in regions]
-        for n in names:
-            if names.count(n) > 1:
-                raise self.fail(f'region "{n}"', "region names must be unique")
+        seen: set[str] = set()
+        for r in regions:  # a set: maps of 100k regions are made by scripts
+            if r.name in seen:
+                raise self.fail(f'region "{r.name}"', "region names must be unique")
+            seen.add(r.name)
         return PoleMap(regions, default, frame, extent, self.source)
 
     def region(self, i: int, table) -> Region:
