@@ -97,6 +97,25 @@ def lex(raw: str, *, file: str | None = None, line_no: int | None = None) -> Wor
     {'X': '10', 'Y': '-.5', 'E': '0.1234'}
     """
     code = split_comment(raw)
+    known = _SEEN.get(code)
+    if known is not None:  # a line met before (a processed file's coil commands, by the thousand)
+        return Words(known.code, dict(known.words), known.extended, known.unparsed)
+    out = _lex_code(code, raw, file, line_no)
+    if out.code is not None and out.code[:1] == "M":
+        if len(_SEEN) >= _SEEN_MAX:
+            _SEEN.clear()
+        _SEEN[code] = out
+        out = Words(out.code, dict(out.words), out.extended, out.unparsed)
+    return out
+
+
+#: M-code lines lexed so far, by their code text (errors are never remembered; callers get a copy
+#: of the words). Bounded: cleared when full.
+_SEEN: dict[str, Words] = {}
+_SEEN_MAX = 4096
+
+
+def _lex_code(code: str, raw: str, file, line_no) -> Words:
     parts = code.split()
     if not parts:
         return Words(None, {})
