@@ -131,7 +131,8 @@ def test_profile_firmware_reaches_the_processor():
 
 # -- Klipper's own gcode_move, run on the same sequences ---------------------------------------------
 
-KLIPPER = pathlib.Path("/work/shared/klipper/klipper/klippy/extras")
+#: The project's reference copy of Klipper: ../shared/ beside the checkout (as CI lays it out).
+KLIPPER = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "klipper" / "klipper" / "klippy" / "extras"
 
 
 class _Fake:
@@ -188,7 +189,7 @@ def _klipper_second_move_e(seq: str) -> float:
     return positions[1][3] - positions[0][3]
 
 
-@pytest.mark.skipif(not (KLIPPER / "gcode_move.py").exists(), reason="no Klipper copy here")
+@pytest.mark.skipif(not (KLIPPER / "gcode_move.py").exists(), reason="no Klipper copy in ../shared/klipper beside the checkout")
 @pytest.mark.parametrize("seq", list(TABLE))
 def test_klipper_gcode_move_agrees(seq):
     """Klipper's own ``GCodeMove`` (cmd_G90/G91/M82/M83/G1) gives the E the table and the reader
