@@ -109,7 +109,7 @@ def test_byte_order_mark_warning_and_header(tmp_path):
     assert h is not None and h.line == 1 and h.profile == "sandraw-s180"
 
 
-KLIPPY = pathlib.Path("/work/shared/klipper/klipper/klippy")
+KLIPPY = pathlib.Path(__file__).resolve().parents[2].parent / "shared" / "klipper" / "klipper" / "klippy"
 
 
 @pytest.mark.skipif(not (KLIPPY / "gcode.py").exists(), reason="no Klipper copy here")
