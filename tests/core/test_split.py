@@ -9,6 +9,8 @@ from hypothesis import strategies as st
 import gcodemag
 from gcodemag.split import line_pieces
 
+from .test_region_index import walk_domain_ids
+
 CHECKER = "version = 1\n" + "".join(
     f'[[region]]\nname = "c{i}{j}"\nbox = {{ min = [{4 * i}, {4 * j}, 0], max = [{4 * i + 4}, '
     f'{4 * j + 4}, 10] }}\npolarity = "{"NS"[(i + j) % 2]}"\n' for i in range(5) for j in range(5)
@@ -62,18 +64,4 @@ def test_box_index_matches_region_walk(boxes, with_cylinder):
     pts = np.column_stack([rng.uniform(-2, 30, 3000), rng.uniform(-2, 30, 3000), rng.uniform(-1, 5, 3000)])
     pts[:1000, :2] = np.round(pts[:1000, :2] / 2) * 2  # on faces
     pts[1000:1300, 2] = 4.0
-    assert np.array_equal(pmap.domain_ids(pts), _walk_domain_ids(pmap, pts))
-
-
-def _walk_domain_ids(pmap, pts):
-    """Every region for every point, later wins: the reference the indexed lookup must match."""
-    out = np.zeros(len(pts), dtype=np.int64)
-    for r, first in zip(pmap.regions, pmap._first_id):
-        inside = r.shape.contains(pts)
-        if r.stripes is None:
-            out[inside] = first
-        else:
-            idx = r.stripes.index(r.stripes.coordinate(pts))
-            hit = inside & (idx >= 0)
-            out[hit] = first + idx[hit]
-    return out
+    assert np.array_equal(pmap.domain_ids(pts), walk_domain_ids(pmap, pts))
