@@ -9,6 +9,17 @@ from gcodemag.profiles import load_profile
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "samples"
 
+#: The bed map of issue 10's reproducer: the bar's box with stripes S|N|N|S along x; its top face
+#: (z = 2) is where the splitter once left moves unsplit.
+REPRO_MAP = """version = 1
+frame = "bed"
+default = "off"
+[[region]]
+name = "bar"
+box = { min = [80, 87.5, 0], max = [100, 92.5, 2] }
+stripes = { axis = "x", from = 80.0, to = 100.0, pattern = "SNNS" }
+"""
+
 #: A planner whose numbers are easy by hand: 1000 mm/s^2 everywhere, junction deviation (so moves
 #: start and end at rest), no slowdown.
 JD_PLANNER = """

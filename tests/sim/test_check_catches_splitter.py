@@ -14,16 +14,8 @@ from gcodemag.sim import check
 
 PROCESS_MODULE = importlib.import_module("gcodemag.process")  # gcodemag.process is the function
 
-from .conftest import SAMPLES
+from .conftest import REPRO_MAP, SAMPLES
 
-REPRO_MAP = """version = 1
-frame = "bed"
-default = "off"
-[[region]]
-name = "bar"
-box = { min = [80, 87.5, 0], max = [100, 92.5, 2] }
-stripes = { axis = "x", from = 80.0, to = 100.0, pattern = "SNNS" }
-"""
 
 HEAD = ["M5 ; gcodemag: start, coil off before the first extrusion", "G21", "G90", "M83", "G1 Z2 F600",
         "G1 X97.232 Y88.412 F1200"]

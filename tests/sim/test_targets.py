@@ -14,6 +14,8 @@ from gcodemag.polemap import parse_pole_map
 from gcodemag.polemap.shapes import Box, Cylinder, Everywhere, Halfspace, MeshShape, Prism
 from gcodemag.sim.targets import FLOOR_MM, TargetPlacer, coordinate_decimals, tolerance_mm
 
+from .conftest import REPRO_MAP
+
 
 def _unit(v):
     v = np.asarray(v, dtype=float)
@@ -151,14 +153,7 @@ def test_hull_in_a_face_plane_does_not_stall():
 
 # -- placement along beads --------------------------------------------------------------------------
 
-BAR = """version = 1
-frame = "bed"
-default = "off"
-[[region]]
-name = "bar"
-box = { min = [80, 87.5, 0], max = [100, 92.5, 2] }
-stripes = { axis = "x", from = 80.0, to = 100.0, pattern = "SNNS" }
-"""
+BAR = REPRO_MAP
 
 MIXED = """version = 1
 frame = "bed"
