@@ -16,9 +16,9 @@ import threading
 
 import click
 
-from . import __version__
-from .errors import GcodemagError
-from .io import display_name, remove_spools
+from .. import __version__
+from ..errors import GcodemagError
+from ..io import display_name, remove_spools
 
 EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
 _MAIN_PID = os.getpid()
@@ -139,7 +139,7 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
     As a PrusaSlicer/OrcaSlicer post-processing script the slicer appends the G-code path:
     gcodemag process --pole-map /path/map.toml --in-place
     """
-    from .api import default_output_path, process as run
+    from ..api import default_output_path, process as run
     if in_place and output:
         raise click.UsageError("give -o/--output or --in-place, not both")
     summary = run(input, pole_map, profile=profile, output=output, in_place=in_place, report=report,
@@ -155,7 +155,7 @@ def process(input, pole_map, poles_from_tools, profile, output, in_place, report
 @click.argument("name", required=False)
 def profiles(name):
     """List the shipped profiles, or show one (NAME or a path) with every value resolved."""
-    from .profiles import list_profiles, load_profile
+    from ..profiles import list_profiles, load_profile
     if name:
         click.echo(load_profile(name).describe())
         return
@@ -166,30 +166,27 @@ def profiles(name):
 
 def _register() -> None:
     # Each feature package defines its own thin click wrappers; they are all registered here.
-    from .preview.commands import add_commands as preview_commands
-    from .sim.commands import add_commands as sim_commands
-    from .stream.cli_commands import add_commands as stream_commands
+    from ..preview.commands import add_commands as preview_commands
+    from ..sim.commands import add_commands as sim_commands
+    from ..stream.cli_commands import add_commands as stream_commands
     sim_commands(main)
     preview_commands(main)
-    from .frame import describe_placement
+    from ..frame import describe_placement
     stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
                     describe_placement=describe_placement)
 
 
 def _stream_process(input, pole_map, profile):
-    from .api import process_iter, resolve_map, resolve_profile
-    from .io import check_input
+    from ..api import process_iter, resolve_map, resolve_profile
+    from ..io import check_input
     # Bad paths fail here, before the port is opened (the lines are made as they are sent).
     check_input(input, "G-code file")
     return process_iter(input, resolve_map(pole_map), profile=resolve_profile(profile))
 
 
 def _stream_eta(input, profile):
-    from .api import time_remaining
+    from ..api import time_remaining
     return time_remaining(input, profile)
 
 
 _register()
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
