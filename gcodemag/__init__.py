@@ -31,6 +31,7 @@ _LAZY = {
     "load_profile": "profiles", "list_profiles": "profiles", "Profile": "profiles",
     "check": "sim", "simulate": "sim", "CheckReport": "sim",
     "preview": "preview",
+    "info": "info", "FileInfo": "info", "new_map": "newmap",
 }
 
 __all__ = ["__version__", *_LAZY,
@@ -52,7 +53,7 @@ def __dir__():
 
 
 class _Root(types.ModuleType):
-    """``gcodemag.process`` (and ``gcodemag.preview``) name both a function of the API and the
+    """``gcodemag.process`` (and ``gcodemag.preview``, ``gcodemag.info``) name both a function of the API and the
     submodule that holds its machinery. The import system binds a submodule onto its package when
     it is first imported; here that binding is skipped for those names, so the attribute stays the
     function (the submodule is still ``sys.modules["gcodemag.process"]``, which every
