@@ -17,7 +17,7 @@ from typing import Iterable
 import numpy as np
 
 from .errors import InputError
-from .gcode.features import NON_OBJECT_FEATURES
+from .gcode.features import NO_EXTRUSION_WHY, NON_OBJECT_FEATURES
 from .gcode.header import HEADER_SCAN_LINES, Header, find_header, round_offset
 from .gcode.reader import GcodeReader, Kind
 from .polemap.model import PoleMap
@@ -120,7 +120,7 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
     lo, hi = box[marked]
     warnings = []
     if not np.all(np.isfinite(lo)):
-        raise InputError("frame = \"part\": the file has no extrusion moves to place the map on",
+        raise InputError(f"frame = \"part\": nothing to place the map on: {NO_EXTRUSION_WHY}",
                          file=file)
     if not marked:
         warnings.append(f"{file}: no feature comments (;TYPE:); skirt and brim could not be left out "

@@ -21,7 +21,7 @@ import numpy as np
 
 from .errors import InputError
 from .frame import arc_bounds
-from .gcode.features import is_object_feature
+from .gcode.features import NO_EXTRUSION_WHY, is_object_feature
 from .gcode.reader import FLAG_INCH, FLAG_REL_E, GcodeReader, Kind
 
 __all__ = ["FileInfo", "ObjectInfo", "info", "scan"]
@@ -313,8 +313,7 @@ def _layers(zs: np.ndarray) -> list[float]:
 
 def _warn(fi: FileInfo, *, marked: bool) -> None:
     if fi.part_min_mm is None:
-        fi.warnings.append("the file has no extrusion moves (no E axis, or nothing printed): process would "
-                           "magnetise nothing; was it sliced for a printer with an extruder?")
+        fi.warnings.append(f"nothing is extruded, so process would magnetise nothing: {NO_EXTRUSION_WHY}")
         return
     if not marked:
         fi.warnings.append("no feature comments (;TYPE:): skirt and brim could not be left out of the "

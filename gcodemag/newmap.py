@@ -93,7 +93,7 @@ def new_map(file: str | None = None, *, extent_mm: Sequence[float] | None = None
     from .polemap import parse_pole_map
     parse_pole_map(text, source=output or "<new map>")  # what is written is a valid map
     if output is not None:
-        if output != "-" and os.path.exists(output) and not force:
+        if output != "-" and os.path.isfile(output) and not force:
             raise InputError("exists: a map you may have edited is kept; give another name or --force",
                              file=output)
         from .io import Outputs, input_files
@@ -121,8 +121,8 @@ def _fit(file: str, frame: str, grow_mm: float, profile, *, want_bore: bool):
     with open_gcode_lines(file) as lines:
         fi = scan(lines, file=file, firmware=prof.firmware)
     if fi.part_min_mm is None:
-        raise InputError("the file has no extrusion moves to fit a map to (no E axis, or nothing printed)",
-                         file=file)
+        from .gcode.features import NO_EXTRUSION_WHY
+        raise InputError(f"nothing to fit a map to: {NO_EXTRUSION_WHY}", file=file)
     plo, phi = np.array(fi.part_min_mm), np.array(fi.part_max_mm)
     lo = np.array([plo[0] - grow_mm, plo[1] - grow_mm, 0.0])
     hi = np.array([phi[0] + grow_mm, phi[1] + grow_mm, phi[2]])

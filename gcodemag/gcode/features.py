@@ -9,11 +9,16 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-__all__ = ["PAUSE_CODES", "NON_OBJECT_FEATURES", "is_object_feature", "object_feature_mask"]
+__all__ = ["PAUSE_CODES", "NON_OBJECT_FEATURES", "NO_EXTRUSION_WHY", "is_object_feature",
+           "object_feature_mask"]
 
 #: Commands that stop the print for the user: the coil goes off before them (M0/M1 user wait, M25
 #: SD pause, M125 park, M226 pin wait, M600 filament change, M601 Prusa pause, Klipper's PAUSE).
 PAUSE_CODES = frozenset({"M0", "M1", "M25", "M125", "M226", "M600", "M601", "PAUSE"})
+
+#: Why a file can hold no extrusion move, said wherever that stops a command.
+NO_EXTRUSION_WHY = ("no move advances E: the file has no E axis (a laser, CNC or plotter file, or a "
+                    "slicer set to no extruder), or only travels; slice the part for an extruder")
 
 #: Slicer feature names (lower-case substrings) that are not the object: left out of frame="part".
 #: PrusaSlicer marks its start G-code (the purge line) as ;TYPE:Custom.

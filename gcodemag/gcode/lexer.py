@@ -46,11 +46,42 @@ def split_comment(raw: str) -> str:
     semi = raw.find(";")
     code = raw if semi < 0 else raw[:semi]
     if "(" in code:
-        code = re.sub(r"\([^)]*\)?", " ", code)
+        code = _strip_parens(code)
     star = code.find("*")
     if star >= 0:
         code = code[:star]
     return code
+
+
+def _strip_parens(code: str) -> str:
+    """``code`` with each ``( )`` comment replaced by a space, nested parentheses counted.
+
+    Skeinforge writes its settings as ``(<setting> carve Layer_Height_(mm): 0.4 </setting>)``.
+    Marlin with PAREN_COMMENTS (gcode/queue.cpp, ``process_stream_char``, state PS_PAREN) and
+    RepRapFirmware in CNC mode (GCodeBuffer/StringParser.cpp, ``parsingBracketedComment``) end a
+    comment at its first ``)``; the rest of such a line holds no command, so the firmware skips it
+    (Marlin without PAREN_COMMENTS skips the whole line as an unknown command). Counting the nesting
+    gives the same effect, a line that does nothing, instead of an error on ``: 0.4``. An unclosed
+    ``(`` runs to the end of the line, as in the firmware.
+    """
+    out: list[str] = []
+    depth = 0
+    start = 0
+    for k, c in enumerate(code):
+        if c == "(":
+            if depth == 0:
+                out.append(code[start:k])
+            depth += 1
+        elif c == ")" and depth:
+            depth -= 1
+            if depth == 0:
+                out.append(" ")
+                start = k + 1
+    if depth == 0:
+        out.append(code[start:])
+    else:
+        out.append(" ")
+    return "".join(out)
 
 
 def number_decimals(text: str) -> int:

@@ -569,7 +569,7 @@ class GcodeReader:
         turns = max(int(p_word) - 1, 0)
         if "R" in vals:
             cx, cy = _centre_from_radius(x, y, nx, ny, vals["R"] * k, motion == 2, raw, line_no,
-                                         self.file)
+                                         self.file, unit_mm=k)
         elif "I" in vals or "J" in vals:
             if vals.get("I", 0.0) == 0.0 and vals.get("J", 0.0) == 0.0:
                 # A zero centre offset is no arc: Marlin (gcode/motion/G2_G3.cpp: `if (arc_offset)
@@ -585,13 +585,23 @@ class GcodeReader:
                              source_line=raw)
         if abs(math.hypot(nx - cx, ny - cy) - math.hypot(x - cx, y - cy)) > 0.05 * k + 1e-6 * abs(cx):
             col = max(raw.find("I"), raw.find("R"), 0) + 1
-            raise ParseError("arc end point is not on the arc's circle (radius mismatch > 0.05 mm)",
+            r0, r1 = math.hypot(x - cx, y - cy), math.hypot(nx - cx, ny - cy)
+            raise ParseError("arc end point is not on the arc's circle: radius "
+                             f"{_length(r0, k)} at the start, {_length(r1, k)} at the end "
+                             f"(they may differ by {_length(0.05 * k, k)})",
                              file=self.file, line=line_no, col=col, source_line=raw)
         self._emit(i, line_no, rows, nx, ny, nz, ne, motion, cx, cy, turns)
 
 
-def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file) -> tuple[float, float]:
-    """Centre of an R-form arc (Marlin: negative R takes the long way round)."""
+def _length(v_mm: float, unit_mm: float) -> str:
+    """A length for a message in the file's own units: ``0.5 in = 12.7 mm`` after G20, else ``12.7 mm``."""
+    return f"{v_mm / unit_mm:.6g} in = {v_mm:.6g} mm" if unit_mm != 1.0 else f"{v_mm:.6g} mm"
+
+
+def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file, *,
+                        unit_mm: float = 1.0) -> tuple[float, float]:
+    """Centre of an R-form arc (Marlin: negative R takes the long way round); lengths in mm,
+    ``unit_mm`` the file's unit (25.4 after G20) for the messages."""
     dx, dy = x1 - x0, y1 - y0
     chord = math.hypot(dx, dy)
     if chord == 0.0:
@@ -599,7 +609,8 @@ def _centre_from_radius(x0, y0, x1, y1, r, clockwise, raw, line_no, file) -> tup
                          col=raw.upper().find("R") + 1, source_line=raw)
     h2 = r * r - chord * chord / 4.0
     if h2 < -1e-9 * max(1.0, r * r):
-        raise ParseError(f"arc radius {abs(r):g} is smaller than half the chord ({chord / 2:g})",
+        raise ParseError(f"arc radius {_length(abs(r), unit_mm)} is smaller than half the chord "
+                         f"({_length(chord / 2, unit_mm)})",
                          file=file, line=line_no, col=raw.upper().find("R") + 1, source_line=raw)
     h = math.sqrt(max(h2, 0.0))
     mx, my = (x0 + x1) / 2.0, (y0 + y1) / 2.0

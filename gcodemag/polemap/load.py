@@ -28,6 +28,11 @@ _SHAPE_KEYS = {
     "mesh": ("file",),
 }
 _OPTIONAL = {"polygon": ("holes",)}
+#: What people write for a polarity, and what they mean (spelling distance would offer "off" for
+#: "north" and "s"; the words are few enough to list).
+_POLARITY_HINTS = {"n": "N", "north": "N", "+": "N", "up": "N", "s": "S", "south": "S", "down": "S",
+                   "none": "off", "0": "off", "false": "off", "no": "off", "unmagnetised": "off",
+                   "unmagnetized": "off", "-": "off", "of": "off", "on": "N"}
 _STRIPE_KEYS = ("axis", "from", "to", "pattern", "widths")
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 #: Bound on every length and coordinate of a map, in mm (1 km): far beyond any bed, and small
@@ -80,9 +85,21 @@ def parse_pole_map(text: str, *, source: str = "<map>", base_dir: Path | None = 
             except ValueError:
                 pass
         src = text.splitlines()[line - 1] if line and line <= len(text.splitlines()) else None
+        if _looks_like_gcode(text):
+            msg += ("; this file looks like G-code, not a pole map: were the G-code file and "
+                    "--pole-map swapped?")
         raise MapError(f"TOML syntax error: {msg}", file=source, line=line, col=col,
                        source_line=src) from None
     return _Builder(source, base_dir or Path(".")).build(data)
+
+
+def _looks_like_gcode(text: str) -> bool:
+    """Most of the first lines are G-code commands (G1 X.., M104 ..) or ';' comments."""
+    lines = [ln.strip() for ln in text.splitlines()[:200] if ln.strip()]
+    if not lines:
+        return False
+    code = sum(1 for ln in lines if ln[0] == ";" or (ln[0] in "GMTgmt" and ln[1:2].isdigit()))
+    return code >= 0.8 * len(lines)
 
 
 def _control_char(text: str) -> str | None:
@@ -131,14 +148,16 @@ class _Builder:
 
     def polarity(self, value, where: str) -> str:
         if value not in POLARITIES:
-            near = difflib.get_close_matches(_show(value), POLARITIES, n=1, cutoff=0.0)
+            near = _POLARITY_HINTS.get(str(value).strip().lower()) if isinstance(value, str) else None
             raise self.fail(where, f"polarity must be \"N\", \"S\" or \"off\", got {_show(value)}"
-                                   + (f" (did you mean \"{near[0]}\"?)" if near else ""))
+                                   + (f" (did you mean \"{near}\"?)" if near else ""))
         return value
 
     def build(self, data: dict) -> PoleMap:
         self.check_keys(data, _TOP_KEYS, "map")
         version = data.get("version")
+        if version is None:
+            raise self.fail("key 'version'", "missing: add the line `version = 1` at the top of the map")
         if type(version) is not int or version != 1:  # bool is an int in Python: true == 1
             raise self.fail("key 'version'", f"must be 1, got {_show(version)}")
         frame = data.get("frame", "bed")

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
+from ..gcode.features import NO_EXTRUSION_WHY
 from ..polemap import PoleMap
 from ..profiles import Profile
 from .data import Toolpath
@@ -166,7 +167,7 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
     tp = toolpath if toolpath is not None else load_toolpath(path, pole_map, profile)
     n = len(tp.layers_z_mm)
     if n == 0:
-        raise InputError("the file has no extrusion moves to draw", file=path)
+        raise InputError(f"nothing to draw: {NO_EXTRUSION_WHY}", file=path)
     if layers is not None:
         chosen = parse_layers(layers, n)
     elif layer is None and z_mm is None:

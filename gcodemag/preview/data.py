@@ -18,6 +18,7 @@ from typing import Iterable
 
 import numpy as np
 
+from ..gcode.features import NO_EXTRUSION_WHY
 from ..gcode.reader import GcodeReader, Kind
 from ..polemap.model import PoleMap
 from ..profiles import Profile
@@ -102,7 +103,7 @@ class Toolpath:
         from ..errors import InputError
         k = len(self.layers_z_mm)
         if k == 0:
-            raise InputError("the file has no extrusion moves to draw", file=self.file)
+            raise InputError(f"nothing to draw: {NO_EXTRUSION_WHY}", file=self.file)
         if z_mm is not None:
             return int(np.argmin(np.abs(self.layers_z_mm - z_mm)))
         if layer is None:

@@ -419,9 +419,13 @@ PATH_PARAMS = {
     ("emulate", "profile"): ("in", "--profile"), ("emulate", "link_path"): ("out", "--link"),
     ("emulate", "coil_log_path"): ("out", "--coil-log"),
     ("profiles", "name"): ("in", ""),
+    ("info", "file"): ("in", ""), ("info", "profile"): ("in", "--profile"),
+    ("map new", "file"): ("in", ""), ("map new", "profile"): ("in", "--profile"),
+    ("map new", "output"): ("out", "-o"),
 }
 #: string parameters that are not paths
-NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers")}
+NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("map new", "extent_mm"),
+             ("map new", "stripes"), ("map new", "halves"), ("map new", "polarity")}
 
 
 def _commands(group: click.Group, prefix=()):
@@ -477,6 +481,8 @@ def _valid(tmp: Path) -> dict[str, dict[str, str]]:
         "stream": {"": g, "--port": "loop://", "--startup-wait": "0", "--no-keys": None, "--allow-no-coil": None},
         "emulate": {"--time-scale": "0", "--run-for-s": "0", "--coil-log": str(tmp / "coil.tsv")},
         "profiles": {},
+        "info": {"": g, "--no-time": None},
+        "map new": {"": g, "--polarity": "N", "-o": str(tmp / "new.toml")},
     }
 
 

@@ -129,7 +129,7 @@ def test_objects_get_their_own_boxes_and_a_warning(tmp_path, label):
 
 def test_a_file_without_e_says_so(tmp_path):
     fi = info(_write(tmp_path, "G21\nG90\nG1 X10 Y10 F600\nG1 X20 Y10\n"), estimate=False)
-    assert fi.part_min_mm is None and any("no extrusion moves" in w and "E" in w for w in fi.warnings)
+    assert fi.part_min_mm is None and any("no E axis" in w for w in fi.warnings)
 
 
 def test_cli_text_and_json(tmp_path):

@@ -68,7 +68,7 @@ def test_stdin_is_refused(tmp_path):
 def test_file_without_extrusions(tmp_path):
     src = tmp_path / "empty.gcode"
     src.write_text("G28\nG1 X10 Y10 F3000\n")
-    with pytest.raises(InputError, match="no extrusion"):
+    with pytest.raises(InputError, match="no E axis"):
         preview(str(src), str(tmp_path / "x.png"))
 
 
