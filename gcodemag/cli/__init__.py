@@ -173,8 +173,10 @@ def _register() -> None:
     preview_commands(main)
     from .info import add_commands as info_commands
     from .mapcmd import add_commands as map_commands
+    from .slicer import add_commands as slicer_commands
     info_commands(main)
     map_commands(main)
+    slicer_commands(main)
     from ..frame import describe_placement
     stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
                     describe_placement=describe_placement)

@@ -425,7 +425,8 @@ PATH_PARAMS = {
 }
 #: string parameters that are not paths
 NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("map new", "extent_mm"),
-             ("map new", "stripes"), ("map new", "halves"), ("map new", "polarity")}
+             ("map new", "stripes"), ("map new", "halves"), ("map new", "polarity"),
+             ("slicer install-cura", "folder")}  # a folder, made if missing (as Cura does)
 
 
 def _commands(group: click.Group, prefix=()):
