@@ -24,6 +24,7 @@ import os
 import stat
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -220,6 +221,48 @@ def remove_spools(paths: Iterable[str] | None = None) -> None:
 atexit.register(remove_spools)
 
 
+#: The inputs being read now, for a progress display in another thread: name -> [fd, size, pass].
+#: Only this module adds and removes entries, under the lock, before the file is closed.
+_READING: dict[str, list[int]] = {}
+_PASSES: dict[str, int] = {}
+_READING_LOCK = threading.Lock()
+
+
+def reading_progress() -> tuple[str, int, int, int] | None:
+    """(name, bytes read, size in bytes, pass) of the input opened last that is still open, or None.
+
+    Read from the operating system's file position, so it costs the reader nothing; the position
+    runs ahead of the lines handed out by at most one buffer. ``pass`` counts the times the same
+    input was opened by this process (``process`` reads a file twice for some maps).
+    """
+    with _READING_LOCK:
+        if not _READING:
+            return None
+        name, (fd, size, n) = next(reversed(_READING.items()))
+        try:
+            pos = os.lseek(fd, 0, os.SEEK_CUR)
+        except OSError:
+            return None
+    return name, min(pos, size), size, n
+
+
+@contextlib.contextmanager
+def _registered(name: str, raw) -> Iterator[None]:
+    try:
+        fd, size = raw.fileno(), os.fstat(raw.fileno()).st_size
+    except (OSError, ValueError):
+        yield
+        return
+    with _READING_LOCK:
+        _PASSES[name] = _PASSES.get(name, 0) + 1
+        _READING[name] = [fd, size, _PASSES[name]]
+    try:
+        yield
+    finally:
+        with _READING_LOCK:
+            _READING.pop(name, None)
+
+
 @contextlib.contextmanager
 def open_gcode_lines(path: str) -> Iterator[Iterable[str]]:
     """Yield an iterator over the lines of a G-code file (``-`` for stdin), line endings kept.
@@ -238,7 +281,8 @@ def open_gcode_lines(path: str) -> Iterator[Iterable[str]]:
         except OSError as exc:
             raise _os_error(exc, name) from None
         _check_binary(head, name)
-        with _io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="") as text:
+        with _io.TextIOWrapper(raw, encoding=ENCODING, errors=ERRORS, newline="") as text, \
+                _registered(name, raw):
             yield text
 
 

@@ -43,6 +43,11 @@ def _fail(exc: GcodemagError) -> None:
     sys.exit(exc.exit_code)
 
 
+#: Commands that read a G-code file long enough to want a progress bar on a terminal (stream has its
+#: own display).
+_WITH_PROGRESS = frozenset({"process", "check", "preview", "field", "info", "map"})
+
+
 class _Group(click.Group):
     """Turns every GcodemagError into a message and exit code 2 (no tracebacks for users)."""
 
@@ -79,6 +84,10 @@ class _Group(click.Group):
 @click.version_option(__version__, prog_name="gcodemag")
 def main() -> None:
     """Program the magnetisation of 3D-printed magnetic soft robots from slicer G-code."""
+    ctx = click.get_current_context()
+    if ctx.invoked_subcommand in _WITH_PROGRESS:  # closed with the context, after the command
+        from .progress import input_progress
+        ctx.with_resource(input_progress(ctx.invoked_subcommand))
 
 
 def _echo_summary(s, output: str) -> None:
