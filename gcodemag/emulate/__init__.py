@@ -1,13 +1,7 @@
 """A virtual printer for dry runs and tests: ``gcodemag emulate``."""
 
-from gcodemag.emulate.printer import (
-    Accepted,
-    CoilEvent,
-    EmulatorConfig,
-    EmulatorStats,
-    Executed,
-    Faults,
-    VirtualPrinter,
-)
+from gcodemag.emulate.config import EmulatorConfig, Faults
+from gcodemag.emulate.printer import VirtualPrinter
+from gcodemag.emulate.records import Accepted, CoilEvent, EmulatorStats, Executed
 
 __all__ = ["Accepted", "CoilEvent", "EmulatorConfig", "EmulatorStats", "Executed", "Faults", "VirtualPrinter"]
