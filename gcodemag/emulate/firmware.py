@@ -191,21 +191,20 @@ class Firmware:
     def _run_code(self, cmd: QueuedCommand, code: str, numbers: dict[str, float], epoch: int) -> bool:
         """The command's effect; False when it was cut short (nothing more is to happen)."""
         config = self.config
-        now = time.monotonic
         if code in _MOTION:
             return self._plan(self.motion.move_time_s(code, numbers), epoch)
         if code == "G4":
             dwell_s = numbers.get("P", 0.0) / 1000.0 + numbers.get("S", 0.0)
-            return self.wait_until(now() + dwell_s, epoch)
+            return self.wait_until(time.monotonic() + dwell_s, epoch)
         if code in _LONG_SYNC:
-            if not (self._sync(epoch) and self.wait_until(now() + config.home_s, epoch)):
+            if not (self._sync(epoch) and self.wait_until(time.monotonic() + config.home_s, epoch)):
                 return False
             if code == "G28":
                 self.motion.home()
         elif code in _HEAT_WAIT:
             if "S" in numbers or "R" in numbers:
                 self._temps["B" if code == "M190" else "T"][1] = numbers.get("S", numbers.get("R", 0.0))
-            if not self.wait_until(now() + config.heat_s, epoch):
+            if not self.wait_until(time.monotonic() + config.heat_s, epoch):
                 return False
             for value in self._temps.values():
                 value[0] = value[1] if value[1] > 0 else 20.0
@@ -213,7 +212,7 @@ class Firmware:
             if not self._sync(epoch):
                 return False
             self._run.user_continue = False
-            return self.wait_until(now() + config.user_wait_s, epoch, busy=_USER_BUSY)
+            return self.wait_until(time.monotonic() + config.user_wait_s, epoch, busy=_USER_BUSY)
         elif code in ("M104", "M140"):
             target = numbers.get("S", 0.0)
             self._temps["T" if code == "M104" else "B"] = [target if target > 0 else 20.0, target]

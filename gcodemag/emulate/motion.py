@@ -24,7 +24,7 @@ from gcodemag.gcode.reader import EMode
 
 __all__ = ["MotionState", "DEFAULT_FEED_MM_MIN"]
 
-#: Feed rate before any F word (Marlin's boot feedrate_mm_s is 25 mm/s, 1500 mm/min).
+#: Feed rate before any F word (Marlin/src/module/motion.cpp: feedrate_mm_s = MMM_TO_MMS(1500)).
 DEFAULT_FEED_MM_MIN = 1500.0
 
 
