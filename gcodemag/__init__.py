@@ -31,6 +31,7 @@ _LAZY = {
     "load_profile": "profiles", "list_profiles": "profiles", "Profile": "profiles",
     "check": "sim", "simulate": "sim", "CheckReport": "sim",
     "preview": "preview",
+    "field": "field",
 }
 
 __all__ = ["__version__", *_LAZY,

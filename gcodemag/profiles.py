@@ -93,6 +93,19 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
         "max_line_bytes": (int, 96, "firmware's longest command line (Marlin MAX_CMD_SIZE)"),
         "dialect": (str, "marlin", "marlin | klipper host protocol"),
     },
+    # The ink, for `gcodemag field` (moment, field, mass); nothing else reads it.
+    "material": {
+        "powder_per_binder_by_weight": (_NUM, 1.8, "magnetic powder : binder by weight"),
+        "powder_density_g_cm3": (_NUM, 7.5, "powder (NdFeB) density, g/cm3"),
+        "binder_density_g_cm3": (_NUM, 1.1, "binder (silicone) density, g/cm3"),
+        "particle_remanence_t": (_NUM, 1.0, "remanence Br of the powder's material, T"),
+        "alignment_r": (_NUM, 0.6, "alignment efficiency: net fraction of the particles' remanence"),
+        "magnetisation_ka_m": (_NUM, None, "M0 of the ink, kA/m (given: replaces the four above)"),
+        "filament_diameter_mm": (_NUM, None, "E axis as filament of this diameter, mm [the file's]"),
+        "bead_width_mm": (_NUM, 0.45, "bead width where a file has no E (volume = length x width x "
+                                      "layer height), mm"),
+        "bead_height_mm": (_NUM, None, "bead height where a file has no E, mm [the layer height]"),
+    },
 }
 
 # section -> numeric key -> bounds, in Klipper's config vocabulary (klippy/configfile.py:
@@ -148,6 +161,17 @@ BOUNDS: dict[str, dict[str, dict[str, float]]] = {
     "stream": {
         "command_buffer": {"minval": 1, "maxval": 1024},
         "max_line_bytes": {"minval": 8, "maxval": 1_000_000},
+    },
+    "material": {
+        "powder_per_binder_by_weight": {"minval": 0, "maxval": 1e6},
+        "powder_density_g_cm3": {"above": 0, "maxval": 100},
+        "binder_density_g_cm3": {"above": 0, "maxval": 100},
+        "particle_remanence_t": {"minval": 0, "maxval": 10},
+        "alignment_r": {"minval": 0, "maxval": 1},
+        "magnetisation_ka_m": {"minval": 0, "maxval": 10_000},
+        "filament_diameter_mm": {"above": 0, "maxval": 1000},
+        "bead_width_mm": {"above": 0, "maxval": 1000},
+        "bead_height_mm": {"above": 0, "maxval": 1000},
     },
 }
 

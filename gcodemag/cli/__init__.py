@@ -171,6 +171,7 @@ def _register() -> None:
     from ..stream.cli_commands import add_commands as stream_commands
     sim_commands(main)
     preview_commands(main)
+    from .field import add_commands as field_commands; field_commands(main)  # noqa: E702
     from ..frame import describe_placement
     stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
                     describe_placement=describe_placement)
