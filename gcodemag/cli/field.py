@@ -40,7 +40,7 @@ def add_commands(group: click.Group) -> None:
 @click.option("--actuation-t", "actuation_t", type=float, default=0.0308, show_default=True, metavar="T",
               help="Actuation field for m B and the natural frequencies, T.")
 @click.option("--switch-mm", "switch_mm", type=float, default=None, metavar="MM",
-              help="Exact cuboid fields within this distance of an element, dipoles beyond [4].")
+              help="Exact cuboid fields within this distance of an element, dipoles beyond [6].")
 @click.option("--min-net-r", "min_net_r", type=float, default=0.05, show_default=True, metavar="R",
               help="Say so when |sum m| / sum |m| is below this.")
 @click.option("--json", "json_path", default=None, metavar="FIELD.json", help="Write everything as JSON.")

@@ -68,7 +68,8 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     actuation_t : float
         The actuation field for the magnetic stiffness m B and the natural frequencies (T).
     switch_mm : float
-        Distance below which an element's field is its exact cuboid field, not its dipole's.
+        Distance below which an element's field is its exact cuboid field, not its dipole's
+        (``math.inf``: cuboids everywhere, slow).
     min_net_r : float
         Say so when |sum m| / sum |m| is below this.
     element_mm : float
@@ -80,10 +81,12 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     if path == "-":
         raise InputError("field reads a file, not stdin")
     check_input(path, "G-code file")
-    for value, what in ((actuation_t, "--actuation"), (switch_mm, "--switch"), (element_mm, "--element"),
-                        (min_net_r, "--min-net")):
-        if not np.isfinite(value) or value < 0 or (what == "--element" and value <= 0):
-            raise InputError(f"{what} must be a finite number > 0, not {value!r}")
+    for value, what in ((actuation_t, "--actuation-t"), (element_mm, "--element-mm"),
+                        (min_net_r, "--min-net-r")):
+        if not np.isfinite(value) or value < 0 or (what == "--element-mm" and value <= 0):
+            raise InputError(f"{what} must be a finite number >= 0, not {value!r}")
+    if not switch_mm >= 0:   # inf: every pair by the cuboid formula (slow; the tests' reference)
+        raise InputError(f"--switch-mm must be >= 0, not {switch_mm!r}")
     direction = parse_model(model)
     rot = parse_frame(frame)
     obs_lines = [parse_line(s) for s in lines] if lines is not None else None

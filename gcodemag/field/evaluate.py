@@ -2,10 +2,11 @@
 
 Near an element (centre closer than ``switch_mm``) its field is magpylib's closed form for a
 uniformly magnetised cuboid (``magpylib.core.magnet_cuboid_Bfield``, surface-charge formula, SI and
-unit-free in length); farther away a point dipole of the same moment, summed with numpy. At 4 mm a
-0.5 mm element's dipole field is within 0.3 % of its cuboid field (../MAGNETICS.md: 0.23 % for a
-0.4 x 0.4 x 0.2 mm bead), and the tests hold the whole sum within 0.5 % of all-cuboid sums on the
-shipped samples. Observers and elements are taken in blocks of at most ``PAIRS_PER_BLOCK`` pairs, so
+unit-free in length); farther away a point dipole of the same moment, summed with numpy. The switch is at
+6 mm: there a 0.5 x 0.45 x 0.2 mm element's dipole field is within 0.3 % of its cuboid field in any
+direction (0.6 % at 4 mm; ../MAGNETICS.md has 0.23 % at 4 mm for a 0.4 mm bead on one direction), and
+whole sums on the shipped samples are within 0.5 % of all-cuboid sums (at 5 mm the capsule's bore
+had a point at 0.62 %, where the field of its domains nearly cancels). Observers and elements are taken in blocks of at most ``PAIRS_PER_BLOCK`` pairs, so
 memory stays bounded whatever the file's size.
 """
 
@@ -18,7 +19,7 @@ from .material import MU0
 __all__ = ["Sources", "b_field", "SWITCH_MM", "PAIRS_PER_BLOCK"]
 
 #: Element centre to observer distance below which the cuboid formula is used, mm.
-SWITCH_MM = 4.0
+SWITCH_MM = 6.0
 PAIRS_PER_BLOCK = 1_000_000
 _ELEMENTS_PER_BLOCK = 250_000
 _NUDGES_MM = (np.array([1.3e-6, 0.7e-6, 1.1e-6]), np.array([-0.9e-6, 1.7e-6, -1.4e-6]))
