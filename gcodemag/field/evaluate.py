@@ -95,8 +95,9 @@ def _cuboids(src: Sources, o, ii, jj, k) -> np.ndarray:
     for s in range(0, len(ii), step):
         i, j = ii[s:s + step], jj[s:s + step]
         rot = src.rot[j]
-        local = np.einsum("nab,na->nb", rot, o[i] - src.c[j])     # R^T (o - c)
-        jl = np.einsum("nab,na->nb", rot, src.j[j])
+        rt = rot.transpose(0, 2, 1)
+        local = (rt @ (o[i] - src.c[j])[:, :, None])[:, :, 0]     # R^T (o - c)
+        jl = (rt @ src.j[j][:, :, None])[:, :, 0]
         with np.errstate(all="ignore"):
             bl = magnet_cuboid_Bfield(local, src.dims[j], jl)
             # An observer on an element's edge (where tiled elements meet) is on the formula's log
@@ -106,10 +107,10 @@ def _cuboids(src: Sources, o, ii, jj, k) -> np.ndarray:
                 bad = ~np.all(np.isfinite(bl), axis=1)
                 if not bad.any():
                     break
-                moved = np.einsum("nab,na->nb", rot[bad], o[i[bad]] + nudge - src.c[j[bad]])
+                moved = (rt[bad] @ (o[i[bad]] + nudge - src.c[j[bad]])[:, :, None])[:, :, 0]
                 bl[bad] = magnet_cuboid_Bfield(moved, src.dims[j[bad]], jl[bad])
             bl[~np.all(np.isfinite(bl), axis=1)] = 0.0
-        bg = np.einsum("nab,nb->na", rot, bl)
+        bg = (rot @ bl[:, :, None])[:, :, 0]
         for ax in range(3):
             out[:, ax] += np.bincount(i, weights=bg[:, ax], minlength=k)
     return out
