@@ -4,29 +4,36 @@ from __future__ import annotations
 
 import numpy as np
 
-from .moments import in_plane_cancellation
-
-__all__ = ["advice", "travel_cancellation"]
+__all__ = ["advice", "TravelCancellation"]
 
 _MIN_SHOWN_R = 0.5     # report a feature group's cancellation from this fraction up
 
 
-def travel_cancellation(els, m0: float) -> dict[str, tuple[float, float]]:
-    """Under the travel model, per feature group (infill, perimeters): (|sum m_xy|, sum |m_xy|) in
-    the printer's layer plane, whatever model was chosen (the diagnostic the travel model needs)."""
-    out = {}
-    names = [f.lower() for f in els.features]
-    groups = {"infill": [i for i, f in enumerate(names) if "infill" in f],
-              "perimeters": [i for i, f in enumerate(names) if "perimeter" in f or "wall" in f]}
-    m = els.axis_l * (els.sign * m0 * els.volume_mm3 * 1e-9)[:, None]
-    for g, ids in groups.items():
-        sel = np.isin(els.feature, ids) & (els.sign != 0)
-        if sel.any():
-            out[g] = in_plane_cancellation(m[sel])
-    return out
+class TravelCancellation:
+    """Under the travel model, per feature group (infill, perimeters): the in-plane (printer xy) net
+    moment and sum |m_xy|, whatever model was chosen (the diagnostic the travel model needs);
+    summed chunk by chunk."""
+
+    def __init__(self, features: list[str], m0: float):
+        names = [f.lower() for f in features]
+        self.ids = {"infill": [i for i, f in enumerate(names) if "infill" in f],
+                    "perimeters": [i for i, f in enumerate(names) if "perimeter" in f or "wall" in f]}
+        self.m0 = m0
+        self.sums = {g: [np.zeros(2), 0.0] for g in self.ids}
+
+    def add(self, els) -> None:
+        m = els.axis_l[:, :2] * (els.sign * self.m0 * els.volume_mm3 * 1e-9)[:, None]
+        for g, ids in self.ids.items():
+            sel = np.isin(els.feature, ids) & (els.sign != 0)
+            if sel.any():
+                self.sums[g][0] += m[sel].sum(axis=0)
+                self.sums[g][1] += float(np.linalg.norm(m[sel], axis=1).sum())
+
+    def result(self) -> dict[str, tuple[float, float]]:
+        return {g: (float(np.linalg.norm(v[0])), v[1]) for g, v in self.sums.items() if v[1] > 0}
 
 
-def advice(result, els, moment, m0: float, min_net_r: float) -> list[str]:
+def advice(result, travel: dict[str, tuple[float, float]], min_net_r: float) -> list[str]:
     out = []
     net = float(np.linalg.norm(result.moment_a_m2))
     total = result.sum_abs_a_m2
@@ -37,7 +44,7 @@ def advice(result, els, moment, m0: float, min_net_r: float) -> list[str]:
     elif total == 0:
         out.append("no element is magnetised (the coil is off throughout): the file has no coil "
                    "commands, or they are not the profile's")
-    for group, (n, s) in travel_cancellation(els, m0).items():
+    for group, (n, s) in travel.items():
         if s > 0 and 1 - n / s >= _MIN_SHOWN_R:
             tail = ("infill laid in one direction, every line the same way, would keep it"
                     if group == "infill" else "closed loops always cancel under this model")

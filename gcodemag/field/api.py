@@ -16,12 +16,12 @@ import numpy as np
 from ..errors import InputError
 from ..polemap import PoleMap
 from ..profiles import Profile
-from .advice import advice
-from .elements import MAX_ELEMENT_MM, elements_from_sim
+from .advice import TravelCancellation, advice
+from .elements import MAX_ELEMENT_MM, element_chunks
 from .evaluate import SWITCH_MM, Sources, b_field
 from .magnetisation import parse_frame, parse_model
 from .material import MU0, material_from_profile
-from .moments import group_moments, mass_properties
+from .moments import GroupSums, MassSums
 from .observers import Line, Plane, default_lines, default_plane, parse_line, parse_plane, parse_point
 from .result import FieldResult, LineResult, PlaneResult
 
@@ -99,26 +99,27 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     with open_gcode_lines(path) as src:
         res = simulate(src, prof, pmap, file=path, with_stop_baseline=False)
     notes: list[str] = list(res.summary.get("warnings") or [])
-    els = elements_from_sim(res, filament_diameter_mm=material.filament_diameter_mm,
-                            bead_width_mm=material.bead_width_mm, bead_height_mm=material.bead_height_mm,
-                            max_len_mm=element_mm, notes=notes)
-    if not len(els) or not els.volume_mm3.sum() > 0:
+
+    def chunks():   # the elements, a bounded chunk at a time (made twice: bounds, then sums)
+        return element_chunks(res, filament_diameter_mm=material.filament_diameter_mm,
+                              bead_width_mm=material.bead_width_mm,
+                              bead_height_mm=material.bead_height_mm, max_len_mm=element_mm, notes=notes)
+
+    # pass 1: the part's bounding box (its centre is the part frame's origin)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    laid = n_part = 0
+    for els in chunks():
+        laid += int((els.volume_mm3 > 0).sum())
+        sel = els.centre_mm if skirt else els.centre_mm[els.part]
+        if len(sel):
+            lo, hi = np.minimum(lo, sel.min(axis=0)), np.maximum(hi, sel.max(axis=0))
+            n_part += len(sel)
+    if not laid:
         raise InputError("the file lays no material (no extrusion moves)", file=path)
-    extra = els.select(~els.part)
-    part = els if skirt else els.select(els.part)
-    if not len(part):
+    if not n_part:
         raise InputError("every extrusion of the file is skirt, brim or purge (give --skirt to "
                          "count them)", file=path)
-    # printer -> part frame, origin at the centre of the part's bounding box
-    lo, hi = part.centre_mm.min(axis=0), part.centre_mm.max(axis=0)
     origin = 0.5 * (lo + hi)
-    centre = (part.centre_mm - origin) @ rot.T
-    rotation = np.einsum("ab,nbc->nac", rot, part.rotation())
-    m0 = material.magnetisation_a_m
-    dirs = direction.directions(part.axis_l, rot) @ rot.T
-    signed = dirs * part.sign[:, None]
-    moment = signed * (m0 * part.volume_mm3 * 1e-9)[:, None]
-    mass = mass_properties(centre, rotation, part.dims_mm, part.volume_mm3, material.density_kg_m3)
     size = float(np.max((hi - lo) @ np.abs(rot.T)))
     lines_used = obs_lines if obs_lines is not None else default_lines()
     plane_used = obs_plane if plane is not None else default_plane(size)
@@ -128,9 +129,39 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     if obs_points:
         pts.append(np.asarray(obs_points, dtype=float))
     allp = np.concatenate(pts) if pts else np.zeros((0, 3))
-    sources = Sources(centre, moment, rotation, part.dims_mm, signed * (MU0 * m0))
+    # pass 2: moments, mass and B, summed chunk by chunk
+    m0 = material.magnetisation_a_m
+    b = np.zeros_like(allp)
     stats: dict = {}
-    b = b_field(sources, allp, switch_mm=switch_mm, stats=stats) if len(allp) else np.zeros((0, 3))
+    mass = MassSums(material.density_kg_m3)
+    by_pol, by_dom, by_layer, left_out = GroupSums(), GroupSums(), GroupSums(), GroupSums()
+    travel = TravelCancellation(res.features, m0)
+    net, total, n_el, left_vol = np.zeros(3), 0.0, 0, 0.0
+    outline: list[tuple[np.ndarray, np.ndarray]] = []
+    stride = max(1, n_part // (20 * _OUTLINE_MAX))
+    for els in chunks():
+        if not skirt:
+            extra = els.select(~els.part)
+            left_out.add(_moments(extra, direction, rot, m0)[1], np.zeros(len(extra), dtype=np.int8))
+            left_vol += float(extra.volume_mm3.sum())
+            els = els.select(els.part)
+        if not len(els):
+            continue
+        centre = (els.centre_mm - origin) @ rot.T
+        rotation = rot @ els.rotation()
+        signed, moment = _moments(els, direction, rot, m0)
+        net += moment.sum(axis=0)
+        total += float(np.linalg.norm(moment, axis=1).sum())
+        n_el += len(els)
+        mass.add(centre, rotation, els.dims_mm, els.volume_mm3)
+        by_pol.add(moment, els.sign)
+        by_dom.add(moment, els.domain if res.pole_map is not None else els.sign)
+        by_layer.add(moment, np.round(els.layer_z_mm, 4))
+        travel.add(els)
+        if len(allp):
+            b += b_field(Sources(centre, moment, rotation, els.dims_mm, signed * (MU0 * m0)), allp,
+                         switch_mm=switch_mm, stats=stats)
+        outline.append(_outline(centre[::stride], els.sign[::stride], plane_used))
     out_lines, k = [], 0
     for ln in lines_used:
         out_lines.append(LineResult(ln, b[k:k + ln.n]))
@@ -142,26 +173,34 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
         k += nn
     point_b = b[k:]
     domain_names = _domain_names(res.pole_map)
-    by_domain = group_moments(moment, part.domain if res.pole_map is not None else part.sign)
-    layers = group_moments(moment, np.round(part.layer_z_mm, 4))
-    extra_m = (_moments_of(extra, direction, rot, m0) if len(extra) and not skirt else None)
+    excluded = None
+    if not skirt:
+        g = left_out.result().get(0, {"net_a_m2": [0.0, 0.0, 0.0], "sum_abs_a_m2": 0.0, "elements": 0})
+        excluded = {"elements": g["elements"], "volume_mm3": left_vol,
+                    "net_a_m2": g["net_a_m2"], "sum_abs_a_m2": g["sum_abs_a_m2"]}
     result = FieldResult(
         file=path, profile=prof.name, model=direction.name, frame=frame or "x,y,z", material=material,
-        origin_printer_mm=tuple(float(v) for v in origin), elements=len(part),
-        element_mm=element_mm, switch_mm=switch_mm, sync=prof.sync,
-        moment_a_m2=moment.sum(axis=0), sum_abs_a_m2=float(np.linalg.norm(moment, axis=1).sum()),
-        by_polarity={_POL[s]: v for s, v in group_moments(moment, part.sign).items()},
+        origin_printer_mm=tuple(float(v) for v in origin), elements=n_el,
+        element_mm=element_mm, switch_mm=switch_mm, sync=prof.sync, moment_a_m2=net, sum_abs_a_m2=total,
+        by_polarity={_POL[s]: v for s, v in by_pol.result().items()},
         by_domain={(domain_names.get(d, f"domain {d}") if res.pole_map is not None else _POL[d]): v
-                   for d, v in by_domain.items()},
-        by_layer=layers, mass=mass, actuation_t=actuation_t, lines=out_lines, plane=out_plane,
-        points=[(tuple(p), bb) for p, bb in zip(obs_points, point_b)],
-        excluded={"elements": len(extra), "volume_mm3": float(extra.volume_mm3.sum()),
-                  **(extra_m or {})} if not skirt else None,
-        fidelity_r=res.summary.get("fidelity_r"), misplaced_mm=res.summary.get("misplaced_mm"),
-        pairs=stats, notes=notes)
-    result.advice = advice(result, part, moment, m0, min_net_r)
-    result.outline = _outline(centre, part.sign, plane_used)
+                   for d, v in by_dom.result().items()},
+        by_layer=by_layer.result(), mass=mass.result(), actuation_t=actuation_t, lines=out_lines,
+        plane=out_plane, points=[(tuple(p), bb) for p, bb in zip(obs_points, point_b)],
+        excluded=excluded, fidelity_r=res.summary.get("fidelity_r"),
+        misplaced_mm=res.summary.get("misplaced_mm"), pairs=stats, notes=notes)
+    result.advice = advice(result, travel.result(), min_net_r)
+    c = np.concatenate([o[0] for o in outline]) if outline else np.zeros((0, 3))
+    sg = np.concatenate([o[1] for o in outline]) if outline else np.zeros(0, dtype=np.int8)
+    pick = np.linspace(0, len(c) - 1, min(len(c), _OUTLINE_MAX)).astype(np.int64) if len(c) else []
+    result.outline = (c[pick], sg[pick])
     return result
+
+
+def _moments(els, direction, rot, m0):
+    """(signed unit directions, moments in A m2), both in the part frame."""
+    signed = (direction.directions(els.axis_l, rot) @ rot.T) * els.sign[:, None]
+    return signed, signed * (m0 * els.volume_mm3 * 1e-9)[:, None]
 
 
 def _outline(centre, sign, plane):
@@ -171,14 +210,7 @@ def _outline(centre, sign, plane):
     if plane is not None:
         third = ({0, 1, 2} - {"xyz".index(plane.axes[0]), "xyz".index(plane.axes[1])}).pop()
         keep = np.abs(centre[:, third] - plane.offset_mm) < _SLAB_MM
-    idx = np.nonzero(keep)[0]
-    pick = idx[np.linspace(0, len(idx) - 1, min(len(idx), _OUTLINE_MAX)).astype(np.int64)] if len(idx) else idx
-    return centre[pick], sign[pick]
-
-
-def _moments_of(els, direction, rot, m0) -> dict:
-    m = (direction.directions(els.axis_l, rot) @ rot.T) * (els.sign * m0 * els.volume_mm3 * 1e-9)[:, None]
-    return {"net_a_m2": m.sum(axis=0).tolist(), "sum_abs_a_m2": float(np.linalg.norm(m, axis=1).sum())}
+    return centre[keep], sign[keep]
 
 
 def _domain_names(pmap) -> dict[int, str]:

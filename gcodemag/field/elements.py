@@ -14,15 +14,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
 from ..gcode.features import object_feature_mask
 from ..gcode.reader import Kind
 
-__all__ = ["Elements", "elements_from_sim", "MAX_ELEMENT_MM"]
+__all__ = ["Elements", "element_chunks", "MAX_ELEMENT_MM", "MOVES_PER_CHUNK"]
 
 MAX_ELEMENT_MM = 0.5
+MOVES_PER_CHUNK = 50_000
+_ARC_NOTE = "arcs (G2/G3) are taken as their chords"
 _TOL_S = 1e-9
 _MIN_LAYER_MM = 0.04
 
@@ -65,10 +68,12 @@ _ARRAYS = ("centre_mm", "axis_l", "axis_h", "dims_mm", "volume_mm3", "sign", "do
 _SIGN = np.array([0, 1, -1], dtype=np.int8)   # sim polarity code 0 off, 1 N, 2 S
 
 
-def elements_from_sim(res, *, filament_diameter_mm: float | None, bead_width_mm: float,
-                      bead_height_mm: float | None, max_len_mm: float = MAX_ELEMENT_MM,
-                      notes: list[str] | None = None) -> Elements:
-    """Cut the simulated file's printed moves into elements.
+def element_chunks(res, *, filament_diameter_mm: float | None, bead_width_mm: float,
+                   bead_height_mm: float | None, max_len_mm: float = MAX_ELEMENT_MM,
+                   notes: list[str] | None = None,
+                   moves_per_chunk: int = MOVES_PER_CHUNK) -> Iterator[Elements]:
+    """Cut the simulated file's printed moves into elements, ``moves_per_chunk`` moves at a time
+    (memory stays bounded: callers sum what they need chunk by chunk).
 
     ``res`` is a :class:`gcodemag.sim.SimResult` (``moves``, ``switches``, ``splits``, ``features``,
     ``filament_diameter_mm``). A file without any extruding move (pneumatic DIW) is taken to lay a
@@ -82,29 +87,39 @@ def elements_from_sim(res, *, filament_diameter_mm: float | None, bead_width_mm:
     if no_e:
         printed = (m["kind"] == Kind.TRAVEL) & disp
     idx = np.nonzero(printed)[0]
-    rows = m[idx]
+    feats = m["feature"][idx]
+    part_rows = (object_feature_mask(res.features, feats) if res.features
+                 else np.ones(len(idx), dtype=bool))
+    heights = _layer_heights(m["z1"][idx], part_rows, bead_height_mm)
+    area = None
+    if not no_e:
+        d = filament_diameter_mm or float(res.filament_diameter_mm or 1.75)
+        area = math.pi * d * d / 4.0
+    for a in range(0, len(idx), moves_per_chunk):
+        b = a + moves_per_chunk
+        yield _chunk(res, idx[a:b], part_rows[a:b], heights[a:b], area, bead_width_mm, max_len_mm, notes)
+
+
+def _chunk(res, idx, part_rows, heights, area, bead_width_mm, max_len_mm, notes) -> Elements:
+    rows = res.moves[idx]
     pieces = _realised_pieces(rows, idx, res.switches)   # (row, fa, fb, pol)
-    if no_e:
+    if area is None:
         keep = pieces[3] != 0
         pieces = tuple(p[keep] for p in pieces)
-        if len(pieces[0]):
-            notes.append("the file has no E: beads are the moves made with the coil on, volume = "
-                         f"length x {bead_width_mm:g} mm bead width x layer height")
+        note = ("the file has no E: beads are the moves made with the coil on, volume = "
+                f"length x {bead_width_mm:g} mm bead width x layer height")
+        if len(pieces[0]) and note not in notes:
+            notes.append(note)
     r, fa, fb, pol = pieces
-    part_rows = (object_feature_mask(res.features, rows["feature"]) if res.features
-                 else np.ones(len(rows), dtype=bool))
-    heights = _layer_heights(rows, part_rows, bead_height_mm)
     p0 = np.column_stack([rows["x0"], rows["y0"], rows["z0"]])
     p1 = np.column_stack([rows["x1"], rows["y1"], rows["z1"]])
     L = rows["length_mm"]
     chord = np.linalg.norm(p1 - p0, axis=1)
-    if len(L) and np.any(L > chord * 1.001 + 1e-6):
-        notes.append("arcs (G2/G3) are taken as their chords")
-    if no_e:
+    if len(L) and np.any(L > chord * 1.001 + 1e-6) and _ARC_NOTE not in notes:
+        notes.append(_ARC_NOTE)
+    if area is None:
         vol_per_mm = bead_width_mm * heights
     else:
-        d = filament_diameter_mm or float(res.filament_diameter_mm or 1.75)
-        area = math.pi * d * d / 4.0
         vol_per_mm = np.where(L > 0, rows["e_mm"] * area / np.maximum(L, 1e-12), 0.0)
     # each piece into n equal elements of at most max_len_mm
     plen = (fb - fa) * L[r]
@@ -112,9 +127,7 @@ def elements_from_sim(res, *, filament_diameter_mm: float | None, bead_width_mm:
     er = np.repeat(r, n)
     k = np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)
     step = np.repeat((fb - fa) / n, n)
-    u0 = np.repeat(fa, n) + k * step
-    u1 = u0 + step
-    um = 0.5 * (u0 + u1)
+    um = np.repeat(fa, n) + (k + 0.5) * step
     seg = p1[er] - p0[er]
     t = seg / np.maximum(chord[er], 1e-300)[:, None]
     up = _up_axis(t)
@@ -146,12 +159,12 @@ def _up_axis(t: np.ndarray) -> np.ndarray:
     return up / nrm[:, None]
 
 
-def _layer_heights(rows, part_rows, given: float | None) -> np.ndarray:
+def _layer_heights(z1, part_rows, given: float | None) -> np.ndarray:
     """Each move's bead height: its Z minus the layer below (the object's layers; a first layer
     from the bed). Spacings below 0.04 mm (vase spirals, z-hops) take the file's usual spacing."""
     if given is not None:
-        return np.full(len(rows), float(given))
-    z = np.round(rows["z1"], 4)
+        return np.full(len(z1), float(given))
+    z = np.round(z1, 4)
     zs = np.unique(z[part_rows]) if part_rows.any() else np.unique(z)
     if not len(zs):
         return np.zeros(0)

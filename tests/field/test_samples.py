@@ -131,3 +131,20 @@ def test_the_suggested_capsule_pattern_compared_side_by_side(processed, capsule)
     # the same beads: the same mass, whatever the pattern
     assert eight.mass.mass_kg == pytest.approx(capsule.mass.mass_kg, rel=1e-9)
     assert len([k for k in eight.by_domain if "/" in k]) == 8
+
+
+def test_chunks_of_moves_give_the_same_sums(processed, monkeypatch):
+    # memory is bounded by summing chunk by chunk; the chunking must not change any figure
+    from gcodemag.field import elements
+    path = str(processed["bar"])
+    whole = gcodemag.field(path, str(BAR_MAP), plane="xz:30:5", model="travel")
+    monkeypatch.setattr(elements, "MOVES_PER_CHUNK", 37)
+    monkeypatch.setattr(elements.element_chunks, "__kwdefaults__",
+                        {**elements.element_chunks.__kwdefaults__, "moves_per_chunk": 37})
+    parts = gcodemag.field(path, str(BAR_MAP), plane="xz:30:5", model="travel")
+    assert parts.elements == whole.elements
+    np.testing.assert_allclose(parts.moment_a_m2, whole.moment_a_m2, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(parts.mass.inertia_kg_m2, whole.mass.inertia_kg_m2, rtol=1e-9)
+    np.testing.assert_allclose(parts.plane.b_t, whole.plane.b_t, rtol=1e-9, atol=1e-15)
+    assert parts.by_domain.keys() == whole.by_domain.keys()
+    assert parts.advice == whole.advice
