@@ -4,7 +4,7 @@ Near an element (centre closer than ``switch_mm``) its field is magpylib's close
 uniformly magnetised cuboid (``magpylib.core.magnet_cuboid_Bfield``, surface-charge formula, SI and
 unit-free in length); farther away a point dipole of the same moment, summed with numpy. The switch is at
 6 mm: there a 0.5 x 0.45 x 0.2 mm element's dipole field is within 0.3 % of its cuboid field in any
-direction (0.6 % at 4 mm; ../MAGNETICS.md has 0.23 % at 4 mm for a 0.4 mm bead on one direction), and
+direction (0.6 % at 4 mm; MAGNETICS.md has 0.23 % at 4 mm for a 0.4 mm bead on one direction), and
 whole sums on the shipped samples are within 0.5 % of all-cuboid sums (at 5 mm the capsule's bore
 had a point at 0.62 %, where the field of its domains nearly cancels). Observers and elements are taken in blocks of at most ``PAIRS_PER_BLOCK`` pairs, so
 memory stays bounded whatever the file's size.

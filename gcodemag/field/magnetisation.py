@@ -1,6 +1,6 @@
 """Which way a bead is magnetised (the direction models) and the printer -> part frame change.
 
-None of the models is settled (../MAGNETICS.md "Models of a bead's magnetisation direction"):
+None of the models is settled (MAGNETICS.md "Models of a bead's magnetisation direction"):
 
 - ``coil-axis`` (default): M = s z in the printer frame, s = +1 N, -1 S (the coil's field at the nozzle);
 - ``travel``: M = s t, t the bead's direction of travel (Kim et al., Nature 558, 2018);

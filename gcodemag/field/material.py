@@ -1,7 +1,7 @@
 """The ink's magnetisation and density from a profile's ``[material]`` section.
 
 M0 = alignment x powder volume fraction x Mr, with Mr = Br / mu0 of the powder's material
-(../MAGNETICS.md "Magnetisation"). At the shipped figures (1.8:1 by weight, NdFeB 7.5 and silicone
+(MAGNETICS.md "Magnetisation"). At the shipped figures (1.8:1 by weight, NdFeB 7.5 and silicone
 1.1 g/cm3, Br 1.0 T, alignment 0.6) that is a 20.9 vol% ink of 2.44 g/cm3 with M0 of about 100 kA/m;
 every figure but the weight ratio is assumed.
 """

@@ -140,7 +140,7 @@ class FieldResult:
         for p in sorted(self.by_polarity):
             v = self.by_polarity[p]
             out.append(f"  {p}: {v['elements']} elements, net {_vec(v['net_a_m2'])} A m2")
-        if len(self.by_domain) > 1 or set(self.by_domain) - set(self.by_polarity):
+        if set(self.by_domain) - set(self.by_polarity):   # a pole map's domains
             out.append("per domain (net moment, A m2):")
             for name, v in self.by_domain.items():
                 out.append(f"  {name}: {_vec(v['net_a_m2'])}, sum |m| {v['sum_abs_a_m2']:.4g}")

@@ -15,7 +15,7 @@ BAR_MAP = SAMPLES / "bar-snns.toml"
 CAPSULE_MAP = SAMPLES / "capsule-nssn-snns.toml"
 CAPSULE8_MAP = SAMPLES / "capsule-nssnnssn.toml"
 
-#: M0 of the closed-form checks (../MAGNETICS.md): 100 kA/m, J = mu0 M0 = 0.12566 T.
+#: M0 of the closed-form checks (MAGNETICS.md): 100 kA/m, J = mu0 M0 = 0.12566 T.
 M0_A_M = 100e3
 
 

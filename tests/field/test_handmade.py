@@ -49,7 +49,7 @@ M5
 
 
 def test_travel_model_cancels_antiparallel_lines_coil_axis_adds_them(tmp_path):
-    # ../MAGNETICS.md's calibration print: two parallel lines, same polarity, opposite travel
+    # MAGNETICS.md's calibration print: two parallel lines, same polarity, opposite travel
     path = tmp_path / "two_lines.gcode"
     path.write_text(TWO_LINES)
     m_line = 100e3 * 0.4 * AREA_MM2 * 1e-9          # M0 V of one line, A m2

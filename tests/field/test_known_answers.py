@@ -1,6 +1,6 @@
 """The field evaluator against closed forms and magpylib's own object API (issue 14's known answers).
 
-Oracles are written here from the formulas in ../MAGNETICS.md, not from the code under test.
+Oracles are written here from the formulas in MAGNETICS.md, not from the code under test.
 """
 
 from __future__ import annotations
