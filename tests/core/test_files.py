@@ -419,9 +419,13 @@ PATH_PARAMS = {
     ("emulate", "profile"): ("in", "--profile"), ("emulate", "link_path"): ("out", "--link"),
     ("emulate", "coil_log_path"): ("out", "--coil-log"),
     ("profiles", "name"): ("in", ""),
+    ("field", "files"): ("in", ""), ("field", "pole_maps"): ("in", "--pole-map"),
+    ("field", "profile"): ("in", "--profile"), ("field", "json_path"): ("out", "--json"),
+    ("field", "picture"): ("out", "-o"),
 }
 #: string parameters that are not paths
-NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers")}
+NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("field", "model"),
+             ("field", "frame"), ("field", "lines"), ("field", "plane"), ("field", "points")}
 
 
 def _commands(group: click.Group, prefix=()):
@@ -477,6 +481,8 @@ def _valid(tmp: Path) -> dict[str, dict[str, str]]:
         "stream": {"": g, "--port": "loop://", "--startup-wait": "0", "--no-keys": None, "--allow-no-coil": None},
         "emulate": {"--time-scale": "0", "--run-for-s": "0", "--coil-log": str(tmp / "coil.tsv")},
         "profiles": {},
+        "field": {"": g, "--pole-map": str(BAR), "--json": str(tmp / "field.json"),
+                  "-o": str(tmp / "field.png"), "--plane": "none"},
     }
 
 
