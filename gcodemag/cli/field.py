@@ -27,6 +27,8 @@ def add_commands(group: click.Group) -> None:
 @click.option("--model", default="coil-axis", show_default=True, metavar="coil-axis|travel|axis=[x,y,z]",
               help="Magnetisation direction: the coil's axis (printer z), the bead's travel, or a fixed "
                    "axis in the part frame.")
+@click.option("--tilt-deg", "tilt_deg", type=float, default=0.0, show_default=True, metavar="DEG",
+              help="coil-axis: lean the magnetisation this far towards the direction of travel.")
 @click.option("--frame", default=None, metavar="x,y,z",
               help="Part axes as signed printer axes, e.g. x,-z,y [x,y,z].")
 @click.option("--m0-ka-m", "m0_ka_m", type=float, default=None, metavar="KA_M",
@@ -48,7 +50,7 @@ def add_commands(group: click.Group) -> None:
               help="Field map, line profiles and moments (one picture per file: OUT-1.png, ... for several).")
 @click.option("--palette", type=click.Choice(["default", "colorblind"]), default="default",
               help="Colours of N and S in the picture.")
-def field_cmd(files, pole_maps, profile, model, frame, m0_ka_m, lines, plane, points, skirt, actuation_t,
+def field_cmd(files, pole_maps, profile, model, tilt_deg, frame, m0_ka_m, lines, plane, points, skirt, actuation_t,
               switch_mm, min_net_r, json_path, picture, palette):
     """Predict the printed part's magnetic moment, mass, inertia and field from FILE's G-code.
 
@@ -74,7 +76,7 @@ def field_cmd(files, pole_maps, profile, model, frame, m0_ka_m, lines, plane, po
         for p in pictures:
             check_picture_path(p)
             outs.probe(p, "picture")
-        results = [field(f, m, profile, model=model, frame=frame, m0_ka_m=m0_ka_m,
+        results = [field(f, m, profile, model=model, tilt_deg=tilt_deg, frame=frame, m0_ka_m=m0_ka_m,
                          lines=list(lines) or None, plane=plane, points=list(points), skirt=skirt,
                          actuation_t=actuation_t, switch_mm=SWITCH_MM if switch_mm is None else switch_mm,
                          min_net_r=min_net_r) for f, m in zip(files, maps)]

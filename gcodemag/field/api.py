@@ -36,7 +36,7 @@ _SLAB_MM = 0.6
 
 def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
           profile: str | Profile | None = None, *, model: str = "coil-axis", frame: str | None = None,
-          m0_ka_m: float | None = None, lines: Sequence[str | Line] | None = None,
+          tilt_deg: float = 0.0, m0_ka_m: float | None = None, lines: Sequence[str | Line] | None = None,
           plane: str | Plane | None = None, points: Sequence | None = None, skirt: bool = False,
           actuation_t: float = PAPER_ACTUATION_T, switch_mm: float = SWITCH_MM,
           min_net_r: float = 0.05, element_mm: float = MAX_ELEMENT_MM) -> FieldResult:
@@ -54,6 +54,8 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     model : str
         ``coil-axis`` (M along the printer's +-z), ``travel`` (+- the bead's direction) or
         ``axis=[x,y,z]`` (a fixed axis in the part frame).
+    tilt_deg : float
+        ``coil-axis`` only: the magnetisation leans this far towards the direction of travel.
     frame : str, optional
         Printer -> part axes, e.g. ``"x,-z,y"``: each part axis as a signed printer axis. Every result
         is in the part frame, origin at the centre of the part's bounding box.
@@ -87,7 +89,7 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
             raise InputError(f"{what} must be a finite number >= 0, not {value!r}")
     if not switch_mm >= 0:   # inf: every pair by the cuboid formula (slow; the tests' reference)
         raise InputError(f"--switch-mm must be >= 0, not {switch_mm!r}")
-    direction = parse_model(model)
+    direction = parse_model(model, tilt_deg)
     rot = parse_frame(frame)
     obs_lines = [parse_line(s) for s in lines] if lines is not None else None
     no_plane = isinstance(plane, str) and plane.strip().lower() == "none"

@@ -7,6 +7,10 @@ None of the models is settled (MAGNETICS.md "Models of a bead's magnetisation di
 - ``axis=[x,y,z]``: M = s a for a fixed axis a, given in the part frame (e.g. the paper's +-y).
 
 A calibration print tells the first two apart: two parallel lines, same polarity, opposite travel.
+
+``tilt_deg`` tilts ``coil-axis`` towards the travel direction: a bead trailing the nozzle sits off the
+coil's axis, where the field below the coil leans back in towards the axis (2-9 degrees within about
+5 mm of it, MAGNETICS.md "Coil footprint"), i.e. forward along the travel.
 """
 
 from __future__ import annotations
@@ -28,11 +32,14 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 class DirectionModel:
     kind: str                                 # "coil-axis", "travel" or "axis"
     axis: tuple[float, float, float] | None = None   # unit vector in the part frame (kind "axis")
+    tilt_deg: float = 0.0                     # coil-axis only: towards the direction of travel
 
     @property
     def name(self) -> str:
         if self.kind == "axis":
             return "axis=[" + ",".join(f"{v:g}" for v in self.axis) + "]"
+        if self.tilt_deg:
+            return f"{self.kind}, tilted {self.tilt_deg:g} deg towards the travel"
         return self.kind
 
     def directions(self, axis_l: np.ndarray, frame: np.ndarray) -> np.ndarray:
@@ -45,18 +52,26 @@ class DirectionModel:
             return axis_l
         if self.kind == "coil-axis":
             v = np.array([0.0, 0.0, 1.0])
+            if self.tilt_deg:
+                a = np.radians(self.tilt_deg)
+                d = np.cos(a) * v + np.sin(a) * axis_l
+                return d / np.linalg.norm(d, axis=1)[:, None]
         else:
             v = frame.T @ np.asarray(self.axis, dtype=float)
         return np.broadcast_to(v, (n, 3))
 
 
-def parse_model(spec: "str | DirectionModel | None") -> DirectionModel:
+def parse_model(spec: "str | DirectionModel | None", tilt_deg: float = 0.0) -> DirectionModel:
     """``coil-axis``, ``travel``, or ``axis=[x,y,z]`` (brackets optional; also ``axis=y``, ``axis=-z``)."""
     if isinstance(spec, DirectionModel):
         return spec
     text = (spec or "coil-axis").strip().lower().replace(" ", "")
+    if tilt_deg and text not in ("coil-axis", "coil", "z"):
+        raise InputError("--tilt-deg applies to the coil-axis model only")
+    if not (np.isfinite(tilt_deg) and -90 <= tilt_deg <= 90):
+        raise InputError(f"--tilt-deg must be between -90 and 90, not {tilt_deg!r}")
     if text in ("coil-axis", "coil", "z"):
-        return DirectionModel("coil-axis")
+        return DirectionModel("coil-axis", tilt_deg=float(tilt_deg))
     if text == "travel":
         return DirectionModel("travel")
     m = re.fullmatch(r"axis=\[?([^\]]*)\]?", text)

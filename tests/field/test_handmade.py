@@ -60,6 +60,18 @@ def test_travel_model_cancels_antiparallel_lines_coil_axis_adds_them(tmp_path):
     assert travel.sum_abs_a_m2 == pytest.approx(2 * m_line, rel=1e-9)
     fixed = gcodemag.field(str(path), m0_ka_m=100.0, model="axis=-x", plane="none", lines=[])
     np.testing.assert_allclose(fixed.moment_a_m2, [-2 * m_line, 0, 0], rtol=1e-9, atol=1e-15)
+    # tilted towards the travel, the in-plane parts of the two lines cancel, the vertical ones add
+    tilted = gcodemag.field(str(path), m0_ka_m=100.0, tilt_deg=10.0, plane="none", lines=[])
+    np.testing.assert_allclose(tilted.moment_a_m2, [0, 0, 2 * m_line * math.cos(math.radians(10))],
+                               rtol=1e-9, atol=1e-15)
+    one = tmp_path / "one_line.gcode"
+    one.write_text(TWO_LINES.split("G0 X100 Y100.45")[0] + "M5\n")       # the first line only (+x)
+    lone = gcodemag.field(str(one), m0_ka_m=100.0, tilt_deg=10.0, plane="none", lines=[])
+    a = math.radians(10)
+    np.testing.assert_allclose(lone.moment_a_m2, [m_line * math.sin(a), 0, m_line * math.cos(a)],
+                               rtol=1e-9, atol=1e-15)
+    with pytest.raises(gcodemag.InputError, match="coil-axis model only"):
+        gcodemag.field(str(path), model="travel", tilt_deg=5.0)
     # mass: the density times E x filament area
     assert coil.mass.volume_mm3 == pytest.approx(0.8 * AREA_MM2)
 
