@@ -29,13 +29,14 @@ LIMITS_S = {"capsule": 10.0, "bench": 60.0}
 REPEAT = 2
 
 
-def _time_field(mag: Path, pmap: Path) -> tuple[float, object]:
-    best, res = float("inf"), None
+def _time_field(mag: Path, pmap: Path) -> tuple[float, float, object]:
+    """Best wall and CPU time of REPEAT runs (the CPU time is the fairer figure on a busy machine)."""
+    best, cpu, res = float("inf"), float("inf"), None
     for _ in range(REPEAT):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = gcodemag.field(str(mag), str(pmap))
-        best = min(best, time.perf_counter() - t)
-    return best, res
+        best, cpu = min(best, time.perf_counter() - t), min(cpu, time.process_time() - c)
+    return best, cpu, res
 
 
 def main(argv: list[str]) -> int:
@@ -59,10 +60,11 @@ def main(argv: list[str]) -> int:
     failed = False
     for name, mag, pmap in cases:
         base_s, moves = min(read_and_split(str(mag)) for _ in range(REPEAT))
-        dt, res = _time_field(mag, pmap)
+        dt, cpu, res = _time_field(mag, pmap)
         rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         print(f"{name}: {moves} moves, {res.elements} elements; split loop {base_s:.2f} s; field "
-              f"{dt:.2f} s ({dt / base_s:.1f} x the split loop), {res.pairs['cuboid_pairs']} cuboid + "
+              f"{dt:.2f} s ({dt / base_s:.1f} x the split loop; {cpu:.2f} s of CPU), "
+              f"{res.pairs['cuboid_pairs']} cuboid + "
               f"{res.pairs['dipole_pairs']} dipole pairs; peak RSS so far {rss_mb:.0f} MB")
         if dt > LIMITS_S[name]:
             print(f"FAIL: field on {name} must take <= {LIMITS_S[name]:g} s")
