@@ -32,6 +32,7 @@ _LAZY = {
     "check": "sim", "simulate": "sim", "CheckReport": "sim",
     "preview": "preview",
     "info": "info", "FileInfo": "info", "new_map": "newmap",
+    "field": "field",
 }
 
 __all__ = ["__version__", *_LAZY,

@@ -186,6 +186,7 @@ def _register() -> None:
     info_commands(main)
     map_commands(main)
     slicer_commands(main)
+    from .field import add_commands as field_commands; field_commands(main)  # noqa: E702
     from ..frame import describe_placement
     stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
                     describe_placement=describe_placement)

@@ -422,11 +422,16 @@ PATH_PARAMS = {
     ("info", "file"): ("in", ""), ("info", "profile"): ("in", "--profile"),
     ("map new", "file"): ("in", ""), ("map new", "profile"): ("in", "--profile"),
     ("map new", "output"): ("out", "-o"),
+    ("field", "files"): ("in", ""), ("field", "pole_maps"): ("in", "--pole-map"),
+    ("field", "profile"): ("in", "--profile"), ("field", "json_path"): ("out", "--json"),
+    ("field", "picture"): ("out", "-o"),
 }
 #: string parameters that are not paths
 NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("map new", "extent_mm"),
              ("map new", "stripes"), ("map new", "halves"), ("map new", "polarity"),
-             ("slicer install-cura", "folder")}  # a folder, made if missing (as Cura does)
+             ("slicer install-cura", "folder"),  # a folder, made if missing (as Cura does)
+             ("field", "model"), ("field", "frame"), ("field", "lines"), ("field", "plane"),
+             ("field", "points")}
 
 
 def _commands(group: click.Group, prefix=()):
@@ -484,6 +489,8 @@ def _valid(tmp: Path) -> dict[str, dict[str, str]]:
         "profiles": {},
         "info": {"": g, "--no-time": None},
         "map new": {"": g, "--polarity": "N", "-o": str(tmp / "new.toml")},
+        "field": {"": g, "--pole-map": str(BAR), "--json": str(tmp / "field.json"),
+                  "-o": str(tmp / "field.png"), "--plane": "none"},
     }
 
 
