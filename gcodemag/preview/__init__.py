@@ -7,6 +7,7 @@ Plotting libraries are imported inside the functions that use them, so ``import 
 stays light.
 """
 
-from .api import FORMATS, PreviewResult, load_toolpath, parse_layers, preview
+from .load import load_toolpath
+from .pictures import FORMATS, PreviewResult, parse_layers, preview
 
 __all__ = ["preview", "load_toolpath", "parse_layers", "PreviewResult", "FORMATS"]

@@ -1,6 +1,7 @@
 """``check``: simulate a G-code file, evaluate the profile's limits, and report (text and JSON).
 
-Exit codes (see :mod:`gcodemag.sim.commands`): 0 every limit passes, 1 a limit fails, 2 bad input.
+Exit codes of ``gcodemag check`` (:mod:`gcodemag.cli.exitcodes`): 0 every limit passes, 1 a limit
+fails, 2 bad input.
 """
 
 from __future__ import annotations

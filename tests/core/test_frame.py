@@ -17,7 +17,7 @@ from gcodemag.gcode.header import HEADER_PREFIX, find_header
 from gcodemag.gcode.reader import GcodeReader
 from gcodemag.io import open_gcode_lines
 from gcodemag.polemap import load_pole_map
-from gcodemag.preview.api import load_toolpath
+from gcodemag.preview.load import load_toolpath
 from gcodemag.sim import check
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]

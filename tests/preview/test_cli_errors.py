@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
-import click
 import pytest
 from click.testing import CliRunner
 
 from gcodemag.errors import GcodemagError, InputError
 from gcodemag.preview import parse_layers, preview
-from gcodemag.preview.commands import add_commands
+from gcodemag.cli.preview import preview_command
 
 from .conftest import BAR_MAP
 
 
 @pytest.fixture()
 def cli():
-    from gcodemag.cli import main
-    group = type(main)(name="gcodemag")  # the main group's class: GcodemagError -> message, exit 2
-    add_commands(group)
-    return group
+    from gcodemag.cli.group import MainGroup
+    # the main group's class (GcodemagError -> message, exit 2), holding only this command
+    return MainGroup(name="gcodemag", commands=[preview_command])
 
 
 def test_cli_writes_png_and_reports(cli, processed, tmp_path):
@@ -93,10 +91,9 @@ def test_parse_layers():
 
 
 def test_command_is_a_click_command():
-    group = click.Group()
-    add_commands(group)
-    assert "preview" in group.commands
-    params = {p.name for p in group.commands["preview"].params}
+    from gcodemag.cli import main
+    assert main.commands["preview"] is preview_command
+    params = {p.name for p in preview_command.params}
     assert {"file", "pole_map", "profile", "output", "layer", "z_mm", "layers", "side_axis", "palette",
             "travel"} <= params
 

@@ -11,7 +11,7 @@ from gcodemag.errors import CheckError, InputError
 from gcodemag.io import read_text_lines
 from gcodemag.polemap import load_pole_map
 from gcodemag.sim import check, evaluate_limits, simulate
-from gcodemag.sim.commands import add_commands
+from gcodemag.cli.check import check_command, coil_group
 from gcodemag.sim.guard import GUARD_MARK, apply_thermal_guard
 
 from .conftest import SAMPLES
@@ -33,9 +33,7 @@ def bar_mag(tmp_path_factory):
 
 
 def _group():
-    g = click.Group()
-    add_commands(g)
-    return g
+    return click.Group(commands=[check_command, coil_group])
 
 
 def test_check_passes_exit_0_and_writes_json(bar_mag, make_profile, tmp_path):
@@ -81,9 +79,8 @@ def test_bad_input_raises_the_exit_2_errors(tmp_path):
 
 
 def test_main_group_turns_errors_into_exit_2(tmp_path):
-    from gcodemag.cli import _Group
-    g = _Group()
-    add_commands(g)
+    from gcodemag.cli.group import MainGroup
+    g = MainGroup(commands=[check_command, coil_group])
     res = CliRunner().invoke(g, ["check", str(tmp_path / "missing.gcode")])
     assert res.exit_code == 2
 

@@ -1,4 +1,4 @@
-"""``gcodemag.preview.preview``: a processed G-code file -> PNG, SVG, GLB or a self-contained HTML report."""
+"""Write a preview picture: a processed G-code file -> PNG, SVG, GLB or a self-contained HTML report."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ from ..errors import InputError
 from ..polemap import PoleMap
 from ..profiles import Profile
 from .data import Toolpath
+from .load import load_toolpath
 
-__all__ = ["preview", "load_toolpath", "PreviewResult", "parse_layers", "FORMATS"]
+__all__ = ["preview", "PreviewResult", "parse_layers", "FORMATS"]
 
 FORMATS = ("png", "svg", "html", "glb")
 
@@ -40,38 +41,6 @@ def _format_of(output: str) -> str:
         raise InputError(f"output must end in .png, .svg, .html or .glb, not {Path(output).name!r}",
                          file=output)
     return ext
-
-
-def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
-                  profile: str | Profile | None = None) -> Toolpath:
-    """Read a G-code file into a :class:`Toolpath`, with the simulator's realised polarity if present.
-
-    A frame="part" map is placed at the offset in the file's header (a file processed for that map),
-    else on the part the way ``gcodemag process`` places it (:func:`gcodemag.frame.place_map`).
-    """
-    from ..api import resolve_map, resolve_profile
-    from ..io import open_gcode_lines
-    if path == "-":
-        raise InputError("preview reads a file, not stdin (it may read the file twice)")
-    prof = resolve_profile(profile)
-    pmap = resolve_map(pole_map) if pole_map is not None else None
-    notes: list[str] = []
-    from .simlink import toolpath_from_sim
-    tp = toolpath_from_sim(path, prof, pmap)
-    if tp is None:
-        placement = None
-        if pmap is not None and pmap.frame == "part":
-            from ..frame import place_map
-            with open_gcode_lines(path) as lines:
-                placement = place_map(lines, pmap, file=path, firmware=prof.firmware)
-            pmap = placement.apply(pmap)
-            notes.extend(placement.warnings)
-        from .data import collect
-        with open_gcode_lines(path) as lines:
-            tp = collect(lines, prof, pmap, file=path)
-        tp.placement = placement
-    tp.notes[:0] = notes
-    return tp
 
 
 _RANGE = re.compile(r"^(-?\d+)?:(-?\d+)?(?::(\d+))?$")

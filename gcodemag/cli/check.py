@@ -1,7 +1,8 @@
-"""Click commands ``check`` and ``coil fit``: thin wrappers over :func:`.check` and :func:`.fit.fit_coil`.
+"""``gcodemag check`` and ``gcodemag coil fit``: thin wrappers over :func:`gcodemag.sim.check` and
+:func:`gcodemag.sim.fit.fit_coil`.
 
-Exit codes: 0 every limit passes, 1 a limit fails (``check``), 2 bad input (raised as
-:class:`~gcodemag.errors.GcodemagError` and turned into a message by the main group).
+Exit codes (:mod:`.exitcodes`): 0 every limit passes, 1 a limit fails (``check``), 2 bad input
+(raised as :class:`~gcodemag.errors.GcodemagError` and turned into a message by the main group).
 """
 
 from __future__ import annotations
@@ -10,67 +11,64 @@ import sys
 
 import click
 
-__all__ = ["add_commands"]
+from . import exitcodes
+from .options import pole_map_option, profile_option
 
-
-def add_commands(group: click.Group) -> None:
-    """Add ``check`` and ``coil`` (with ``fit``) to the main click group."""
-    group.add_command(check_cmd)
-    group.add_command(coil)
+__all__ = ["check_command", "coil_group"]
 
 
 @click.command("check")
 @click.argument("file", metavar="FILE")
-@click.option("--pole-map", "pole_map", default=None, metavar="MAP",
-              help="Pole map (TOML) the placement is judged against.")
-@click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
+@pole_map_option
+@profile_option
 @click.option("--json", "json_path", default=None, metavar="REPORT.json",
               help="Write everything (incl. per-layer and per-line-range times) as JSON.")
 @click.option("--min-fidelity", type=click.FloatRange(0.0, 1.0), default=None, metavar="R",
               help="Least fraction of material (by E) with the right polarity [profile's].")
 @click.option("--line-range", "every_lines", type=click.IntRange(min=1), default=1000, show_default=True,
               metavar="N", help="Lines per range in the JSON's line_ranges.")
-def check_cmd(file, pole_map, profile, json_path, min_fidelity, every_lines):
+def check_command(file, pole_map, profile, json_path, min_fidelity, every_lines):
     """Simulate FILE on the printer: time, where the domains land, coil duty and temperature.
 
-    Exit 0 when every limit of the profile passes, 1 when one fails, 2 on bad input.
+    The placement is judged against the --pole-map. Exit 0 when every limit of the profile passes,
+    1 when one fails, 2 on bad input.
     """
     from ..io import Outputs, check_input, input_files, json_text
-    from .report import check
+    from ..sim import check as run
     check_input(file, "G-code file")
     # the JSON is staged before the file is read (its folder proven writable, not an input)
     with Outputs(input_files(file, pole_map, profile)) as outs:
         staged = outs.add(json_path, "JSON report") if json_path else None
-        report = check(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
+        report = run(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
         click.echo(report.text())
         if staged is not None:
             staged.write([json_text(report.to_dict(every_lines=every_lines))])
     if json_path:
         click.echo(f"wrote {json_path}")
     if not report.ok:
-        sys.exit(1)
+        sys.exit(exitcodes.CHECK_FAILED)
 
 
 @click.group("coil")
-def coil():
+def coil_group():
     """Coil tools."""
 
 
-@coil.command("fit")
+@coil_group.command("fit")
 @click.argument("csv_path", metavar="HEATING.csv")
-@click.option("--profile", default=None, metavar="NAME|PATH",
-              help="Profile for the figures the file lacks (current, R20, alpha) [sandraw-s180].")
+@profile_option
 @click.option("--fan", type=click.Choice(["on", "off"]), default="on", show_default=True,
               help="Was the coil fan on during the measurement (which R_th the fit gives)?")
 def coil_fit(csv_path, profile, fan):
     """Fit the coil's thermal resistance and heat capacity (and R20) to a measured curve.
 
     HEATING.csv has a header and columns time_s, temp_c and optionally current_a and voltage_v
-    (or resistance_ohm). Prints the profile lines to paste.
+    (or resistance_ohm); the --profile gives the figures the file lacks (current, R20, alpha).
+    Prints the profile lines to paste.
     """
     from ..io import check_input
     from ..profiles import resolve_profile
-    from .fit import fit_coil, read_heating_csv
+    from ..sim.fit import fit_coil, read_heating_csv
     check_input(csv_path, "CSV file")
     data = read_heating_csv(csv_path)
     fit = fit_coil(data, resolve_profile(profile))
