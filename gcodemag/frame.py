@@ -17,7 +17,7 @@ from typing import Iterable
 import numpy as np
 
 from .errors import InputError
-from .gcode.features import NON_OBJECT_FEATURES
+from .gcode.features import object_feature_mask
 from .gcode.header import HEADER_SCAN_LINES, Header, find_header, round_offset
 from .gcode.reader import GcodeReader, Kind
 from .polemap.model import PoleMap
@@ -110,9 +110,7 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
         c = reader.read_chunk(chunk)
         m = c.moves[c.moves["kind"] == Kind.EXTRUDE]
         if len(m):
-            bad = [k for k, name in enumerate(reader.features)
-                   if any(s in name.lower() for s in NON_OBJECT_FEATURES)]
-            grow(True, m[~np.isin(m["feature"], bad) & (m["feature"] >= 0)])
+            grow(True, m[object_feature_mask(reader.features, m["feature"])])
             grow(False, m[m["feature"] < 0])
         if len(chunk) < _CHUNK_LINES:
             break

@@ -19,9 +19,18 @@ from .shapes import _ON_MM, Box, Everywhere, Halfspace, Prism, Shape
 #: have seen among all of them.
 _PLANE_REACH_MM = 1e-6
 
-__all__ = ["POLARITIES", "Stripes", "Region", "Domain", "PoleMap"]
+__all__ = ["POLARITIES", "POLARITY_CODE", "polarity_codes", "Stripes", "Region", "Domain", "PoleMap"]
 
-POLARITIES = ("N", "S", "off")
+#: The polarities in the order of their codes: every int8 polarity array (the simulator's, the
+#: preview's, the processor's) holds the index into this tuple, 0 off, 1 N, 2 S.
+POLARITIES = ("off", "N", "S")
+#: Polarity name -> its code.
+POLARITY_CODE = {name: code for code, name in enumerate(POLARITIES)}
+
+
+def polarity_codes(names) -> np.ndarray:
+    """Polarity names ("N", "S", "off"), e.g. a map's ``polarity_of`` -> (n,) int8 codes."""
+    return np.array([POLARITY_CODE[str(n)] for n in names], dtype=np.int8)
 
 
 @dataclass(frozen=True)

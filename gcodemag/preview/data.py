@@ -18,16 +18,17 @@ from typing import Iterable
 
 import numpy as np
 
+from ..gcode.features import object_feature_mask
 from ..gcode.reader import GcodeReader, Kind
-from ..polemap.model import PoleMap
+from ..polemap.model import POLARITIES, POLARITY_CODE, PoleMap, polarity_codes
 from ..profiles import Profile
 
-__all__ = ["SEG_DTYPE", "Toolpath", "collect", "POL_OFF", "POL_N", "POL_S", "POL_NONE", "POL_NAMES",
-           "polarity_codes"]
+__all__ = ["SEG_DTYPE", "Toolpath", "collect", "POL_OFF", "POL_N", "POL_S", "POL_NONE", "POL_NAMES"]
 
-POL_OFF, POL_N, POL_S, POL_NONE = 0, 1, 2, -1
-POL_NAMES = ("off", "N", "S")
-_POL_CODE = {"off": POL_OFF, "N": POL_N, "S": POL_S}
+#: Polarity codes (the pole map's, :data:`gcodemag.polemap.model.POLARITIES`); POL_NONE: no target.
+POL_OFF, POL_N, POL_S = (POLARITY_CODE[p] for p in ("off", "N", "S"))
+POL_NONE = -1
+POL_NAMES = POLARITIES
 
 #: One row per drawn segment. kind: 1 extrusion, 0 travel. realised/target: POL_* codes.
 SEG_DTYPE = np.dtype([
@@ -51,11 +52,6 @@ _ARC_STEP_RAD = math.radians(10.0)
 _CHUNK_LINES = 16384
 _SPIRAL_GAP_MM = 0.04  # Z levels closer than this are a spiral's climb, not layers
 _FILAMENT_KEYS = ("; filament_diameter =", ";Filament Diameter", "; filament_diameter=")
-
-
-def polarity_codes(names) -> np.ndarray:
-    """Array of "N"/"S"/"off" -> int8 POL_* codes."""
-    return np.array([_POL_CODE[str(n)] for n in names], dtype=np.int8)
 
 
 @dataclass
@@ -146,6 +142,10 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
     pole_map : PoleMap, optional
         In bed coordinates (translate a frame="part" map first). Gives each extrusion its target;
         moves are split exactly at the map's boundaries, so unprocessed files are shown right too.
+
+    ``time_s`` is left None: the print time is the simulator's (its planner), which
+    :func:`gcodemag.preview.simlink.toolpath_from_sim` fills in; a second, cruder timing model
+    here would only be a number to disagree with ``check``.
     """
     from ..coilstate import CoilMatcher
     reader = GcodeReader(file=file, firmware=profile.firmware)
@@ -156,7 +156,6 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
     coil_pols: list[int] = []
     filament = None
     chunk: list[str] = []
-    part_of_feature: list[bool] = []
     part_lines: list[np.ndarray] = []
 
     def take(ch: list[str]) -> None:
@@ -166,18 +165,13 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
                 ev = matcher.feed(ch[i])
                 if ev is not None:
                     coil_lines.append(c.first_line + i)
-                    coil_pols.append(_POL_CODE[ev.polarity])
+                    coil_pols.append(POLARITY_CODE[ev.polarity])
         m = c.moves
-        if len(reader.features) != len(part_of_feature):
-            from ..gcode.features import NON_OBJECT_FEATURES
-            part_of_feature[:] = [not any(k in f.lower() for k in NON_OBJECT_FEATURES)
-                                  for f in reader.features]
         keep = m[(m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)]
         if len(keep):
             parts.append(keep)
             if reader.features:
-                lookup = np.array(part_of_feature + [False], dtype=bool)  # -1: before any feature
-                part_lines.append(lookup[keep["feature"]])
+                part_lines.append(object_feature_mask(reader.features, keep["feature"]))
             else:
                 part_lines.append(np.ones(len(keep), dtype=bool))
 
@@ -208,7 +202,6 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
     tp = _finish(seg, file, filament_mm, pole_map, "coil commands (ideal switching)", notes)
     tp.toggles = int(np.count_nonzero(np.diff(np.asarray(coil_pols))) + (1 if coil_pols and
                                                                           coil_pols[0] else 0))
-    tp.time_s = _estimate_time_s(moves)
     return tp
 
 
@@ -219,16 +212,6 @@ def _parse_filament(raw: str) -> float | None:
     except ValueError:
         return None
     return v if 0.1 < v < 10.0 else None
-
-
-def _estimate_time_s(moves: np.ndarray) -> float:
-    """Length / feed, without acceleration (the simulator does better when it is there)."""
-    if not len(moves):
-        return 0.0
-    d = np.sqrt((moves["x1"] - moves["x0"]) ** 2 + (moves["y1"] - moves["y0"]) ** 2 +
-                (moves["z1"] - moves["z0"]) ** 2)
-    feed = np.where(moves["feed_mm_s"] > 0, moves["feed_mm_s"], 50.0)
-    return float(np.sum(d / feed))
 
 
 def _segments(moves: np.ndarray, is_part: np.ndarray) -> np.ndarray:

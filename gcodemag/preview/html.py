@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..polemap.model import POLARITY_CODE
 from .data import POL_NAMES, Toolpath
 from .mapgeom import domain_sections, rings
 from .polylines import merged_polylines
@@ -28,7 +29,6 @@ MAX_HTML_SEGMENTS = 900_000
 MAX_HTML_TRAVEL_SEGMENTS = 150_000
 QUANTUM_MM = 0.01
 CSP = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:"
-_POL_INDEX = {"off": 0, "N": 1, "S": 2}
 
 
 def _encode_layers(pl, n_layers: int, origin: np.ndarray, with_width: bool) -> list[list[int]]:
@@ -84,7 +84,7 @@ def _map_layers(tp: Toolpath, view, origin: np.ndarray) -> tuple[list, list[int]
             for ring in rings(geom.simplify(QUANTUM_MM)):
                 qr = np.round((ring - origin[None, :]) / QUANTUM_MM).astype(np.int64).ravel().tolist()
                 rr.append(qr)
-            items.append({"p": _POL_INDEX.get(pol, 0), "l": label, "r": rr})
+            items.append({"p": POLARITY_CODE.get(pol, 0), "l": label, "r": rr})
         key = json.dumps(items, separators=(",", ":"))
         if key not in uniq:
             uniq[key] = len(sections)
@@ -202,8 +202,7 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         "fidelity": "n/a (no pole map)" if tp.fidelity_r is None else f"{tp.fidelity_r * 100:.2f} % of "
                     "the extruded length has the map's polarity",
         "coil toggles": str(tp.toggles),
-        "print time": _fmt_time(tp.time_s) + ("" if tp.source.startswith("simulator") else
-                                              " (length / feed, no acceleration)"),
+        "print time": _fmt_time(tp.time_s),
         "layers": f"{n}, Z {tp.layers_z_mm[0]:.2f} .. {tp.layers_z_mm[-1]:.2f} mm" if n else "0",
         "extruded length": ", ".join(f"{k} {v:.0f} mm" for k, v in by_pol.items()),
         "filament diameter": f"{tp.filament_diameter_mm:g} mm",

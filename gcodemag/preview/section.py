@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..polemap.model import polarity_codes
 from .data import Toolpath
 
 __all__ = ["Section", "side_section", "target_grid", "MARGIN_MM"]
@@ -96,5 +97,5 @@ def target_grid(tp: Toolpath, sec: Section, nh: int = 400, nz: int = 240
         pts[:, 0], pts[:, 1] = sec.at_mm, gh.ravel()
     pts[:, 2] = gz.ravel()
     dom = pmap.domain_ids(pts).reshape(gh.shape)
-    pol = np.array([{"off": 0, "N": 1, "S": 2}[p] for p in pmap.polarity_of], dtype=np.int8)
+    pol = polarity_codes(pmap.polarity_of)
     return hs, zs, dom, pol

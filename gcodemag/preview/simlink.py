@@ -103,18 +103,38 @@ def _tolerate(seg: np.ndarray, moves: np.ndarray) -> None:
     seg["target"][short] = seg["realised"][short]
 
 
-_ARC_LINE = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?G0?[23](?![0-9.])", re.M | re.I)
+#: Bytes that may start a G2/G3 command word (any case, leading zeros): only lines holding them are
+#: lexed, so the search over the file runs in C; the lexer decides what the line is.
+_ARC_CANDIDATE = re.compile(rb"[Gg]0*[23]")
+_ARC_CODES = frozenset({"G2", "G3"})
 
 
 def _has_arcs(path: str) -> bool:
-    """Whether any line is a G2/G3 (a byte search over the file: much faster than per line)."""
+    """Whether any line is a G2/G3 (read by :func:`gcodemag.gcode.lexer.lex`, as the simulator
+    read it; the simulator's move rows do not keep the arcs)."""
     import mmap
+
+    from ..errors import ParseError
+    from ..gcode.lexer import lex
+    from ..io import ENCODING, ERRORS
     with open(path, "rb") as f:
         try:
-            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                return _ARC_LINE.search(mm) is not None
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         except ValueError:  # an empty file cannot be mapped
             return False
+        with mm:
+            pos = 0
+            while (hit := _ARC_CANDIDATE.search(mm, pos)) is not None:
+                start = mm.rfind(b"\n", 0, hit.start()) + 1
+                end = mm.find(b"\n", hit.end())
+                end = len(mm) if end < 0 else end
+                try:
+                    if lex(mm[start:end].decode(ENCODING, ERRORS)).code in _ARC_CODES:
+                        return True
+                except ParseError:  # not a command the simulator took, so not an arc it drew
+                    pass
+                pos = end
+    return False
 
 
 def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
@@ -131,16 +151,14 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
         seg[k] = m[k][keep_idx]
     seg["f0"], seg["f1"] = 0.0, 1.0
     if res.features:
-        from ..gcode.features import NON_OBJECT_FEATURES
-        part_of = np.array([not any(s in f.lower() for s in NON_OBJECT_FEATURES) for f in res.features]
-                           + [False], dtype=bool)
-        seg["part"] = part_of[m["feature"][keep_idx]]
+        from ..gcode.features import object_feature_mask
+        seg["part"] = object_feature_mask(res.features, m["feature"][keep_idx])
     else:
         seg["part"] = True
     seg["target"] = -1
     if pmap is None:
         return seg
-    from .data import polarity_codes
+    from ..polemap.model import polarity_codes
     tcode = polarity_codes(pmap.polarity_of)
     ext = kind == Kind.EXTRUDE
     dom = m["domain"][keep_idx]
