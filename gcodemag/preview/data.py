@@ -3,8 +3,9 @@
 :func:`collect` reads a (processed) file once and returns a :class:`Toolpath`: straight segments in bed
 millimetres (arcs are sampled), each with the polarity the coil really has while it is laid
 (*realised*), the polarity the pole map asks for there (*target*), the bead's width and height, and its
-layer. Realised polarity comes from the simulator (:func:`gcodemag.sim.simulate`) when it is in the
-tree, else from the coil commands in the file with ideal switching (the state in effect for each move).
+layer. :func:`collect` takes the realised polarity from the coil commands in the file with ideal
+switching (the state in effect for each move); the preview itself draws the simulator's
+(:mod:`gcodemag.preview.load`), and uses :func:`collect` for the geometry of arcs.
 
 A bead is placed where the DOMAIN notes put it: at its own G-code coordinates, Z being the nozzle tip,
 i.e. the top of the bead. Its width is ``w = E * A_filament / (L * h)`` with ``h`` the layer height.
@@ -144,7 +145,7 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
         moves are split exactly at the map's boundaries, so unprocessed files are shown right too.
 
     ``time_s`` is left None: the print time is the simulator's (its planner), which
-    :func:`gcodemag.preview.simlink.toolpath_from_sim` fills in; a second, cruder timing model
+    :func:`gcodemag.preview.load.toolpath_from_sim` fills in; a second, cruder timing model
     here would only be a number to disagree with ``check``.
     """
     from ..coilstate import CoilMatcher

@@ -3,7 +3,7 @@ looks like one."""
 
 import pytest
 
-from gcodemag.preview.simlink import _has_arcs
+from gcodemag.preview.load import _has_arcs
 
 
 @pytest.mark.parametrize("text, arcs", [

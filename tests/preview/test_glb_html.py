@@ -63,10 +63,8 @@ def test_html_is_self_contained(processed, tmp_path):
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", text)
     assert "<link" not in text and "@import" not in text
     assert "<img" not in text  # every picture is drawn by the page itself
-    from gcodemag.preview.simlink import simulator_available
-    if simulator_available():
-        assert 'aria-label="coil temperature over time"' in text and "<polyline" in text
-        assert "simulator (sync model: stop)" in text
+    assert 'aria-label="coil temperature over time"' in text and "<polyline" in text
+    assert "simulator (sync model: stop)" in text
 
 
 def _open(path, expressions, before=None):

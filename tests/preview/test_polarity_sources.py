@@ -10,13 +10,11 @@ import gcodemag
 from gcodemag.io import open_gcode_lines
 from gcodemag.preview import load_toolpath, preview
 from gcodemag.preview.data import collect
-from gcodemag.preview.simlink import simulator_available
 from gcodemag.preview.style import PALETTES, hex_to_rgb
 from gcodemag.profiles import load_profile
 
 from .conftest import BAR_MAP, SAMPLES
 
-needs_sim = pytest.mark.skipif(not simulator_available(), reason="gcodemag.sim has no simulate()")
 
 
 def _mismatch_mm(tp) -> float:
@@ -40,7 +38,6 @@ def test_ideal_switching_from_coil_commands_realises_the_map(processed):
     assert tp.toggles == 206  # what `gcodemag process` reported for this file
 
 
-@needs_sim
 def test_simulator_and_ideal_agree_for_a_stop_sync_profile(processed, bar_toolpath):
     assert bar_toolpath.source.startswith("simulator")
     with open_gcode_lines(str(processed["bar"])) as lines:
@@ -52,7 +49,6 @@ def test_simulator_and_ideal_agree_for_a_stop_sync_profile(processed, bar_toolpa
     assert bar_toolpath.coil_temp_c is not None and bar_toolpath.coil_temp_c.max() > 25.0
 
 
-@needs_sim
 def test_late_switches_are_drawn_where_the_simulator_puts_them(tmp_path):
     """Klipper's output_pin minimum interval delays some switches: those beads are flagged, and the
     flagged length is the simulator's misplaced length."""
