@@ -21,15 +21,15 @@ import numpy as np
 
 from ..gcode.features import object_feature_mask
 from ..gcode.reader import GcodeReader, Kind
-from ..polemap.model import POLARITIES, POLARITY_CODE, PoleMap, polarity_codes
+from ..polemap.model import POLARITY_CODE, PoleMap, polarity_codes
 from ..profiles import Profile
 
-__all__ = ["SEG_DTYPE", "Toolpath", "collect", "POL_OFF", "POL_N", "POL_S", "POL_NONE", "POL_NAMES"]
+__all__ = ["SEG_DTYPE", "Toolpath", "collect", "POL_OFF", "POL_NONE"]
 
-#: Polarity codes (the pole map's, :data:`gcodemag.polemap.model.POLARITIES`); POL_NONE: no target.
-POL_OFF, POL_N, POL_S = (POLARITY_CODE[p] for p in ("off", "N", "S"))
+#: ``realised``/``target`` hold the pole map's polarity codes (:data:`gcodemag.polemap.model.POLARITIES`);
+#: POL_NONE: no target (a travel, or no map).
+POL_OFF = POLARITY_CODE["off"]
 POL_NONE = -1
-POL_NAMES = POLARITIES
 
 #: One row per drawn segment. kind: 1 extrusion, 0 travel. realised/target: POL_* codes.
 SEG_DTYPE = np.dtype([

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .data import POL_NAMES, Toolpath
+from ..polemap.model import POLARITIES
+from .data import Toolpath
 from .polylines import merged_polylines
 from .style import hex_to_rgb, palette as get_palette
 
@@ -65,7 +66,7 @@ def toolpath_scene(tp: Toolpath, *, palette: str | None = None, max_segments: in
         starts = _starts(pl.offsets)
     else:
         owner = starts = np.zeros(0, dtype=np.int64)
-    for code, name in enumerate(POL_NAMES):
+    for code, name in enumerate(POLARITIES):
         sel = owner[pl.realised[owner] == code]
         st = starts[pl.realised[owner] == code]
         if not len(sel):

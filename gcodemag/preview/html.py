@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..polemap.model import POLARITY_CODE
-from .data import POL_NAMES, Toolpath
+from ..polemap.model import POLARITIES, POLARITY_CODE
+from .data import Toolpath
 from .html_page import page
 from .mapgeom import domain_sections, rings
 from .polylines import merged_polylines
@@ -195,7 +195,7 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
     sections, map_index = _map_layers(tp, view, origin)
     length = tp.lengths_mm(tp.extrusions)
     e = tp.extrusions
-    by_pol = {name: float(length[e["realised"] == k].sum()) for k, name in enumerate(POL_NAMES)}
+    by_pol = {name: float(length[e["realised"] == k].sum()) for k, name in enumerate(POLARITIES)}
     summary = {
         "polarity from": tp.source,
         "fidelity": "n/a (no pole map)" if tp.fidelity_r is None else f"{tp.fidelity_r * 100:.2f} % of "

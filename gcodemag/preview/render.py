@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .data import POL_NAMES, Toolpath
+from ..polemap.model import POLARITIES
+from .data import Toolpath
 from .mapgeom import domain_sections, rings
 from .style import palette as get_palette
 
@@ -158,7 +159,7 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
                               np.column_stack([ext["x1"], ext["y1"]])], axis=1)
             widths = ext["width_mm"] * pt_per_mm
             bad = (ext["target"] >= 0) & (ext["realised"] != ext["target"])
-            colours = np.array([pal[p] for p in POL_NAMES], dtype=object)[ext["realised"]]
+            colours = np.array([pal[p] for p in POLARITIES], dtype=object)[ext["realised"]]
             ax.add_collection(LineCollection(lines, colors=list(colours), linewidths=widths,
                                              capstyle="butt", joinstyle="round", zorder=3))
             if bad.any():
@@ -232,7 +233,7 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
         l, r, b, t = sec.left_mm, sec.right_mm, sec.bottom_mm, sec.top_mm
         verts = np.stack([np.column_stack([l, b]), np.column_stack([r, b]),
                           np.column_stack([r, t]), np.column_stack([l, t])], axis=1)
-        colours = np.array([pal[p] for p in POL_NAMES], dtype=object)[sec.realised]
+        colours = np.array([pal[p] for p in POLARITIES], dtype=object)[sec.realised]
         edge = np.where(bad, pal["mismatch"], "none")
         ax.add_collection(PolyCollection(verts, facecolors=list(colours), edgecolors=list(edge),
                                          linewidths=np.where(bad, 1.2, 0.0), zorder=3))
