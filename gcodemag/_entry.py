@@ -14,7 +14,7 @@ def main():
         from .cli import main as cli_main
     except KeyboardInterrupt:
         sys.stderr.write("gcodemag: interrupted\n")
-        sys.exit(130)
+        sys.exit(130)  # cli.exitcodes.INTERRUPTED, which cannot be imported without the CLI
     return cli_main()
 
 
