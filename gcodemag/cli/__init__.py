@@ -32,8 +32,11 @@ def main() -> None:
     """Program the magnetisation of 3D-printed magnetic soft robots from slicer G-code."""
 
 
-for _command in (process_command, profiles_command, check_command, coil_group, preview_command):
-    main.add_command(_command)
+main.add_command(process_command)
+main.add_command(profiles_command)
+main.add_command(check_command)
+main.add_command(coil_group)
+main.add_command(preview_command)
 
 
 def _register_stream() -> None:
