@@ -513,6 +513,25 @@ def atomic_write(path: str, chunks: Iterable[str]) -> None:
         outs.add(path, "output").write(chunks)
 
 
+def write_through_temporary(output: str, write) -> None:
+    """``write(tmp_path)`` a file that a library writes by name (matplotlib, trimesh) through a
+    temporary file beside ``output``, then rename it into place (no half-written pictures)."""
+    target = Path(output)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix,
+                               dir=str(target.parent) or ".")
+    os.close(fd)
+    try:
+        write(tmp)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; a picture is an ordinary file
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 def write_json(path: str, data: dict) -> None:
     """Write ``data`` as indented JSON, atomically (numpy scalars and arrays as plain values)."""
     atomic_write(path, [json_text(data)])

@@ -10,20 +10,16 @@ from pathlib import Path
 
 import click
 
-__all__ = ["add_commands"]
+from .options import profile_option
 
-
-def add_commands(group: click.Group) -> None:
-    """Add ``field`` to the main click group."""
-    group.add_command(field_cmd)
+__all__ = ["field_command"]
 
 
 @click.command("field")
 @click.argument("files", nargs=-1, required=True, metavar="FILE [FILE2 ...]")
 @click.option("--pole-map", "pole_maps", multiple=True, metavar="MAP",
               help="Pole map for the per-domain moments; once for every file, or once per file in order.")
-@click.option("--profile", default=None, metavar="NAME|PATH",
-              help="Printer profile (firmware timing, [material]) [sandraw-s180].")
+@profile_option
 @click.option("--model", default="coil-axis", show_default=True, metavar="coil-axis|travel|axis=[x,y,z]",
               help="Magnetisation direction: the coil's axis (printer z), the bead's travel, or a fixed "
                    "axis in the part frame.")
@@ -50,11 +46,12 @@ def add_commands(group: click.Group) -> None:
               help="Field map, line profiles and moments (one picture per file: OUT-1.png, ... for several).")
 @click.option("--palette", type=click.Choice(["default", "colorblind"]), default="default",
               help="Colours of N and S in the picture.")
-def field_cmd(files, pole_maps, profile, model, tilt_deg, frame, m0_ka_m, lines, plane, points, skirt, actuation_t,
+def field_command(files, pole_maps, profile, model, tilt_deg, frame, m0_ka_m, lines, plane, points, skirt, actuation_t,
               switch_mm, min_net_r, json_path, picture, palette):
     """Predict the printed part's magnetic moment, mass, inertia and field from FILE's G-code.
 
-    Two or more files are compared side by side (e.g. two patterns of one part).
+    Two or more files are compared side by side (e.g. two patterns of one part). The profile gives
+    the firmware's timing and the ink's [material].
     """
     from ..errors import InputError
     from ..field import compare_text, field

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import click
 
+from .options import profile_option
 
-def add_commands(group: click.Group) -> None:
-    group.add_command(info_cmd)
+__all__ = ["info_command"]
 
 
 @click.command("info")
 @click.argument("file", metavar="FILE")
-@click.option("--profile", default=None, metavar="NAME|PATH",
-              help="Printer profile for the E-mode rule and the time estimate [sandraw-s180].")
+@profile_option
 @click.option("--json", "as_json", is_flag=True, help="Print the findings as JSON.")
 @click.option("--no-time", is_flag=True, help="Skip the time estimate (a second pass over the file).")
-def info_cmd(file, profile, as_json, no_time):
+def info_command(file, profile, as_json, no_time):
     """Describe FILE: slicer, modes, the object's box, layers, extrusion per feature, where a
-    part-frame map goes, and the estimated time."""
+    part-frame map goes, and the estimated time (the profile gives the firmware's E-mode rule and
+    the timing)."""
     from ..info import info
     from ..io import check_input, json_text
     check_input(file, "G-code file")

@@ -7,9 +7,9 @@ import sys
 
 import click
 
+from .options import profile_option
 
-def add_commands(group: click.Group) -> None:
-    group.add_command(map_group)
+__all__ = ["map_group"]
 
 
 @click.group("map")
@@ -49,10 +49,10 @@ def _extent(ctx, param, value):
               help="part: the map moves with the part; bed: machine coordinates.")
 @click.option("--grow", "grow_mm", type=click.FloatRange(min=0), default=0.2, show_default=True,
               metavar="MM", help="How far the shape reaches past the outer beads' centre-lines (X, Y).")
-@click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile [sandraw-s180].")
+@profile_option
 @click.option("-o", "--output", default=None, metavar="MAP.toml", help="Write here [stdout].")
 @click.option("--force", is_flag=True, help="Replace an existing MAP.toml.")
-def new_cmd(file, extent_mm, stripes, halves, stripe_axis, polarity, shape, inner_radius_mm, frame,
+def new_command(file, extent_mm, stripes, halves, stripe_axis, polarity, shape, inner_radius_mm, frame,
             grow_mm, profile, output, force):
     """Write a pole map for FILE's object (or for --extent), ready to edit.
 

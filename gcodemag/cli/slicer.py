@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import click
 
-
-def add_commands(group: click.Group) -> None:
-    group.add_command(slicer_group)
+__all__ = ["slicer_group"]
 
 
 @click.group("slicer")
@@ -17,7 +15,7 @@ def slicer_group():
 @slicer_group.command("install-cura")
 @click.option("--folder", default=None, metavar="DIR",
               help="Cura's scripts folder [the newest found in Cura's settings folder].")
-def install_cura_cmd(folder):
+def install_cura_command(folder):
     """Install the "Magnetise with gcodemag" script into Cura's scripts folder.
 
     Then restart Cura: Extensions > Post Processing > Modify G-Code > Add a script >

@@ -53,10 +53,10 @@ def field_figure(result, *, palette: str | None = None, title: str | None = None
 
 def write_picture(result, output: str, *, palette: str | None = None) -> None:
     """Write the figure through a temporary file beside ``output`` (no half-written pictures)."""
-    from ..preview.api import _write_via_tmp
+    from ..io import write_through_temporary
     check_picture_path(output)
     fig = field_figure(result, palette=palette)
-    _write_via_tmp(output, lambda tmp: save_figure(fig, tmp))
+    write_through_temporary(output, lambda tmp: save_figure(fig, tmp))
 
 
 def _plane(ax, result, pal) -> None:

@@ -1,4 +1,4 @@
-"""``gcodemag.preview.preview``: a processed G-code file -> PNG, SVG, GLB or a self-contained HTML report."""
+"""Write a preview picture: a processed G-code file -> PNG, SVG, GLB or a self-contained HTML report."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from ..gcode.features import NO_EXTRUSION_WHY
 from ..polemap import PoleMap
 from ..profiles import Profile
 from .data import Toolpath
+from ..io import write_through_temporary
+from .load import load_toolpath
 
-__all__ = ["preview", "load_toolpath", "PreviewResult", "parse_layers", "FORMATS"]
+__all__ = ["preview", "PreviewResult", "parse_layers", "FORMATS"]
 
 FORMATS = ("png", "svg", "html", "glb")
 
@@ -41,38 +43,6 @@ def _format_of(output: str) -> str:
         raise InputError(f"output must end in .png, .svg, .html or .glb, not {Path(output).name!r}",
                          file=output)
     return ext
-
-
-def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
-                  profile: str | Profile | None = None) -> Toolpath:
-    """Read a G-code file into a :class:`Toolpath`, with the simulator's realised polarity if present.
-
-    A frame="part" map is placed at the offset in the file's header (a file processed for that map),
-    else on the part the way ``gcodemag process`` places it (:func:`gcodemag.frame.place_map`).
-    """
-    from ..api import resolve_map, resolve_profile
-    from ..io import open_gcode_lines
-    if path == "-":
-        raise InputError("preview reads a file, not stdin (it may read the file twice)")
-    prof = resolve_profile(profile)
-    pmap = resolve_map(pole_map) if pole_map is not None else None
-    notes: list[str] = []
-    from .simlink import toolpath_from_sim
-    tp = toolpath_from_sim(path, prof, pmap)
-    if tp is None:
-        placement = None
-        if pmap is not None and pmap.frame == "part":
-            from ..frame import place_map
-            with open_gcode_lines(path) as lines:
-                placement = place_map(lines, pmap, file=path, firmware=prof.firmware)
-            pmap = placement.apply(pmap)
-            notes.extend(placement.warnings)
-        from .data import collect
-        with open_gcode_lines(path) as lines:
-            tp = collect(lines, prof, pmap, file=path)
-        tp.placement = placement
-    tp.notes[:0] = notes
-    return tp
 
 
 _RANGE = re.compile(r"^(-?\d+)?:(-?\d+)?(?::(\d+))?$")
@@ -184,40 +154,23 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
         else:
             fig, panels = render.layer_map(tp, chosen, palette=palette, travel=travel)
             result.view = "layer-map"
-        _write_via_tmp(output, lambda tmp: render.save_figure(fig, tmp))
+        write_through_temporary(output, lambda tmp: render.save_figure(fig, tmp))
         result.panels = panels
     elif fmt == "glb":
         from .glb import toolpath_scene
         scene, notes = toolpath_scene(tp, palette=palette)
         result.notes.extend(notes)
         data = scene.export(file_type="glb")
-        _write_via_tmp(output, lambda tmp: Path(tmp).write_bytes(data))
+        write_through_temporary(output, lambda tmp: Path(tmp).write_bytes(data))
         result.view = "glb"
     else:
         from .html import report_html
         text, notes = report_html(tp, palette=palette, layer=chosen[0], side_axis=side_axis or "x",
                                   travel=travel)
         result.notes.extend(notes)
-        _write_via_tmp(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+        write_through_temporary(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
         result.view = "html"
     result.bytes = Path(output).stat().st_size
     return result
 
 
-def _write_via_tmp(output: str, write) -> None:
-    """Write through a temporary file beside ``output``, then rename (no half-written pictures)."""
-    import tempfile
-    target = Path(output)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix,
-                               dir=str(target.parent) or ".")
-    os.close(fd)
-    try:
-        write(tmp)
-        mask = os.umask(0)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)  # mkstemp makes 0600; a picture is an ordinary file
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -1,10 +1,9 @@
-"""Use the simulator (:func:`gcodemag.sim.simulate`) for realised polarity, time and coil temperature.
+"""Load a G-code file into the :class:`~gcodemag.preview.data.Toolpath` the pictures draw, through the
+simulator (:func:`gcodemag.sim.simulate`): realised polarity, time and coil temperature.
 
 The simulator times every move and says when the coil really switches under the profile's sync model;
 each drawn segment takes the polarity in effect at the middle of its time span (linear in time along
-its move), so a switch that lands early or late shows up where it lands. Without ``gcodemag.sim``
-(or without its ``simulate``) the preview falls back to the file's coil commands with ideal switching
-(:func:`gcodemag.preview.data.collect`).
+its move), so a switch that lands early or late shows up where it lands.
 
 One parse of the file serves both when it has no arcs (the simulator's move records are the
 geometry); a file with G2/G3 is read a second time so that the arcs are drawn as arcs.
@@ -12,32 +11,42 @@ geometry); a file with G2/G3 is read a second time so that the arcs are drawn as
 
 from __future__ import annotations
 
+import os
 import re
 
 import numpy as np
 
+from ..errors import InputError
 from ..gcode.reader import Kind
 from ..polemap.model import PoleMap
 from ..profiles import Profile
 from .data import POL_OFF, SEG_DTYPE, Toolpath, _finish
 
-__all__ = ["simulator_available", "toolpath_from_sim"]
+__all__ = ["load_toolpath", "toolpath_from_sim"]
 
 _TOL_S = 1e-9
 
 
-def simulator_available() -> bool:
-    import gcodemag.sim as sim
-    return hasattr(sim, "simulate")
+def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
+                  profile: str | Profile | None = None) -> Toolpath:
+    """Read a G-code file into a :class:`Toolpath`, with the simulator's realised polarity.
+
+    A frame="part" map is placed at the offset in the file's header (a file processed for that map),
+    else on the part the way ``gcodemag process`` places it (the simulator places it, as ``check``).
+    """
+    from ..api import resolve_map, resolve_profile
+    if path == "-":
+        raise InputError("preview reads a file, not stdin (it may read the file twice)")
+    prof = resolve_profile(profile)
+    pmap = resolve_map(pole_map) if pole_map is not None else None
+    return toolpath_from_sim(path, prof, pmap)
 
 
-def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> Toolpath | None:
-    """The toolpath with the simulator's realised polarity, or None when there is no simulator.
+def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> Toolpath:
+    """The toolpath with the simulator's realised polarity.
 
     ``pole_map`` as loaded (a frame="part" map is placed by the simulator, as ``process`` does).
     """
-    if not simulator_available():
-        return None
     from ..io import open_gcode_lines
     from ..sim import simulate
     with open_gcode_lines(path) as lines:
@@ -103,18 +112,38 @@ def _tolerate(seg: np.ndarray, moves: np.ndarray) -> None:
     seg["target"][short] = seg["realised"][short]
 
 
-_ARC_LINE = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?G0?[23](?![0-9.])", re.M | re.I)
+#: Bytes that may start a G2/G3 command word (any case, leading zeros): only lines holding them are
+#: lexed, so the search over the file runs in C; the lexer decides what the line is.
+_ARC_CANDIDATE = re.compile(rb"[Gg]0*[23]")
+_ARC_CODES = frozenset({"G2", "G3"})
 
 
 def _has_arcs(path: str) -> bool:
-    """Whether any line is a G2/G3 (a byte search over the file: much faster than per line)."""
+    """Whether any line is a G2/G3 (read by :func:`gcodemag.gcode.lexer.lex`, as the simulator
+    read it; the simulator's move rows do not keep the arcs)."""
     import mmap
+
+    from ..errors import ParseError
+    from ..gcode.lexer import lex
+    from ..io import ENCODING, ERRORS
     with open(path, "rb") as f:
         try:
-            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-                return _ARC_LINE.search(mm) is not None
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         except ValueError:  # an empty file cannot be mapped
             return False
+        with mm:
+            pos = 0
+            while (hit := _ARC_CANDIDATE.search(mm, pos)) is not None:
+                start = mm.rfind(b"\n", 0, hit.start()) + 1
+                end = mm.find(b"\n", hit.end())
+                end = len(mm) if end < 0 else end
+                try:
+                    if lex(mm[start:end].decode(ENCODING, ERRORS)).code in _ARC_CODES:
+                        return True
+                except ParseError:  # not a command the simulator took, so not an arc it drew
+                    pass
+                pos = end
+    return False
 
 
 def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
@@ -131,16 +160,14 @@ def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
         seg[k] = m[k][keep_idx]
     seg["f0"], seg["f1"] = 0.0, 1.0
     if res.features:
-        from ..gcode.features import NON_OBJECT_FEATURES
-        part_of = np.array([not any(s in f.lower() for s in NON_OBJECT_FEATURES) for f in res.features]
-                           + [False], dtype=bool)
-        seg["part"] = part_of[m["feature"][keep_idx]]
+        from ..gcode.features import object_feature_mask
+        seg["part"] = object_feature_mask(res.features, m["feature"][keep_idx])
     else:
         seg["part"] = True
     seg["target"] = -1
     if pmap is None:
         return seg
-    from .data import polarity_codes
+    from ..polemap.model import polarity_codes
     tcode = polarity_codes(pmap.polarity_of)
     ext = kind == Kind.EXTRUDE
     dom = m["domain"][keep_idx]
