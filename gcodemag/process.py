@@ -14,7 +14,7 @@ switched off before every pause (M0, M1, M25, M125, M226, M600, M601, PAUSE) and
 next extrusion, and switched off right after the last extrusion.
 
 Coil commands already in the input (a line that matches the profile's N, S or off command at any
-duty, see :class:`gcodemag.coilstate.CoilMatcher`: an ``M3`` in a start script written for a
+duty, see :class:`gcodemag.coil.CoilMatcher`: an ``M3`` in a start script written for a
 spindle, a hand edit) are refused with their file:line:col, unless ``keep_coil_commands``: they are
 then passed through, counted, and followed (after an input ``M3 S255`` the coil is N; after one
 whose effect is not exactly one of the profile's states the coil counts as unknown, so the next
@@ -48,7 +48,7 @@ from .profiles import Profile
 from .gcode.arcs import arc_geometry, arc_point
 from .gcode.features import NON_OBJECT_FEATURES, PAUSE_CODES
 from .gcode.header import HEADER_PREFIX, MARK
-from .coilstate import CoilMatcher
+from .coil import CoilMatcher
 from .frame import part_offset
 from .split import arc_pieces, line_pieces
 

@@ -21,6 +21,7 @@ from types import MappingProxyType
 from typing import Any, Mapping
 
 from .errors import ProfileError
+from .coil import POLARITY_KEYS, render_coil, render_line
 
 __all__ = ["Profile", "SCHEMA", "BOUNDS", "DEFAULT_PROFILE", "load_profile", "list_profiles", "profile_dirs",
            "resolve_profile"]
@@ -188,11 +189,8 @@ class Profile:
 
     def coil_commands(self, polarity: str, duty_r: float = 1.0) -> tuple[str, ...]:
         """G-code lines that set ``polarity`` ("N", "S" or "off"), variables substituted."""
-        key = {"N": "n", "S": "s", "off": "off"}[polarity]
-        variables = dict(self.data["variables"])
-        variables.setdefault("duty", round(255 * duty_r))
-        variables.setdefault("duty_r", round(duty_r, 3))
-        return tuple(_render(cmd, variables, self.source) for cmd in self.data["coil"][key])
+        return render_coil(self.data["coil"][POLARITY_KEYS[polarity]], self.data["variables"], duty_r,
+                           self.source)
 
     def describe(self) -> str:
         lines = [f"# {self.name} ({self.source})"]
@@ -214,16 +212,6 @@ def _toml_value(v) -> str:
     if isinstance(v, Mapping):
         return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
     return repr(v)
-
-
-def _render(cmd: str, variables: dict, source: str) -> str:
-    try:
-        return cmd.format_map(variables)
-    except KeyError as exc:
-        raise ProfileError(f"coil command {cmd!r} uses {{{exc.args[0]}}}, which [variables] does not "
-                           "define", file=source) from None
-    except (ValueError, IndexError) as exc:
-        raise ProfileError(f"coil command {cmd!r}: {exc}", file=source) from None
 
 
 def profile_dirs() -> list[Path]:
@@ -411,7 +399,7 @@ def _check_semantics(d: dict, source: str) -> None:
     for k in ("n", "s", "off"):
         for cmd in d["coil"][k]:
             _check_template(cmd, k, source)
-            line = _render(cmd, variables, source)
+            line = render_line(cmd, variables, source)
             bad = _control_char(line)
             if bad is not None:
                 raise err(f"[coil] {k}: command {cmd!r} becomes {line!r}, which holds {bad}: a "

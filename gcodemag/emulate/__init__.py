@@ -2,7 +2,7 @@
 
 from gcodemag.emulate.printer import (
     Accepted,
-    CoilEvent,
+    CoilLogEntry,
     EmulatorConfig,
     EmulatorStats,
     Executed,
@@ -10,4 +10,4 @@ from gcodemag.emulate.printer import (
     VirtualPrinter,
 )
 
-__all__ = ["Accepted", "CoilEvent", "EmulatorConfig", "EmulatorStats", "Executed", "Faults", "VirtualPrinter"]
+__all__ = ["Accepted", "CoilLogEntry", "EmulatorConfig", "EmulatorStats", "Executed", "Faults", "VirtualPrinter"]

@@ -36,10 +36,10 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
+from gcodemag.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.protocol import checksum, command_word
 
-__all__ = ["Faults", "EmulatorConfig", "Accepted", "Executed", "CoilEvent", "EmulatorStats", "VirtualPrinter"]
+__all__ = ["Faults", "EmulatorConfig", "Accepted", "Executed", "CoilLogEntry", "EmulatorStats", "VirtualPrinter"]
 
 _TIOCPKT = getattr(termios, "TIOCPKT", 0x5420)
 _TIOCPKT_FLUSHREAD = 1
@@ -133,7 +133,7 @@ class EmulatorConfig:
         Duration of homing/probing, heater waits, and user prompts (M0/M1/M600, cut short by M108).
     coil_commands : mapping
         The coil line templates to recognise ("N", "S", "off"), at any duty
-        (:class:`gcodemag.coilstate.CoilMatcher` does the matching).
+        (:class:`gcodemag.coil.CoilMatcher` does the matching).
     coil_variables : mapping
         The profile's ``[variables]`` the templates use.
     link_path : str or None
@@ -186,7 +186,7 @@ class Executed:
 
 
 @dataclass(frozen=True, slots=True)
-class CoilEvent:
+class CoilLogEntry:
     """The coil entering a state at ``t_s`` (seconds since start), and why; ``duty_r`` 0-1."""
 
     t_s: float
@@ -328,7 +328,7 @@ class VirtualPrinter:
         self._accepted: list[Accepted] = []
         self._executed: list[Executed] = []
         self._lost_oks: list[Executed] = []
-        self._coil_log: list[CoilEvent] = [CoilEvent(0.0, "off", None, "", "boot")]
+        self._coil_log: list[CoilLogEntry] = [CoilLogEntry(0.0, "off", None, "", "boot")]
         self._stats = dict(max_in_flight=0, rx_overflow_bytes=0, lines_accepted=0, errors=0, resend_requests=0,
                            oks_sent=0, oks_lost=0, corrupted=0, flushed_lines=0, boots=0, keepalives=0, links=0)
 
@@ -397,7 +397,7 @@ class VirtualPrinter:
         with self._cv:
             return list(self._lost_oks)
 
-    def coil_log(self) -> list[CoilEvent]:
+    def coil_log(self) -> list[CoilLogEntry]:
         """Coil state changes with their time; starts with the state at boot ("off")."""
         with self._cv:
             return list(self._coil_log)
@@ -633,7 +633,7 @@ class VirtualPrinter:
         self._relative = self._relative_e = False
         self._keepalive_s = self.config.keepalive_s
         self._tracker = CoilTracker(self.config.coil_commands, self.config.coil_variables)
-        self._coil_log.append(CoilEvent(self._t(), "off", None, "", "boot"))
+        self._coil_log.append(CoilLogEntry(self._t(), "off", None, "", "boot"))
         self._booting_until = self._now() + self.config.boot_delay_s
         self._banner_at = self._booting_until
         self._cv.notify_all()
@@ -885,7 +885,7 @@ class VirtualPrinter:
         state = self._tracker.feed(cmd.command)
         last = self._coil_log[-1]
         if state is not None and (state, self._tracker.duty_r) != (last.state, last.duty_r):
-            self._coil_log.append(CoilEvent(self._t(), state, cmd.n, cmd.command, duty_r=self._tracker.duty_r))
+            self._coil_log.append(CoilLogEntry(self._t(), state, cmd.n, cmd.command, duty_r=self._tracker.duty_r))
         faults = self.config.faults
         if cmd.index == faults.error_at_line:
             text = faults.error_text

@@ -147,7 +147,7 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
         In bed coordinates (translate a frame="part" map first). Gives each extrusion its target;
         moves are split exactly at the map's boundaries, so unprocessed files are shown right too.
     """
-    from ..coilstate import CoilMatcher
+    from ..coil import CoilMatcher
     reader = GcodeReader(file=file, firmware=profile.firmware)
     matcher = CoilMatcher(profile)
     first_words = matcher.first_words

@@ -27,7 +27,7 @@ from array import array
 
 import numpy as np
 
-from ..coilstate import CoilMatcher
+from ..coil import CoilMatcher
 from ..gcode.reader import GcodeReader, Kind
 from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile

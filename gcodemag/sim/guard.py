@@ -18,11 +18,10 @@ simulated again, so the report says whether ``check`` now passes.
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass, field
 from typing import Iterable
 
-from ..coilstate import CoilMatcher
+from ..coil import CoilMatcher, rescale_duty
 from ..gcode.writer import line_ending
 from ..polemap.model import PoleMap
 from ..profiles import Profile
@@ -222,7 +221,7 @@ def _edit(lines: list[str], profile: Profile, res: SimResult, scale: float,
     states = _coil_states(lines, profile)
     out = list(lines)
     if scale < 1.0:
-        out = _rescale(out, profile, scale)
+        out = rescale_duty(out, profile, scale)
     if not dwells:
         return out
     import bisect
@@ -247,45 +246,3 @@ def _edit(lines: list[str], profile: Profile, res: SimResult, scale: float,
             result.extend(inserts[i])
         result.append(raw)
     return result
-
-
-def _rescale(lines: list[str], profile: Profile, scale: float) -> list[str]:
-    """Multiply the duty field of every N/S coil command line by ``scale``."""
-    pats = []
-    for key in ("n", "s"):
-        for tmpl in profile["coil"][key]:
-            m = re.search(r"\{(duty|duty_r)\}", tmpl)
-            if m is None:
-                continue
-            head, tail = tmpl[:m.start()], tmpl[m.end():]
-            head = profile_vars(head, profile)
-            tail = profile_vars(tail, profile)
-            rx = re.compile(r"^(\s*" + _loose(head) + r")([-+]?\d*\.?\d+)(" + _loose(tail) + r"\s*(?:;.*)?)$",
-                            re.IGNORECASE | re.DOTALL)
-            pats.append((rx, m.group(1)))
-    out = []
-    for raw in lines:
-        new = raw
-        for rx, kind in pats:
-            mm = rx.match(raw)
-            if mm:
-                v = float(mm.group(2))
-                nv = f"{min(round(v * scale), 255):d}" if kind == "duty" else f"{min(v * scale, 1.0):.3f}"
-                new = mm.group(1) + nv + mm.group(3)
-                break
-        out.append(new)
-    return out
-
-
-def profile_vars(text: str, profile: Profile) -> str:
-    return text.format_map(_Keep(dict(profile["variables"])))
-
-
-class _Keep(dict):
-    def __missing__(self, key):
-        return "{" + key + "}"
-
-
-def _loose(text: str) -> str:
-    return r"\s*".join(re.escape(part) for part in text.split())  + (r"\s*" if text.endswith(" ") else "")
-

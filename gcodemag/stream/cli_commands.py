@@ -17,7 +17,7 @@ from pathlib import Path
 import click
 
 from gcodemag.errors import StreamError
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
+from gcodemag.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS
 
 __all__ = ["StreamProfile", "add_commands", "stream_profile_from", "DEFAULT_STREAM_PROFILE"]

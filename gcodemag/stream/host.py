@@ -30,7 +30,7 @@ from typing import IO, Literal
 import serial
 
 from gcodemag.errors import GcodemagError, StreamError
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
+from gcodemag.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.protocol import (
     DEFAULT_LONG_COMMANDS,
     Ack,

@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 import gcodemag
 from gcodemag.cli import main
-from gcodemag.coilstate import CoilMatcher
+from gcodemag.coil import CoilMatcher
 from gcodemag.errors import InputError
 from gcodemag.process import ProcessOptions, process_lines
 from gcodemag.profiles import list_profiles, load_profile

@@ -1,14 +1,14 @@
-"""Coil commands at any duty: recognised by the streamer and the emulator through coilstate.CoilMatcher,
+"""Coil commands at any duty: recognised by the streamer and the emulator through coil.CoilMatcher,
 and restored after a pause at the duty they had (issue 12, first bullet)."""
 
 from __future__ import annotations
 
 import pytest
 
-from gcodemag.coilstate import CoilMatcher
+from gcodemag.coil import CoilMatcher
 from gcodemag.profiles import list_profiles, load_profile
 from gcodemag.stream.cli_commands import stream_profile_from
-from gcodemag.stream.coil import CoilTracker
+from gcodemag.coil import CoilTracker
 
 from .conftest import commands, delivered, executed_count, stream_to, when
 
@@ -34,7 +34,7 @@ def test_round_trip_render_then_recognise(name, duty_r, polarity):
     assert tracker.duty_r == pytest.approx(duty_r, abs=step / 2 + 1e-9)
     # the lines the streamer would send to restore it are the profile's own
     assert tracker.commands_for(polarity, tracker.duty_r) == rendered
-    # and coilstate.CoilMatcher, which the sim and check use, agrees
+    # and coil.CoilMatcher, which the sim and check use, agrees
     matcher = CoilMatcher(prof)
     events = [e for e in (matcher.feed(line) for line in rendered) if e is not None]
     assert [(e.polarity, round(e.duty_r, 3)) for e in events] == [(polarity, round(tracker.duty_r, 3))]

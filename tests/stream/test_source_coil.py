@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gcodemag.errors import StreamError
-from gcodemag.stream.coil import CoilTracker, check_coil_commands
+from gcodemag.coil import CoilTracker, check_coil_commands
 from gcodemag.stream.source import iter_commands, scan
 
 

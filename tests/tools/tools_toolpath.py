@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcodemag.coilstate import CoilMatcher
+from gcodemag.coil import CoilMatcher
 from gcodemag.gcode.reader import GcodeReader, Kind
 from gcodemag.gcode.features import NON_OBJECT_FEATURES
 from gcodemag.profiles import load_profile
