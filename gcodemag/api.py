@@ -17,7 +17,10 @@ import numpy as np
 from .io import (Outputs, check_input, input_files, json_text, open_gcode_lines, spooled,
                  write_json)
 from .polemap import PoleMap, resolve_map
-from .process import ProcessOptions, ProcessSummary, Processor, restore_lines
+from .gcode.marks import restore_lines
+from .process import Processor
+from .process_options import ProcessOptions
+from .process_summary import ProcessSummary
 from .profiles import Profile, profile_dirs, resolve_profile
 
 __all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",

@@ -33,7 +33,7 @@ from .errors import InputError
 from .gcode.lexer import lex, number_decimals
 from .gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, EMode, GcodeReader, Kind
 from .gcode.writer import fmt_number, line_ending
-from .process import HEADER_PREFIX, MARK
+from .gcode.header import HEADER_PREFIX, MARK
 
 __all__ = ["parse_tool_poles", "ToolChangeCleaner", "CleanReport", "RemovedBlock", "TOWER_SETTINGS"]
 

@@ -82,7 +82,8 @@ def test_exponent_written_as_read(tmp_path):
 @pytest.mark.parametrize("size", [1, 2, 3, 4, 7])
 def test_no_final_newline_restored_at_any_chunk_size(profile, size):
     """The line gcodemag adds after a last line without newline may fall in a chunk of its own."""
-    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.process import process_lines
+    from gcodemag.process_options import ProcessOptions
     from gcodemag.profiles import load_profile
     pmap = gcodemag.load_pole_map(BAR)
     text = "G90\nM83\nG1 X0 Y0 Z0.2\nG1 X20 Y0 E2"

@@ -114,7 +114,8 @@ def test_profile_firmware_reaches_the_processor():
     are relative E that add up to the move's E; on RepRapFirmware absolute E interpolated."""
     pmap = gcodemag.parse_pole_map('version = 1\ndefault = "S"\n[[region]]\nname = "half"\n'
                                    'box = { min = [0, -1, -1], max = [5, 1, 1] }\npolarity = "N"\n')
-    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.process import process_lines
+    from gcodemag.process_options import ProcessOptions
     from gcodemag.profiles import load_profile
     text = "G90\nM82\nG1 X0 Y0 Z0.2\nG1 X2 E2\nG91\nG1 X6 E3\nG90\n"
     for name, pieces in (("sandraw-s180", ["E1.5", "E1.5"]), ("klipper", ["E1.5", "E1.5"]),
@@ -204,7 +205,8 @@ def test_issue_reproducer_no_extrusion_after_the_final_off(profile):
     """Issue 11, item 5: after ``M82`` then ``G91`` the firmware reads E as relative; the old reader
     kept it absolute, took ``E0.5`` after ``E5`` for wipes, and put the final coil-off before two
     moves that the printer extrudes."""
-    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.process import process_lines
+    from gcodemag.process_options import ProcessOptions
     from gcodemag.profiles import load_profile
     pmap = gcodemag.parse_pole_map('version = 1\n[[region]]\nname = "all"\neverywhere = true\n'
                                    'polarity = "N"\n')

@@ -82,7 +82,8 @@ def test_stdin_stdout():
 
 
 def _run(text, pmap, **opts):
-    from gcodemag.process import ProcessOptions, process_lines
+    from gcodemag.process import process_lines
+    from gcodemag.process_options import ProcessOptions
     from gcodemag.profiles import load_profile
     it, proc = process_lines(text.splitlines(keepends=True), pmap, load_profile(),
                              ProcessOptions(header="x", **opts))

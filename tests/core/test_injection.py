@@ -9,7 +9,8 @@ import pytest
 
 import gcodemag
 from gcodemag.errors import MapError, ProfileError
-from gcodemag.process import ProcessOptions, process_lines
+from gcodemag.process import process_lines
+from gcodemag.process_options import ProcessOptions
 from gcodemag.profiles import load_profile
 
 TEXT = "G90\nM83\nG1 X0 Y0 Z0.2 F1200\nG1 X20 Y0 E2\nG1 X20 Y1\n"

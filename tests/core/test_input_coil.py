@@ -19,7 +19,8 @@ import gcodemag
 from gcodemag.cli import main
 from gcodemag.coil import CoilMatcher
 from gcodemag.errors import InputError
-from gcodemag.process import ProcessOptions, process_lines
+from gcodemag.process import process_lines
+from gcodemag.process_options import ProcessOptions
 from gcodemag.profiles import list_profiles, load_profile
 
 from .test_golden import GOLDEN

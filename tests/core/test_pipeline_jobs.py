@@ -46,7 +46,10 @@ from gcodemag.cli import main as cli_main
 from gcodemag.errors import GcodemagError, InputError, ParseError
 from gcodemag.io import atomic_write, open_gcode_lines
 from gcodemag.polemap import PoleMap, parse_pole_map
-from gcodemag.process import ProcessOptions, Processor, _chunks, part_offset
+from gcodemag.frame import part_offset
+from gcodemag.process import Processor
+from gcodemag.process_options import ProcessOptions
+from gcodemag.process_worker import chunks as _chunks
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux") or "fork" not in multiprocessing.get_all_start_methods(),

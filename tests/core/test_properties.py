@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import gcodemag
-from gcodemag.process import MARK
+from gcodemag.gcode.header import MARK
 
 from .oracle import points_along, walk
 

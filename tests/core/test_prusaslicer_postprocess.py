@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from gcodemag.process import HEADER_PREFIX
+from gcodemag.gcode.header import HEADER_PREFIX
 
 from .oracle import SAMPLES
 

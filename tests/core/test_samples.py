@@ -11,7 +11,8 @@ import pytest
 
 import gcodemag
 from gcodemag.polemap import load_pole_map
-from gcodemag.process import MARK, is_marked
+from gcodemag.gcode.header import MARK
+from gcodemag.gcode.marks import is_marked
 from gcodemag.profiles import load_profile
 
 

@@ -27,7 +27,7 @@ def _mismatch_mm(tp) -> float:
 
 def test_ideal_switching_from_coil_commands_realises_the_map(processed):
     from gcodemag.api import resolve_map
-    from gcodemag.process import part_offset
+    from gcodemag.frame import part_offset
     prof = load_profile(None)
     pmap = resolve_map(str(BAR_MAP))
     with open_gcode_lines(str(processed["bar"])) as lines:

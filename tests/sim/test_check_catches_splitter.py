@@ -12,7 +12,7 @@ import gcodemag
 import gcodemag.split
 from gcodemag.sim import check
 
-PROCESS_MODULE = importlib.import_module("gcodemag.process")  # gcodemag.process is the function
+PROCESS_MODULE = importlib.import_module("gcodemag.process_analysis")  # where the splitter is called
 
 from .conftest import REPRO_MAP, SAMPLES
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gcodemag.errors import InputError
-from gcodemag.process import is_marked
+from gcodemag.gcode.marks import is_marked
 from gcodemag.tools import ToolChangeCleaner
 
 from tools_toolpath import TWO_TOOL, Kind, read_moves, sample_lines
