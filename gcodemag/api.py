@@ -92,7 +92,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     InputError
         Bad paths, an output that names an input, an unwritable output; nothing is written then.
     """
-    from .tools import ToolChangeCleaner, parse_tool_poles
+    from .toolchange.cleaner import ToolChangeCleaner
+    from .toolchange.painting import parse_tool_poles
     check_input(input, "G-code file")
     prof = resolve_profile(profile)
     tool_polarity = parse_tool_poles(poles_from_tools) if poles_from_tools is not None else None
@@ -313,7 +314,8 @@ def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,
     Same options as :func:`process`; nothing is written. A frame = "part" map reads the file once
     more first, to place the map.
     """
-    from .tools import ToolChangeCleaner, parse_tool_poles
+    from .toolchange.cleaner import ToolChangeCleaner
+    from .toolchange.painting import parse_tool_poles
     prof = resolve_profile(profile)
     pmap = resolve_map(pole_map)
     name = "<stdin>" if input == "-" else input

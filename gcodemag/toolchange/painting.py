@@ -8,6 +8,7 @@ at the map's default.
 
 from __future__ import annotations
 
+import re
 from typing import Iterator
 
 import numpy as np
@@ -17,7 +18,44 @@ from ..gcode.features import NON_OBJECT_FEATURES
 from ..gcode.reader import marks_features
 from ..process_analysis import joined
 
-__all__ = ["ToolPainter"]
+__all__ = ["parse_tool_poles", "ToolPainter"]
+
+_ITEM = re.compile(r"\s*[Tt](\d+)\s*=\s*(\S*)\s*\Z")
+_POLARITY = {"n": "N", "s": "S", "off": "off", "-": "off"}
+
+
+def parse_tool_poles(text: str) -> tuple[tuple[int, str], ...]:
+    """``"T0=N,T1=S[,T2=off]"`` -> ((0, "N"), (1, "S"), (2, "off")).
+
+    Raises :class:`InputError` quoting the item for an empty mapping, an item that is not
+    ``T<number>=<polarity>``, a tool with no polarity, a polarity other than N, S or off (``-`` is off),
+    and a tool given twice.
+
+    >>> parse_tool_poles("T0=N, T1=S")
+    ((0, 'N'), (1, 'S'))
+    """
+    if text is None or not text.strip():
+        raise InputError("--poles-from-tools needs a mapping such as \"T0=N,T1=S\"")
+    out: dict[int, str] = {}
+    for k, item in enumerate(text.split(",")):
+        if not item.strip():
+            raise InputError(f"--poles-from-tools {text!r}: item {k + 1} is empty; write "
+                             "TOOL=POLARITY items separated by commas, such as \"T0=N,T1=S\"")
+        m = _ITEM.match(item)
+        if not m:
+            raise InputError(f"--poles-from-tools: cannot read {item.strip()!r}; write TOOL=POLARITY "
+                             "such as T0=N (tools are T0, T1, ...)")
+        tool, pol = int(m.group(1)), m.group(2)
+        if not pol:
+            raise InputError(f"--poles-from-tools: T{tool} has no polarity; give N, S or off "
+                             f"(T{tool}=N)")
+        norm = _POLARITY.get(pol.lower())
+        if norm is None:
+            raise InputError(f"--poles-from-tools: T{tool}={pol}: polarity must be N, S or off")
+        if tool in out:
+            raise InputError(f"--poles-from-tools: T{tool} is given twice")
+        out[tool] = norm
+    return tuple(sorted(out.items()))
 
 
 class ToolPainter:

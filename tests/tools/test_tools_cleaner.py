@@ -9,7 +9,7 @@ import pytest
 
 from gcodemag.errors import InputError
 from gcodemag.gcode.marks import is_marked
-from gcodemag.tools import ToolChangeCleaner
+from gcodemag.toolchange.cleaner import ToolChangeCleaner
 
 from tools_toolpath import TWO_TOOL, Kind, read_moves, sample_lines
 

@@ -8,7 +8,7 @@ from click.testing import CliRunner
 from gcodemag.api import process
 from gcodemag.cli import main
 from gcodemag.errors import InputError
-from gcodemag.tools import parse_tool_poles
+from gcodemag.toolchange.painting import parse_tool_poles
 
 from tools_toolpath import SAMPLES
 
