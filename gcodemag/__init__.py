@@ -26,7 +26,7 @@ from .errors import (CheckError, GcodemagError, InputError, MapError, ParseError
 #: Public name -> module that defines it (imported on first access).
 _LAZY = {
     "process": "api", "process_iter": "api",
-    "process_lines": "process", "ProcessOptions": "process_options", "ProcessSummary": "process_summary",
+    "process_lines": "process", "ProcessOptions": "process_options", "ProcessJob": "process_options", "ProcessSummary": "process_summary",
     "load_pole_map": "polemap", "parse_pole_map": "polemap", "PoleMap": "polemap",
     "load_profile": "profiles", "list_profiles": "profiles", "Profile": "profiles",
     "check": "sim", "simulate": "sim", "CheckReport": "sim",

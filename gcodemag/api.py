@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Iterator
 
@@ -19,11 +20,11 @@ from .io import (Outputs, check_input, input_files, json_text, open_gcode_lines,
 from .polemap import PoleMap, resolve_map
 from .gcode.marks import restore_lines
 from .process import Processor
-from .process_options import ProcessOptions
+from .process_options import ProcessJob, ProcessOptions
 from .process_summary import ProcessSummary
 from .profiles import Profile, profile_dirs, resolve_profile
 
-__all__ = ["process", "process_iter", "time_remaining", "default_output_path", "resolve_map",
+__all__ = ["process", "ProcessJob", "process_iter", "time_remaining", "default_output_path", "resolve_map",
            "resolve_profile", "write_json", "profile_ref", "input_files"]
 
 
@@ -36,13 +37,8 @@ def default_output_path(input_path: str) -> str:
     return str(p.with_name(p.stem + ".mag" + (p.suffix or ".gcode")))
 
 
-def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
-            profile: str | Profile | None = None, output: str | None = None, in_place: bool = False,
-            report: str | None = None, coil_off_on_travel_mm: float | None = None,
-            annotate_moves: bool = False, reprocess: bool = False,
-            poles_from_tools: str | None = None, thermal_guard: bool = False,
-            jobs: int | None = None, keep_coil_commands: bool = False,
-            allow_unmagnetised: bool = False) -> ProcessSummary:
+def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None,
+            job: ProcessJob | None = None, **fields) -> ProcessSummary:
     """Magnetise a slicer G-code file: give every extrusion its polarity, insert the coil commands.
 
     Parameters
@@ -52,6 +48,9 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         shell's ``<(...)``) is copied once to a temporary file and read from there.
     pole_map : path or PoleMap
         The pole map (TOML, see the README).
+    job : ProcessJob, optional
+        All the options below in one record; ``fields`` given as keywords (the same names) override
+        its values, so ``process(path, map, output="o.gcode")`` needs no record.
     profile : str or Profile, optional
         Shipped profile name, path to a profile file, or a loaded profile. Default ``sandraw-s180``.
     output : str, optional
@@ -94,9 +93,11 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
     """
     from .toolchange.cleaner import ToolChangeCleaner
     from .toolchange.painting import parse_tool_poles
+    job = ProcessJob(**fields) if job is None else replace(job, **fields)
+    output, in_place, report, reprocess = job.output, job.in_place, job.report, job.reprocess
     check_input(input, "G-code file")
-    prof = resolve_profile(profile)
-    tool_polarity = parse_tool_poles(poles_from_tools) if poles_from_tools is not None else None
+    prof = resolve_profile(job.profile)
+    tool_polarity = parse_tool_poles(job.poles_from_tools) if job.poles_from_tools is not None else None
     if pole_map is None and tool_polarity is None:
         raise InputError("give a pole map (--pole-map) or painted poles (--poles-from-tools)")
     pmap = resolve_map(pole_map) if pole_map is not None else PoleMap([], source="<tools>")
@@ -137,11 +138,8 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
         warnings += _file_warnings(input, in_place, out_file, report_file)
         header = header_text(__version__, map_name(pmap), profile_ref(prof), offset_mm=offset,
                              note="coil lines end in '; gcodemag'; run with --reprocess to redo")
-        options = ProcessOptions(coil_off_on_travel_mm=coil_off_on_travel_mm,
-                                 annotate_moves=annotate_moves, reprocess=reprocess, header=header,
-                                 tool_polarity=tool_polarity, jobs=jobs,
-                                 keep_coil_commands=keep_coil_commands,
-                                 features_marked=_features_marked(input_path, tool_polarity))
+        options = job.pipeline_options(header=header, tool_polarity=tool_polarity,
+                                       features_marked=_features_marked(input_path, tool_polarity))
         proc = Processor(pmap, prof, options, file=name)
         guard = None
 
@@ -157,11 +155,11 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             with open_gcode_lines(input_path) as again:
                 yield from cleaned(again)[0]
 
-        if jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
+        if job.jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
             reopen = None  # a small file: a second process would cost more than it saves
         with open_gcode_lines(input_path) as lines:
             lines, cleaner = cleaned(lines)
-            if thermal_guard:
+            if job.thermal_guard:
                 # The guard simulates the whole processed file, then inserts cool-down dwells (or
                 # lowers the duty): the file is held in memory for that, and written once at the end.
                 from .sim.guard import apply_thermal_guard
@@ -171,7 +169,7 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None, *,
             else:
                 out_file.write(proc.run(lines, reopen=reopen))
         summary = proc.summary
-        if not allow_unmagnetised:
+        if not job.allow_unmagnetised:
             _check_map_reached(pmap, summary, input_path, name, prof)
         if guard is not None:
             summary.thermal_guard = {

@@ -66,13 +66,6 @@ class CoilEmitter:
         #: (line number, offset) at every change of the G92/G28 offset, as far as emitted
         self._offsets: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
 
-    def _offset_at(self, line_no: int) -> tuple[float, float, float]:
-        """G92/G28 offset (machine = logical + offset) in force at a line: pieces are written back in
-        the file's logical coordinates."""
-        log = self._offsets
-        k = bisect.bisect_right(log, line_no, key=lambda item: item[0]) - 1
-        return log[max(k, 0)][1]
-
     def coil_lines(self, polarity: str, why: str) -> list[str]:
         cmds = self._coil[polarity]
         nl = self.nl
@@ -164,7 +157,7 @@ class CoilEmitter:
                 if prev <= last_line < line:
                     after_last = len(out) + last_line - prev + 1
                 if annotate:
-                    self._copy_annotated(lines, prev, line, idx, first_pol, out)
+                    _copy_annotated(lines, prev, line, idx, first_pol, out)
                 else:
                     out.extend(lines[prev:line])
             if order == 0:   # a long travel starts here
@@ -225,7 +218,7 @@ class CoilEmitter:
             if prev <= last_line:
                 after_last = len(out) + last_line - prev + 1
             if annotate:
-                self._copy_annotated(lines, prev, len(lines), idx, first_pol, out)
+                _copy_annotated(lines, prev, len(lines), idx, first_pol, out)
             else:
                 out.extend(lines[prev:])
         if n_rows:
@@ -242,14 +235,6 @@ class CoilEmitter:
         self._stretch_state = state_at_stretch
         self._stretch_why = why
         return out[:stretch]
-
-    def _copy_annotated(self, lines, a, b, idx, pols, out) -> None:
-        arr = np.asarray(idx)
-        k0, k1 = np.searchsorted(arr, a), np.searchsorted(arr, b)
-        rows = dict(zip(idx[k0:k1], pols[k0:k1]))
-        for i in range(a, b):
-            pol = rows.get(i)
-            out.append(lines[i] if pol is None else annotated(lines[i], pol))
 
     def _long_travels(self, tidx, lens, idx, limit, on_in=()) -> list[tuple[int, float, int]]:
         """(line where the off goes, travel mm, next row) for every gap between extrusions longer
@@ -285,8 +270,8 @@ class CoilEmitter:
         return out
 
     def _piece_texts(self, raw: str, row, pieces) -> list[str]:
-        texts, numbered = piece_texts(raw, row, pieces, offset=self._offset_at(int(row["line"])),
-                                      default_end=self.nl, file=self.file)
+        offset = _offset_at(self._offsets, int(row["line"]))
+        texts, numbered = piece_texts(raw, row, pieces, offset=offset, default_end=self.nl, file=self.file)
         if numbered and not self._warned_n:
             self.summary.warnings.append(f"{self.file}: split moves drop their N line numbers and "
                                          "checksums (a host adds its own when streaming)")
@@ -341,3 +326,20 @@ class CoilEmitter:
                 "was kept (--keep-coil-commands); gcodemag followed the state it sets"
                 + ("" if state != "?" else " (not one of the profile's full-power states: the "
                    "coil counts as unknown until gcodemag switches it)"))
+
+
+def _offset_at(log: list, line_no: int) -> tuple[float, float, float]:
+    """G92/G28 offset (machine = logical + offset) in force at a line: pieces are written back in
+    the file's logical coordinates."""
+    k = bisect.bisect_right(log, line_no, key=lambda item: item[0]) - 1
+    return log[max(k, 0)][1]
+
+
+def _copy_annotated(lines, a, b, idx, pols, out) -> None:
+    """Lines a..b into out, the extrusion rows (line index idx, polarity pols) annotated."""
+    arr = np.asarray(idx)
+    k0, k1 = np.searchsorted(arr, a), np.searchsorted(arr, b)
+    rows = dict(zip(idx[k0:k1], pols[k0:k1]))
+    for i in range(a, b):
+        pol = rows.get(i)
+        out.append(lines[i] if pol is None else annotated(lines[i], pol))

@@ -4,8 +4,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-__all__ = ["ProcessOptions"]
+if TYPE_CHECKING:
+    from .profiles import Profile
+
+__all__ = ["ProcessOptions", "ProcessJob"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,3 +37,31 @@ class ProcessOptions:
     #: Coil commands found in the input: False refuses them (an InputError at the first one);
     #: True keeps them, follows the coil state they set and reports them.
     keep_coil_commands: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class ProcessJob:
+    """One :func:`gcodemag.api.process` run beside its input and map: where to write, what to add,
+    and the pipeline options a caller sets (same names as the CLI flags; see ``process``)."""
+
+    profile: "str | Profile | None" = None
+    output: str | None = None
+    in_place: bool = False
+    report: str | None = None
+    coil_off_on_travel_mm: float | None = None
+    annotate_moves: bool = False
+    reprocess: bool = False
+    poles_from_tools: str | None = None
+    thermal_guard: bool = False
+    jobs: int | None = None
+    keep_coil_commands: bool = False
+    allow_unmagnetised: bool = False
+
+    def pipeline_options(self, *, header: str, tool_polarity: tuple[tuple[int, str], ...] | None,
+                         features_marked: bool | None) -> ProcessOptions:
+        """The Processor's options for this job, with what ``process`` worked out from the files."""
+        return ProcessOptions(coil_off_on_travel_mm=self.coil_off_on_travel_mm,
+                              annotate_moves=self.annotate_moves, reprocess=self.reprocess,
+                              header=header, tool_polarity=tool_polarity, jobs=self.jobs,
+                              keep_coil_commands=self.keep_coil_commands,
+                              features_marked=features_marked)

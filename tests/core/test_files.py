@@ -760,3 +760,20 @@ def test_sigkill_leaves_a_temporary_file_that_the_next_run_reports(tmp_path):
     assert (tmp_path / stale).exists()  # reported, not removed
     for d in spools.iterdir():  # what the killed run left in its TMPDIR (nothing could remove it)
         shutil.rmtree(d) if d.is_dir() else d.unlink()
+
+
+def test_one_job_record_and_keywords_give_the_same_file(tmp_path):
+    """api.process takes its options as one ProcessJob; keywords override the record's fields."""
+    import dataclasses
+
+    from gcodemag import ProcessJob
+    src, bar = BAR_GCODE, BAR
+    by_kw, by_job = tmp_path / "kw.gcode", tmp_path / "job.gcode"
+    gcodemag.process(str(src), str(bar), output=str(by_kw), annotate_moves=True, jobs=1)
+    job = ProcessJob(output=str(tmp_path / "other.gcode"), annotate_moves=True, jobs=1)
+    gcodemag.process(str(src), str(bar), job, output=str(by_job))
+    assert by_job.read_bytes() == by_kw.read_bytes()
+    assert not (tmp_path / "other.gcode").exists()  # the keyword won over the record's output
+    with pytest.raises(TypeError):
+        gcodemag.process(str(src), str(bar), annotate_move=True)
+    assert {f.name for f in dataclasses.fields(ProcessJob)} >= {"output", "jobs", "thermal_guard"}
