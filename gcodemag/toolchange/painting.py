@@ -3,7 +3,7 @@
 A two-extruder slice of a one-nozzle part is a pole map painted in the slicer. Each tool becomes a
 domain of its own, after the map's; where no map region applies, a move takes its tool's domain
 (the map, if given, overrides the tools in its regions). Skirt, brim, purge and the start G-code stay
-at the map's default.
+at the map's default. :func:`parse_tool_poles` reads the mapping; :class:`ToolPainter` paints.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ class ToolPainter:
         self.file = file
         self.features_marked = features_marked
         self.tool_dom: dict[int, int] = {}
-        #: (polarity, label) of each tool's domain, in domain order
+        #: (polarity, label, tool) of each tool's domain, in domain order
         self.domains: list[tuple[str, str, int]] = []
         for tool, pol in tool_polarity:
             self.tool_dom[tool] = first_domain + len(self.domains)
