@@ -2,6 +2,6 @@
 
 from gcodemag.emulate.config import EmulatorConfig, Faults
 from gcodemag.emulate.printer import VirtualPrinter
-from gcodemag.emulate.records import Accepted, CoilEvent, EmulatorStats, Executed
+from gcodemag.emulate.records import Accepted, CoilLogEntry, EmulatorStats, Executed
 
-__all__ = ["Accepted", "CoilEvent", "EmulatorConfig", "EmulatorStats", "Executed", "Faults", "VirtualPrinter"]
+__all__ = ["Accepted", "CoilLogEntry", "EmulatorConfig", "EmulatorStats", "Executed", "Faults", "VirtualPrinter"]

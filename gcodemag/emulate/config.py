@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS
+from gcodemag.coil import DEFAULT_COIL_COMMANDS
 
 __all__ = ["Faults", "EmulatorConfig"]
 
@@ -98,7 +98,7 @@ class EmulatorConfig:
         Duration of homing/probing, heater waits, and user prompts (M0/M1/M600, cut short by M108).
     coil_commands : mapping
         The coil line templates to recognise ("N", "S", "off"), at any duty
-        (:class:`gcodemag.coilstate.CoilMatcher` does the matching).
+        (:class:`gcodemag.coil.CoilMatcher` does the matching).
     coil_variables : mapping
         The profile's ``[variables]`` the templates use.
     link_path : str or None

@@ -17,10 +17,10 @@ from gcodemag.emulate.config import EmulatorConfig
 from gcodemag.emulate.faults import FaultInjector
 from gcodemag.emulate.motion import MotionState
 from gcodemag.emulate.receive import CommandQueue
-from gcodemag.emulate.records import CoilEvent, Executed, QueuedCommand, RunState
+from gcodemag.emulate.records import CoilLogEntry, Executed, QueuedCommand, RunState
 from gcodemag.errors import ParseError
 from gcodemag.gcode.lexer import lex
-from gcodemag.stream.coil import CoilTracker
+from gcodemag.coil import CoilTracker
 
 __all__ = ["Firmware", "read_command"]
 
@@ -87,7 +87,7 @@ class Firmware:
         self.coil = CoilTracker(config.coil_commands, config.coil_variables)
         self.executed: list[Executed] = []
         self.lost_oks: list[Executed] = []
-        self.coil_log: list[CoilEvent] = [CoilEvent(0.0, "off", None, "", "boot")]
+        self.coil_log: list[CoilLogEntry] = [CoilLogEntry(0.0, "off", None, "", "boot")]
 
     def boot(self) -> None:
         """State after a reboot: planner empty, absolute modes, keepalive interval and coil at boot."""
@@ -95,7 +95,7 @@ class Firmware:
         self.motion.reset_modes()
         self._keepalive_s = self.config.keepalive_s
         self.coil = CoilTracker(self.config.coil_commands, self.config.coil_variables)
-        self.coil_log.append(CoilEvent(self._run.elapsed_s(), "off", None, "", "boot"))
+        self.coil_log.append(CoilLogEntry(self._run.elapsed_s(), "off", None, "", "boot"))
 
     def halt(self) -> None:
         """M112 or a kill: the planner is dropped."""
@@ -239,7 +239,7 @@ class Firmware:
         state = self.coil.feed(cmd.command)
         last = self.coil_log[-1]
         if state is not None and (state, self.coil.duty_r) != (last.state, last.duty_r):
-            self.coil_log.append(CoilEvent(self._run.elapsed_s(), state, cmd.n, cmd.command,
+            self.coil_log.append(CoilLogEntry(self._run.elapsed_s(), state, cmd.n, cmd.command,
                                            duty_r=self.coil.duty_r))
 
     def _ok(self, cmd: QueuedCommand) -> None:

@@ -37,7 +37,7 @@ from gcodemag.emulate.faults import FaultInjector
 from gcodemag.emulate.firmware import Firmware
 from gcodemag.emulate.link import TIOCPKT_FLUSHREAD, PtyLink, Transmitter
 from gcodemag.emulate.receive import CommandQueue
-from gcodemag.emulate.records import Accepted, CoilEvent, EmulatorStats, Executed, RunState, new_counters
+from gcodemag.emulate.records import Accepted, CoilLogEntry, EmulatorStats, Executed, RunState, new_counters
 
 __all__ = ["VirtualPrinter"]
 
@@ -125,7 +125,7 @@ class VirtualPrinter:
         with self._cv:
             return list(self._firmware.lost_oks)
 
-    def coil_log(self) -> list[CoilEvent]:
+    def coil_log(self) -> list[CoilLogEntry]:
         """Coil state changes with their time; starts with the state at boot ("off")."""
         with self._cv:
             return list(self._firmware.coil_log)

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from typing import Literal
 
-__all__ = ["Accepted", "Executed", "CoilEvent", "EmulatorStats", "QueuedCommand", "RunState", "new_counters"]
+__all__ = ["Accepted", "Executed", "CoilLogEntry", "EmulatorStats", "QueuedCommand", "RunState", "new_counters"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -35,7 +35,7 @@ class Executed:
 
 
 @dataclass(frozen=True, slots=True)
-class CoilEvent:
+class CoilLogEntry:
     """The coil entering a state at ``t_s`` (seconds since start), and why; ``duty_r`` 0-1."""
 
     t_s: float

@@ -148,7 +148,7 @@ def collect(lines: Iterable[str], profile: Profile, pole_map: PoleMap | None = N
     :func:`gcodemag.preview.load.toolpath_from_sim` fills in; a second, cruder timing model
     here would only be a number to disagree with ``check``.
     """
-    from ..coilstate import CoilMatcher
+    from ..coil import CoilMatcher
     reader = GcodeReader(file=file, firmware=profile.firmware)
     matcher = CoilMatcher(profile)
     first_words = matcher.first_words
