@@ -36,8 +36,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
+from gcodemag.gcode.lexer import command_word
 from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
-from gcodemag.stream.protocol import checksum, command_word
+from gcodemag.stream.wire import checksum
 
 __all__ = ["Faults", "EmulatorConfig", "Accepted", "Executed", "CoilEvent", "EmulatorStats", "VirtualPrinter"]
 

@@ -16,7 +16,8 @@ from dataclasses import dataclass
 
 from ..errors import ParseError
 
-__all__ = ["Words", "split_comment", "lex", "number_decimals", "TEXT_COMMANDS"]
+__all__ = ["Words", "split_comment", "strip_comments", "command_word", "lex", "number_decimals",
+           "TEXT_COMMANDS"]
 
 #: Commands whose arguments are text, not letter+number words.
 TEXT_COMMANDS = frozenset({"M23", "M28", "M30", "M32", "M33", "M117", "M118", "M928", "M16", "M808"})
@@ -41,16 +42,49 @@ class Words:
     unparsed: bool = False
 
 
-def split_comment(raw: str) -> str:
-    """Return the code part of a line, without ``;`` and ``( )`` comments, N word and checksum."""
+def strip_comments(raw: str) -> str:
+    """The line without its ``;`` and ``( )`` comments (an unclosed ``(`` runs to the end of the line).
+
+    >>> strip_comments("G1 X10 (edge) Y5 ; move")
+    'G1 X10   Y5 '
+    """
     semi = raw.find(";")
     code = raw if semi < 0 else raw[:semi]
     if "(" in code:
         code = re.sub(r"\([^)]*\)?", " ", code)
+    return code
+
+
+def split_comment(raw: str) -> str:
+    """Return the code part of a line, without ``;`` and ``( )`` comments, N word and checksum."""
+    code = strip_comments(raw)
     star = code.find("*")
     if star >= 0:
         code = code[:star]
     return code
+
+
+def command_word(raw: str) -> str:
+    """The command a line holds, named as :func:`lex` names it (``g01 x1`` -> ``G1``, ``set_pin`` ->
+    ``SET_PIN``), without reading its words: never raises. Comments, a leading ``N`` word and the
+    checksum are skipped; ``""`` for a line with no command.
+
+    >>> command_word("(wait) g004 P500 ; dwell")
+    'G4'
+    """
+    parts = split_comment(raw).split()
+    if parts and parts[0][:1] in "Nn" and _is_digits(parts[0][1:]):
+        parts = parts[1:]
+    if not parts:
+        return ""
+    head = parts[0]
+    letter = head[:1].upper()
+    if "_" in head or letter not in "GMTD" or (len(head) > 1 and head[1:2].isalpha()):
+        return head.upper()
+    number, _ = _split_head(head)
+    if not _is_plain_number(number):
+        return head.upper()
+    return letter + _canonical_number(number)
 
 
 def number_decimals(text: str) -> int:

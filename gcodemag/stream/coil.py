@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 
 from gcodemag.coilstate import CoilMatcher
 from gcodemag.errors import StreamError
-from gcodemag.stream.protocol import strip_comment
+from gcodemag.stream.wire import command_text as strip_comment
 
 __all__ = ["COIL_STATES", "DEFAULT_COIL_COMMANDS", "normalize", "CoilTracker", "check_coil_commands"]
 

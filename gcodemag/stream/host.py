@@ -34,13 +34,12 @@ from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.protocol import (
     DEFAULT_LONG_COMMANDS,
     Ack,
-    Busy,
-    Info,
     LinkProtocol,
     Outgoing,
     ProtocolConfig,
     ProtocolFault,
 )
+from gcodemag.stream.responses import Busy, Info
 from gcodemag.stream.source import SourceLine, iter_commands
 
 __all__ = ["StreamConfig", "Progress", "StreamResult", "Streamer", "stream", "DEFAULT_CANCEL_SCRIPT"]

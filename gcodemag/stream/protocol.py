@@ -1,9 +1,10 @@
 """The Marlin host protocol (and Klipper's virtual-serial dialect) without any I/O.
 
-Everything here is a pure function of the lines fed in and the times passed in: line numbering and XOR
-checksums, parsing of every response the firmware sends, the send window, the resend history and the ack
-timeout. :class:`LinkProtocol` is the state machine; the transport (:mod:`gcodemag.stream.host`) only
-moves bytes and calls it.
+The link state machine, a pure function of the lines fed in and the times passed in: the send window,
+the resend history and the ack timeout. Lines are framed by :mod:`gcodemag.stream.wire` and the
+firmware's answers parsed by :mod:`gcodemag.stream.responses`; :class:`LinkProtocol` decides what
+they mean. The transport (:mod:`gcodemag.stream.transport`) only moves bytes, and the streamer
+(:mod:`gcodemag.stream.streamer`) calls this.
 
 Firmware facts this relies on (Marlin 2.x ``GCodeQueue``):
 
@@ -27,39 +28,32 @@ from dataclasses import dataclass
 from typing import Literal
 
 from gcodemag.errors import StreamError
+from gcodemag.gcode.lexer import command_word
+from gcodemag.stream.responses import (
+    Busy,
+    CommError,
+    HeaterReading,
+    Idle,
+    KlipperError,
+    Ok,
+    PrinterError,
+    Resend,
+    Response,
+    Start,
+    TemperatureReport,
+    parse_response,
+)
+from gcodemag.stream.wire import (
+    HANDSHAKE_COMMAND,
+    POLL_COMMAND,
+    check_line_length,
+    command_text,
+    format_numbered,
+    format_plain,
+)
 
-__all__ = [
-    "DEFAULT_LONG_COMMANDS",
-    "HANDSHAKE_COMMAND",
-    "POLL_COMMAND",
-    "ProtocolFault",
-    "ProtocolConfig",
-    "HeaterReading",
-    "Ok",
-    "Resend",
-    "CommError",
-    "PrinterError",
-    "KlipperError",
-    "Busy",
-    "TemperatureReport",
-    "Start",
-    "Info",
-    "Idle",
-    "Other",
-    "Response",
-    "Outgoing",
-    "Ack",
-    "Received",
-    "LinkProtocol",
-    "checksum",
-    "strip_comment",
-    "command_word",
-    "format_numbered",
-    "format_plain",
-    "parse_response",
-    "parse_temperatures",
-    "check_line_length",
-]
+__all__ = ["DEFAULT_LONG_COMMANDS", "Dialect", "ProtocolFault", "ProtocolConfig", "Outgoing", "Ack",
+           "Received", "LinkProtocol"]
 
 #: Commands that may legitimately keep the firmware from answering for minutes (homing, probing, waits
 #: for heaters, dwell, planner drain, filament change, user prompts, PID tuning, bed tramming...).
@@ -68,9 +62,6 @@ DEFAULT_LONG_COMMANDS = frozenset({
     "M0", "M1", "M48", "M109", "M116", "M190", "M191", "M226", "M303", "M400", "M600", "M701", "M702",
     "M1002",
 })
-
-HANDSHAKE_COMMAND = "M110 N0"
-POLL_COMMAND = "M105"
 
 Dialect = Literal["marlin", "klipper"]
 
@@ -85,283 +76,6 @@ class ProtocolFault(StreamError):
     def __init__(self, kind: str, message: str) -> None:
         super().__init__(message)
         self.kind = kind
-
-
-# --------------------------------------------------------------------------------------------------
-# Lines on the wire
-
-
-def checksum(data: bytes) -> int:
-    """XOR of all bytes, as Marlin computes it over everything before ``*``.
-
-    Examples
-    --------
-    >>> checksum(b"N0 M110 N0")
-    125
-    """
-    cs = 0
-    for byte in data:
-        cs ^= byte
-    return cs
-
-
-def strip_comment(line: str) -> str:
-    """The command part of a G-code line: no ``;`` comment, no surrounding whitespace or CR/LF.
-
-    Examples
-    --------
-    >>> strip_comment("G1 X10 ; move\\r\\n")
-    'G1 X10'
-    """
-    cut = line.find(";")
-    if cut >= 0:
-        line = line[:cut]
-    return line.strip()
-
-
-_WORD_RE = re.compile(r"^([A-Za-z])0*(\d+(?:\.\d+)?)")
-
-
-def command_word(command: str) -> str:
-    """The command's first word, upper case and without leading zeros (``g01 x1`` -> ``G1``).
-
-    Extended commands (Klipper's ``SET_PIN``) come back upper-cased as they are.
-    """
-    head = command.split(None, 1)[0] if command.strip() else ""
-    m = _WORD_RE.match(head)
-    if m:
-        number = m.group(2)
-        return m.group(1).upper() + (number if number else "0")
-    return head.upper()
-
-
-def format_numbered(n: int, command: str) -> bytes:
-    """``N<n> <command>*<checksum>\\n`` encoded as UTF-8.
-
-    Examples
-    --------
-    >>> format_numbered(0, "M110 N0")
-    b'N0 M110 N0*125\\n'
-    """
-    body = f"N{n} {command}".encode()
-    return body + b"*%d\n" % checksum(body)
-
-
-def format_plain(command: str) -> bytes:
-    """An unnumbered line, as sent to Klipper or as a best-effort raw command."""
-    return command.encode() + b"\n"
-
-
-def check_line_length(wire: bytes, max_line_bytes: int, command: str) -> None:
-    """Raise :class:`StreamError` when a formatted line does not fit the firmware's command buffer.
-
-    Marlin keeps ``MAX_CMD_SIZE - 1`` characters of a line (the last byte is the terminator) and drops
-    the rest, so a longer line loses its checksum and would be rejected forever.
-    """
-    size = len(wire) - 1  # without the newline
-    if size > max_line_bytes - 1:
-        raise StreamError(
-            f"line too long for the firmware: {size} bytes on the wire, the limit is "
-            f"{max_line_bytes - 1} (max_line_bytes {max_line_bytes}): {command!r}")
-
-
-# --------------------------------------------------------------------------------------------------
-# Responses
-
-
-@dataclass(frozen=True, slots=True)
-class HeaterReading:
-    """One heater in a temperature report (``T0:200.0 /210.0``); ``target_c`` may be absent."""
-
-    name: str
-    actual_c: float
-    target_c: float | None
-
-
-@dataclass(frozen=True, slots=True)
-class Ok:
-    """``ok``, ``ok N12 P15 B3`` (ADVANCED_OK), ``ok 12`` (Repetier) or ``ok T:...`` (M105 reply)."""
-
-    line: int | None = None
-    planner_free: int | None = None
-    buffer_free: int | None = None
-    temperatures: tuple[HeaterReading, ...] = ()
-    text: str = "ok"
-
-
-@dataclass(frozen=True, slots=True)
-class Resend:
-    """``Resend: 12`` or ``rs 12``: the firmware wants line 12 and everything after it again."""
-
-    line: int
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class CommError:
-    """A link error (checksum, line number, missing checksum); a :class:`Resend` follows."""
-
-    kind: Literal["checksum", "line_number", "no_checksum", "other"]
-    last_line: int | None
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class PrinterError:
-    """Any other Marlin ``Error:`` line (halted, thermal runaway, MINTEMP...): fatal for the job."""
-
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class KlipperError:
-    """Klipper's ``!! ...``: a rejected command or a shutdown; fatal for the job."""
-
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class Busy:
-    """``echo:busy: processing`` / ``paused for user`` / ``paused for input``: the firmware is alive."""
-
-    reason: str
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class TemperatureReport:
-    """`` T:200.0 /200.0 B:60.0 /60.0 @:0 B@:0`` outside an ``ok`` (auto-report, M109 wait)."""
-
-    temperatures: tuple[HeaterReading, ...]
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class Start:
-    """``start``: the firmware has just booted (after DTR on open, or a reset mid-print)."""
-
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class Info:
-    """``echo:...`` or Klipper's ``// ...``: informational."""
-
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class Idle:
-    """Marlin's ``wait`` (NO_TIMEOUTS): the command buffer is empty and nothing is arriving."""
-
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
-class Other:
-    """Anything not recognised (banner lines, firmware chatter)."""
-
-    text: str
-
-
-Response = Ok | Resend | CommError | PrinterError | KlipperError | Busy | TemperatureReport | Start | Info \
-    | Idle | Other
-
-_RESEND_RE = re.compile(r"^(?:resend|rs)\s*:?\s*N?:?\s*(\d+)", re.IGNORECASE)
-_LAST_LINE_RE = re.compile(r"last\s*line\s*:?\s*(-?\d+)", re.IGNORECASE)
-_BUSY_RE = re.compile(r"^(?:echo:)?\s*busy:\s*(.*)$", re.IGNORECASE)
-_TEMP_RE = re.compile(r"(?<![A-Za-z@])(T\d*|B|C|P|A|R):\s*(-?\d+(?:\.\d*)?)(?:\s*/\s*(-?\d+(?:\.\d*)?))?")
-_TEMP_START_RE = re.compile(r"^(?:T\d*|B|C):\s*-?\d")
-_OK_FIELD_RE = {
-    key: re.compile(rf"(?:^|\s){key}(\d+)(?=\s|$)") for key in ("N", "P", "B")
-}
-_OK_BARE_NUMBER_RE = re.compile(r"^\s*(\d+)\s*$")
-
-
-def parse_temperatures(text: str) -> tuple[HeaterReading, ...]:
-    """Every ``NAME:actual [/target]`` pair in a temperature report, in order.
-
-    Examples
-    --------
-    >>> parse_temperatures(" T:200.0 /210.0 B:60.0 /60.0 @:0 B@:0")
-    (HeaterReading(name='T', actual_c=200.0, target_c=210.0), HeaterReading(name='B', actual_c=60.0, target_c=60.0))
-    """
-    readings = []
-    for m in _TEMP_RE.finditer(text):
-        target = float(m.group(3)) if m.group(3) not in (None, "") else None
-        readings.append(HeaterReading(m.group(1), float(m.group(2)), target))
-    return tuple(readings)
-
-
-def _classify_comm_error(body: str) -> Literal["checksum", "line_number", "no_checksum", "other"] | None:
-    low = body.lower()
-    if "no checksum" in low or "missing checksum" in low or "no line number with checksum" in low:
-        return "no_checksum"
-    if "checksum" in low:
-        return "checksum"
-    if "line number" in low or "expected line" in low or "line no" in low:
-        return "line_number"
-    if "last line" in low:
-        return "other"
-    return None
-
-
-def parse_response(text: str) -> Response:
-    """Classify one line received from the firmware. Never raises.
-
-    Examples
-    --------
-    >>> parse_response("ok N12 P15 B3")
-    Ok(line=12, planner_free=15, buffer_free=3, temperatures=(), text='ok N12 P15 B3')
-    >>> parse_response("Resend: 7")
-    Resend(line=7, text='Resend: 7')
-    """
-    s = text.strip()
-    low = s.lower()
-    if low.startswith("ok") and (len(s) == 2 or s[2] in " \t:"):
-        rest = s[2:].lstrip(":")
-        fields = {k: rx.search(rest) for k, rx in _OK_FIELD_RE.items()}
-        line = int(fields["N"].group(1)) if fields["N"] else None
-        if line is None:
-            bare = _OK_BARE_NUMBER_RE.match(rest)
-            line = int(bare.group(1)) if bare else None
-        return Ok(
-            line=line,
-            planner_free=int(fields["P"].group(1)) if fields["P"] else None,
-            buffer_free=int(fields["B"].group(1)) if fields["B"] else None,
-            temperatures=parse_temperatures(rest),
-            text=s,
-        )
-    m = _RESEND_RE.match(s)
-    if m:
-        return Resend(int(m.group(1)), s)
-    if low.startswith("error"):
-        body = s[5:].lstrip(": ")
-        kind = _classify_comm_error(body)
-        if kind is None:
-            return PrinterError(s)
-        last = _LAST_LINE_RE.search(body)
-        return CommError(kind, int(last.group(1)) if last else None, s)
-    if s.startswith("!!"):
-        return KlipperError(s[2:].strip())
-    if s.startswith("//"):
-        return Info(s)
-    m = _BUSY_RE.match(s)
-    if m:
-        return Busy(m.group(1).strip(), s)
-    if low == "start":
-        return Start(s)
-    if low == "wait":
-        return Idle(s)
-    if _TEMP_START_RE.match(s):
-        return TemperatureReport(parse_temperatures(s), s)
-    if low.startswith("echo:"):
-        return Info(s)
-    return Other(s)
-
-
-# --------------------------------------------------------------------------------------------------
-# The state machine
 
 
 @dataclass(frozen=True, slots=True)
@@ -782,7 +496,7 @@ class LinkProtocol:
 
     def _follow_m113(self, command: str) -> None:
         # Marlin gcode/host/M113.cpp: S<seconds> sets host_keepalive_interval, capped at 60; S0 disables
-        m = re.search(r"\bS\s*(\d+)", strip_comment(command).upper())
+        m = re.search(r"\bS\s*(\d+)", command_text(command).upper())
         if m:
             self._keepalive_s = float(min(int(m.group(1)), 60))
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from gcodemag.errors import StreamError
 from gcodemag.gcode.header import HEADER_SCAN_LINES, Header, parse_header
-from gcodemag.stream.protocol import check_line_length, format_numbered, format_plain, strip_comment
+from gcodemag.stream.wire import check_line_length, command_text, format_numbered, format_plain
 
 __all__ = ["SourceLine", "LayerTracker", "ScanResult", "iter_commands", "scan"]
 
@@ -100,7 +100,7 @@ def iter_commands(lines: Iterable[str]) -> Iterator[SourceLine]:
         if stripped.startswith(";"):
             layers.see_comment(stripped)
             continue
-        command = strip_comment(raw)
+        command = command_text(raw)
         if not command:
             continue
         layers.see_command()

@@ -14,7 +14,7 @@ import pytest
 
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
 from gcodemag.stream.host import StreamConfig, Streamer, StreamResult
-from gcodemag.stream.protocol import strip_comment
+from gcodemag.stream.wire import command_text
 
 COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}
 CANCEL = ("M5", "M104 S0", "M140 S0", "M107", "G91", "G1 Z5 F600", "G90", "M84")
@@ -48,7 +48,7 @@ def job(layers: int = 6, segments: int = 40, *, end_off: bool = True) -> list[st
 
 
 def commands(lines: list[str]) -> list[str]:
-    return [c for c in (strip_comment(line) for line in lines if not line.strip().startswith(";")) if c]
+    return [c for c in (command_text(line) for line in lines if not line.strip().startswith(";")) if c]
 
 
 def delivered(printer: VirtualPrinter) -> list[str]:

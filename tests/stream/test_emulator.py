@@ -9,7 +9,7 @@ import pytest
 import serial
 
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
-from gcodemag.stream.protocol import format_numbered
+from gcodemag.stream.wire import format_numbered
 
 from .conftest import COIL, emulator_config
 

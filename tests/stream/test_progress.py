@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 from gcodemag.stream.host import Progress
-from gcodemag.stream.protocol import HeaterReading
+from gcodemag.stream.responses import HeaterReading
 from gcodemag.stream.progress import ProgressPrinter, format_bar, format_duration, format_status
 
 

@@ -11,30 +11,24 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gcodemag.errors import StreamError
-from gcodemag.stream.protocol import (
+from gcodemag.gcode.lexer import command_word
+from gcodemag.stream.protocol import LinkProtocol, ProtocolConfig, ProtocolFault
+from gcodemag.stream.responses import (
     Busy,
     CommError,
     HeaterReading,
     Idle,
     Info,
     KlipperError,
-    LinkProtocol,
     Ok,
     Other,
     PrinterError,
-    ProtocolConfig,
-    ProtocolFault,
     Resend,
     Start,
     TemperatureReport,
-    check_line_length,
-    checksum,
-    command_word,
-    format_numbered,
-    format_plain,
     parse_response,
-    strip_comment,
 )
+from gcodemag.stream.wire import check_line_length, checksum, command_text, format_numbered, format_plain
 
 # -- lines ------------------------------------------------------------------------------------------
 
@@ -55,8 +49,8 @@ def test_format_numbered_and_plain():
 
 
 def test_strip_comment_and_command_word():
-    assert strip_comment("  G1 X1 Y2 ; travel\r\n") == "G1 X1 Y2"
-    assert strip_comment("; only a comment") == ""
+    assert command_text("  G1 X1 Y2 ; travel\r\n") == "G1 X1 Y2"
+    assert command_text("; only a comment") == ""
     assert command_word("g01 x1") == "G1"
     assert command_word("G4 P10") == "G4"
     assert command_word("M0") == "M0"
