@@ -24,6 +24,8 @@ from typing import Iterable
 import numpy as np
 
 from ..errors import ParseError
+from .features import FEATURE_PREFIXES as _FEATURE_PREFIXES
+from .features import LAYER_PREFIXES as _LAYER_PREFIXES
 from .lexer import _col_of, lex
 
 __all__ = ["Kind", "MOVE_DTYPE", "Chunk", "GcodeReader", "EMode", "FIRMWARES", "marks_features", "BOM",
@@ -74,7 +76,6 @@ MAX_TOOL = 127
 MAX_ARC_P = 100
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 BOM = "\ufeff"  # UTF-8 byte-order mark, as Python decodes it
-_FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _PLAIN_HEADS = ("G1 ", "G0 ")
 _E_MODE = ("M82", "M83")
 _MODE_CODES = frozenset(("G90", "G91", "M82", "M83"))
@@ -86,8 +87,6 @@ _COLUMN_OF = np.full(256, 5, dtype=np.int64)  # table column of each axis word l
 for _k, _c in enumerate(b"XYZEF"):
     _COLUMN_OF[_c] = _k
 _LETTERS_TO_SPACE = bytes.maketrans(b"GXYZEF\n\r", b"        ")
-
-_LAYER_PREFIXES = (";LAYER_CHANGE", ";LAYER:", "; CHANGE_LAYER", ";LAYER ")
 
 
 def marks_features(lines: Iterable[str]) -> bool:

@@ -1,27 +1,23 @@
 """Input lines -> commands to send, with the layer each one belongs to.
 
-Layers are read from slicer comments before they are stripped: ``;LAYER_CHANGE`` (PrusaSlicer),
-``;LAYER:n`` (Cura), ``; CHANGE_LAYER`` (Orca, Bambu) and the height comments ``;Z:`` and
-``; Z_HEIGHT:``. Layer indices are 0-based: the first layer is 0.
+Layers are read from slicer comments before they are stripped, with the comment table every reader
+uses (:data:`gcodemag.gcode.features.LAYER_PREFIXES` and ``LAYER_Z_PREFIXES``: ``;LAYER_CHANGE``,
+``;LAYER:n``, ``; CHANGE_LAYER``, ``;Z:``...). Layer indices are 0-based: the first layer is 0.
 
 The input is consumed lazily, so a generator (on-the-fly processing) works as well as a file.
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 from gcodemag.errors import StreamError
+from gcodemag.gcode.features import LAYER_PREFIXES, layer_number, layer_z_mm
 from gcodemag.gcode.header import HEADER_SCAN_LINES, Header, parse_header
 from gcodemag.stream.wire import check_line_length, command_text, format_numbered, format_plain
 
 __all__ = ["SourceLine", "LayerTracker", "ScanResult", "iter_commands", "scan"]
-
-_LAYER_N_RE = re.compile(r"^;\s*LAYER\s*:\s*(-?\d+)", re.IGNORECASE)
-_LAYER_MARK_RE = re.compile(r"^;\s*(?:LAYER_CHANGE|CHANGE_LAYER)\s*$", re.IGNORECASE)
-_Z_RE = re.compile(r"^;\s*(?:Z|Z_HEIGHT)\s*:\s*(-?\d+(?:\.\d*)?)", re.IGNORECASE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,19 +62,17 @@ class LayerTracker:
 
     def see_comment(self, stripped: str) -> None:
         """Update from a line that starts with ``;``."""
-        m = _LAYER_N_RE.match(stripped)
-        if m:
-            self.layer = int(m.group(1))
-            self._marked_since_command = True
-            return
-        if _LAYER_MARK_RE.match(stripped):
-            if not self._marked_since_command:
+        if stripped.startswith(LAYER_PREFIXES):
+            number = layer_number(stripped)
+            if number is not None:
+                self.layer = number
+            elif not self._marked_since_command:
                 self.layer = 0 if self.layer is None else self.layer + 1
             self._marked_since_command = True
             return
-        m = _Z_RE.match(stripped)
-        if m:
-            self.z_mm = float(m.group(1))
+        z_mm = layer_z_mm(stripped)
+        if z_mm is not None:
+            self.z_mm = z_mm
 
     def see_command(self) -> None:
         self._marked_since_command = False

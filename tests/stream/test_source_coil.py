@@ -32,6 +32,42 @@ def test_both_layer_styles_together_count_once():
     assert [s.layer for s in iter_commands(lines)] == [0, 1]
 
 
+LAYER_STYLES = [";LAYER_CHANGE", ";LAYER:7", "; CHANGE_LAYER", ";LAYER 3", "; layer 1, Z = 0.3",
+                ";LAYER_COUNT:25", ";Layer height: 0.2", "; LAYER:2", ";TYPE:Skirt", ";Z:0.2"]
+
+
+@pytest.mark.parametrize("comment", LAYER_STYLES)
+def test_the_streamer_sees_a_new_layer_where_the_move_reader_does(comment):
+    # one table of layer comments: the streamer's layer advances exactly where the move reader
+    # (which the simulator counts layers with) reports a layer event
+    from gcodemag.gcode.reader import GcodeReader
+    lines = ["G1 X1", comment, "G1 X2"]
+    chunk = GcodeReader().read_chunk([line + "\n" for line in lines])
+    reader_sees_layer = any(code == ";LAYER" for _, code, _ in chunk.events)
+    layers = [s.layer for s in iter_commands(lines)]
+    assert (layers[1] is not None) == reader_sees_layer, (comment, layers, chunk.events)
+
+
+def test_numbered_layers_keep_their_number():
+    lines = [";LAYER:-2", "G1 X1", ";LAYER 5", "G1 X2", ";LAYER_CHANGE", "G1 X3"]
+    assert [s.layer for s in iter_commands(lines)] == [-2, 5, 6]
+
+
+def test_parenthesis_comments_are_not_sent():
+    # ( ) is a G-code comment as ; is (the lexer reads both): a line holding only one is not a
+    # command, and a command keeps its words, not the comment's
+    lines = ["(start of the part)", "G1 X1 (edge) Y2", "M3 S255 (coil N)", "  ( indented )  ", "M5(off)",
+             "G1 X3 ; (not a paren comment, after ;)", "G1 X4 (unclosed"]
+    got = [(s.index, s.command) for s in iter_commands(lines)]
+    assert got == [(1, "G1 X1 Y2"), (2, "M3 S255"), (4, "M5"), (5, "G1 X3"), (6, "G1 X4")]
+
+
+def test_a_coil_command_with_a_parenthesis_comment_counts():
+    coil = CoilTracker({"N": ["M3 S{duty}"], "S": ["M4 S{duty}"], "off": ["M5"]})
+    scan(["(processed)", "M3 S255 (coil N)", "G1 X1", "M5 (off)"], coil=coil)
+    assert coil.on_events == 1 and coil.state == "off"
+
+
 def test_no_layer_comments_means_no_layer():
     assert [s.layer for s in iter_commands(["G1 X1", "G1 X2"])] == [None, None]
 

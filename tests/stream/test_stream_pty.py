@@ -453,6 +453,17 @@ def test_a_file_ending_with_the_coil_on_is_switched_off(make_printer):
     assert any("ends with the coil N" in m for m in run.messages)
 
 
+def test_parenthesis_comments_stay_on_the_host(make_printer):
+    # "( )" comments are comments: nothing of them reaches the printer, and the coil lines they
+    # annotate still switch the coil
+    printer = make_printer()
+    lines = ["(part: bar)", "G28 (home)", "M3 S255 (coil N)", "G1 X1 (edge) Y2 E0.1 F1800", "M5 (coil off)"]
+    run = stream_to(printer, lines)
+    assert run.result.completed
+    assert delivered(printer) == ["G28", "M3 S255", "G1 X1 Y2 E0.1 F1800", "M5"]
+    assert [e.state for e in printer.coil_log() if e.reason == "command"] == ["N", "off"]
+
+
 # -- dialects, input errors, handshake -------------------------------------------------------------
 
 
