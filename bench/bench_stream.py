@@ -23,7 +23,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter  # noqa: E402
-from gcodemag.stream.host import StreamConfig, Streamer  # noqa: E402
+from gcodemag.stream.config import StreamConfig  # noqa: E402
+from gcodemag.stream.protocol import ProtocolConfig  # noqa: E402
+from gcodemag.stream.streamer import Streamer  # noqa: E402
 
 COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}
 
@@ -48,8 +50,9 @@ def run_once(lines: list[str], *, window_mode: bool, rtt_s: float, parse_s: floa
             if text.startswith("connected"):
                 connected.append(time.monotonic())
 
-        settings = StreamConfig(port=printer.port, startup_wait_s=0.0, use_advanced_ok=window_mode, window=1,
-                                command_buffer=bufsize, install_signal_handlers=False, keyboard=False)
+        settings = StreamConfig(port=printer.port, startup_wait_s=0.0,
+                                protocol=ProtocolConfig(use_advanced_ok=window_mode, window=1,
+                                                        command_buffer=bufsize))
         result = Streamer(settings, coil_commands=COIL, on_message=on_message).run(lines)
         done = time.monotonic()
         taken = [a.command for a in printer.accepted() if a.n and a.command != "M105"]

@@ -168,7 +168,7 @@ def _register() -> None:
     # Each feature package defines its own thin click wrappers; they are all registered here.
     from ..preview.commands import add_commands as preview_commands
     from ..sim.commands import add_commands as sim_commands
-    from ..stream.cli_commands import add_commands as stream_commands
+    from .stream import add_commands as stream_commands
     sim_commands(main)
     preview_commands(main)
     from ..frame import describe_placement

@@ -1,8 +1,15 @@
 """Streaming G-code to a printer: the host protocol (pure), the serial streamer and its progress display.
 
-``protocol`` has no I/O and imports nothing outside the standard library; ``source`` and ``coil``
-read G-code through :mod:`gcodemag.gcode`; ``host`` adds the transport (pyserial), signals and the
-safety sequence. All but the protocol are imported on first use.
+* ``wire`` (line framing), ``responses`` (what the firmware says) and ``protocol`` (the link state
+  machine) have no I/O and import nothing beyond the standard library and the G-code lexer;
+* ``config`` holds a job's options, ``source`` reads the input through :mod:`gcodemag.gcode` (layers,
+  comments), ``coil`` follows the coil state;
+* ``transport`` is the serial port (pyserial) and its reader thread, ``safety`` the coil-off and
+  cancel sequence, ``streamer`` the scheduling loop, ``progress`` the progress snapshot and display.
+
+No module here installs signal handlers, reads the terminal, prints or exits: the ``gcodemag stream``
+command does that (:mod:`gcodemag.cli.stream`, :mod:`gcodemag.cli.terminal`). All but the protocol
+are imported on first use.
 """
 
 from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS, LinkProtocol, ProtocolConfig, ProtocolFault
@@ -21,15 +28,14 @@ __all__ = [
     "stream",
 ]
 
-_HOST_NAMES = {"DEFAULT_CANCEL_SCRIPT", "Progress", "StreamConfig", "StreamResult", "Streamer", "stream"}
+_LAZY = {"DEFAULT_CANCEL_SCRIPT": "config", "StreamConfig": "config", "Progress": "progress",
+         "StreamResult": "streamer", "Streamer": "streamer", "stream": "streamer", "scan": "source"}
 
 
 def __getattr__(name: str):
     # the transport pulls in pyserial; the pure core should not
-    if name in _HOST_NAMES:
-        from gcodemag.stream import host
-        return getattr(host, name)
-    if name == "scan":  # reads G-code through gcodemag.gcode (numpy)
-        from gcodemag.stream.source import scan
-        return scan
-    raise AttributeError(f"module 'gcodemag.stream' has no attribute {name!r}")
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'gcodemag.stream' has no attribute {name!r}")
+    import importlib
+    return getattr(importlib.import_module(f"gcodemag.stream.{module}"), name)

@@ -1,6 +1,6 @@
 """Progress display: a one-line bar on a terminal, plain log lines anywhere else.
 
-Both take :class:`gcodemag.stream.host.Progress` snapshots; nothing here knows about serial ports.
+Both take :class:`Progress` snapshots (the streamer makes them); nothing here knows about serial ports.
 The ETA says where it comes from: ``(simulated)`` when the simulator's time for the remaining lines
 is known, ``(by bytes)`` when it is elapsed time scaled by the bytes left, a rough guess.
 """
@@ -8,11 +8,38 @@ is known, ``(by bytes)`` when it is elapsed time scaled by the bytes left, a rou
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import TextIO
 
-from gcodemag.stream.host import Progress
+__all__ = ["Progress", "format_duration", "format_bar", "format_status", "ProgressPrinter"]
 
-__all__ = ["format_duration", "format_bar", "format_status", "ProgressPrinter"]
+
+@dataclass(frozen=True, slots=True)
+class Progress:
+    """A snapshot for progress display.
+
+    ``coil`` is the state of the last line the printer has taken. ``eta_source`` says where ``eta_s``
+    comes from: ``"simulator"`` (the time estimate for the remaining lines) or ``"bytes"`` (elapsed time
+    scaled by the bytes left; a rough guess), None when there is none yet.
+    """
+
+    state: str
+    lines_sent: int
+    lines_acked: int
+    bytes_done: int
+    total_bytes: int | None
+    percent: float | None
+    line: int | None
+    layer: int | None
+    z_mm: float | None
+    coil: str
+    eta_s: float | None
+    eta_source: str | None
+    elapsed_s: float
+    resend_requests: int
+    timeouts: int
+    temperatures: tuple = ()
+
 
 _ETA_LABEL = {"simulator": "simulated", "bytes": "by bytes"}
 

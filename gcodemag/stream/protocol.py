@@ -157,6 +157,8 @@ class ProtocolConfig:
     history_margin: int = 64
 
     def __post_init__(self) -> None:
+        # command words are compared upper-case (command_word names them so)
+        object.__setattr__(self, "long_commands", frozenset(c.upper() for c in self.long_commands))
         if self.dialect not in ("marlin", "klipper"):
             raise StreamError(f"unknown dialect {self.dialect!r} (expected 'marlin' or 'klipper')")
         if self.command_buffer < 1:

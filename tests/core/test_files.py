@@ -257,7 +257,7 @@ def test_preview_of_process_substitution_same_picture(tmp_path):
 def test_stream_source_from_a_fifo_sends_every_line(tmp_path):
     from gcodemag.emulate import EmulatorConfig, VirtualPrinter
     from gcodemag.profiles import load_profile
-    from gcodemag.stream.cli_commands import stream_profile_from
+    from gcodemag.stream.profile import stream_profile_from
     coil = stream_profile_from(load_profile()).coil_commands
     processed = tmp_path / "bar.mag.gcode"
     gcodemag.process(str(BAR_GCODE), str(BAR), output=str(processed))

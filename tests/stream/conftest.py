@@ -6,14 +6,18 @@ that cancels it after ``deadline_s``; a test that needed the watchdog fails.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import pytest
 
+from gcodemag.cli.terminal import job_controls
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
-from gcodemag.stream.host import StreamConfig, Streamer, StreamResult
+from gcodemag.stream.config import StreamConfig
+from gcodemag.stream.protocol import ProtocolConfig
+from gcodemag.stream.streamer import Streamer, StreamResult
 from gcodemag.stream.wire import command_text
 
 COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}
@@ -21,8 +25,16 @@ CANCEL = ("M5", "M104 S0", "M140 S0", "M107", "G91", "G1 Z5 F600", "G90", "M84")
 
 #: Streamer settings that keep every test short: timeouts in tenths of seconds.
 FAST = dict(startup_wait_s=1.0, boot_quiet_s=0.03, ack_timeout_s=0.2, resend_settle_s=0.05,
-            handshake_timeout_s=0.3, safety_timeout_s=2.0, reconnect_timeout_s=1.5,
-            install_signal_handlers=False, keyboard=False, progress_interval_s=0.05)
+            handshake_timeout_s=0.3, safety_timeout_s=2.0, reconnect_timeout_s=1.5, progress_interval_s=0.05)
+
+_PROTOCOL_FIELDS = {f.name for f in fields(ProtocolConfig)}
+
+
+def stream_config(port: str, **settings) -> StreamConfig:
+    """A StreamConfig from flat settings: the protocol's go into its ProtocolConfig."""
+    protocol = {k: v for k, v in settings.items() if k in _PROTOCOL_FIELDS}
+    rest = {k: v for k, v in settings.items() if k not in _PROTOCOL_FIELDS}
+    return StreamConfig(port=port, protocol=ProtocolConfig(**protocol), **rest)
 
 
 def emulator_config(**overrides) -> EmulatorConfig:
@@ -68,8 +80,11 @@ class Run:
 
 def stream_to(printer: VirtualPrinter, lines, *, deadline_s: float = 15.0, in_thread: bool = True,
               on_start=None, coil=COIL, cancel_script=CANCEL, streamer_options=None, port=None,
-              **config) -> Run:
-    """Stream ``lines`` to ``printer`` under a watchdog; ``on_start(streamer)`` runs once it exists."""
+              install_signal_handlers=False, keyboard=False, **config) -> Run:
+    """Stream ``lines`` to ``printer`` under a watchdog; ``on_start(streamer)`` runs once it exists.
+
+    ``install_signal_handlers`` and ``keyboard`` run it under the ``gcodemag stream`` command's
+    controls (:func:`gcodemag.cli.terminal.job_controls`), as the command does."""
     messages: list[str] = []
     progress: list = []
     wire = io.StringIO()
@@ -78,7 +93,7 @@ def stream_to(printer: VirtualPrinter, lines, *, deadline_s: float = 15.0, in_th
     options.update(streamer_options or {})
     settings = dict(FAST)
     settings.update(config)
-    streamer = Streamer(StreamConfig(port=port or printer.port, **settings), **options)
+    streamer = Streamer(stream_config(port or printer.port, **settings), **options)
     fired = threading.Event()
 
     def watchdog() -> None:
@@ -91,13 +106,16 @@ def stream_to(printer: VirtualPrinter, lines, *, deadline_s: float = 15.0, in_th
     if on_start is not None:
         on_start(streamer)
     box: list = []
-    if in_thread:
-        worker = threading.Thread(target=lambda: box.append(streamer.run(lines)), daemon=True)
-        worker.start()
-        worker.join(deadline_s + 10.0)
-        assert not worker.is_alive(), "the streamer did not stop even after the watchdog cancelled it"
-    else:
-        box.append(streamer.run(lines))
+    controls = (job_controls(streamer, signals=install_signal_handlers, keys=keyboard)
+                if install_signal_handlers or keyboard else contextlib.nullcontext())
+    with controls:
+        if in_thread:
+            worker = threading.Thread(target=lambda: box.append(streamer.run(lines)), daemon=True)
+            worker.start()
+            worker.join(deadline_s + 10.0)
+            assert not worker.is_alive(), "the streamer did not stop even after the watchdog cancelled it"
+        else:
+            box.append(streamer.run(lines))
     done.set()
     run = Run(box[0], messages, wire.getvalue(), progress, fired.is_set())
     assert not run.watchdog_fired, f"watchdog fired; messages: {messages[-8:]}"

@@ -7,7 +7,8 @@ from click.testing import CliRunner
 
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
 from gcodemag.errors import StreamError
-from gcodemag.stream.cli_commands import DEFAULT_STREAM_PROFILE, StreamProfile, add_commands, stream_profile_from
+from gcodemag.cli.stream import add_commands
+from gcodemag.stream.profile import DEFAULT_STREAM_PROFILE, StreamProfile, stream_profile_from
 
 from .conftest import COIL, job
 

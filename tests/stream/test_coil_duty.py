@@ -7,7 +7,7 @@ import pytest
 
 from gcodemag.coilstate import CoilMatcher
 from gcodemag.profiles import list_profiles, load_profile
-from gcodemag.stream.cli_commands import stream_profile_from
+from gcodemag.stream.profile import stream_profile_from
 from gcodemag.stream.coil import CoilTracker
 
 from .conftest import commands, delivered, executed_count, stream_to, when

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from gcodemag.emulate import Faults
 from gcodemag.profiles import load_profile
-from gcodemag.stream.cli_commands import stream_profile_from
+from gcodemag.stream.profile import stream_profile_from
 
 from .conftest import commands, delivered, stream_to
 

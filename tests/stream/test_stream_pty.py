@@ -11,10 +11,11 @@ import pytest
 
 from gcodemag.emulate import Faults
 from gcodemag.errors import StreamError
-from gcodemag.stream.host import StreamConfig, Streamer
+from gcodemag.stream.protocol import ProtocolConfig
+from gcodemag.stream.streamer import Streamer
 from gcodemag.stream.source import scan
 
-from .conftest import COIL, FAST, commands, delivered, executed_count, job, stream_to, when
+from .conftest import COIL, FAST, commands, delivered, executed_count, job, stream_config, stream_to, when
 
 FAULTS = Faults(corrupt_rate=0.03, lost_ok_rate=0.02, resend_without_ok_rate=0.3)
 
@@ -133,7 +134,7 @@ def test_plain_window_is_configurable_and_capped_by_the_command_buffer(make_prin
     assert run.result.completed and run.result.window == 3
     assert printer.stats().max_in_flight == 3
     with pytest.raises(StreamError, match="window"):
-        StreamConfig(port="loop://", window=5, command_buffer=4).protocol_config()
+        ProtocolConfig(window=5, command_buffer=4)
 
 
 def test_lost_ok_recovers_through_the_m105_poll(make_printer):
@@ -513,7 +514,7 @@ def test_too_long_line_from_a_generator_aborts_safely(make_printer):
 
 def test_no_answer_to_the_handshake_raises(make_printer):
     printer = make_printer(faults=Faults(hang_at_line=0))
-    streamer = Streamer(StreamConfig(port=printer.port, **{**FAST, "handshake_attempts": 2}),
+    streamer = Streamer(stream_config(printer.port, **{**FAST, "handshake_attempts": 2}),
                         coil_commands=COIL)
     with pytest.raises(StreamError, match="does not answer"):
         streamer.run(["G1 X1"])
@@ -521,7 +522,7 @@ def test_no_answer_to_the_handshake_raises(make_printer):
 
 def test_unopenable_port_raises():
     with pytest.raises(StreamError, match="cannot open"):
-        Streamer(StreamConfig(port="/nonexistent/ttyUSB9", **FAST), coil_commands=COIL).run(["G1 X1"])
+        Streamer(stream_config("/nonexistent/ttyUSB9", **FAST), coil_commands=COIL).run(["G1 X1"])
 
 
 def test_opening_the_port_waits_for_the_boot_banner(make_printer):
@@ -568,7 +569,7 @@ def test_byte_proportional_eta_is_labelled(make_printer):
 
 
 def test_streamer_runs_once():
-    streamer = Streamer(StreamConfig(port="/nonexistent", **FAST), coil_commands=COIL)
+    streamer = Streamer(stream_config("/nonexistent", **FAST), coil_commands=COIL)
     with pytest.raises(StreamError):
         streamer.run([])
     with pytest.raises(StreamError, match="runs once"):

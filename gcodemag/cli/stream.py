@@ -1,7 +1,8 @@
 """The ``gcodemag stream`` and ``gcodemag emulate`` commands, as thin click wrappers.
 
-``cli.py`` calls :func:`add_commands` with its group; everything else lives in the Python API
-(:mod:`gcodemag.stream.host`, :mod:`gcodemag.emulate`). Exit codes: 0 the job completed, 2 it stopped
+:mod:`gcodemag.cli` calls :func:`add_commands` with its group; everything else lives in the Python
+API (:mod:`gcodemag.stream.streamer`, :mod:`gcodemag.emulate`); signals and keys are mapped to the
+streamer's requests by :mod:`gcodemag.cli.terminal`. Exit codes: 0 the job completed, 2 it stopped
 on an error (the message says why and where), 130 it was cancelled (Ctrl-C, SIGTERM, key).
 """
 
@@ -10,51 +11,16 @@ from __future__ import annotations
 import os
 import sys
 import threading
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import click
 
-from gcodemag.errors import StreamError
-from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
-from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS
+from gcodemag.errors import ProfileError, StreamError
+from gcodemag.stream.coil import CoilTracker
+from gcodemag.stream.profile import DEFAULT_STREAM_PROFILE, StreamProfile, stream_profile_from
 
-__all__ = ["StreamProfile", "add_commands", "stream_profile_from", "DEFAULT_STREAM_PROFILE"]
-
-
-@dataclass(frozen=True, slots=True)
-class StreamProfile:
-    """What streaming needs from a printer profile, as plain values.
-
-    ``coil_commands`` are the profile's templates (``{duty}``, ``{duty_r}``, ``[variables]`` names),
-    ``coil_variables`` its ``[variables]``; ``name`` is what the file's header calls the profile.
-    """
-
-    coil_commands: Mapping[str, Sequence[str]]
-    cancel_script: tuple[str, ...]
-    dialect: str = "marlin"
-    command_buffer: int = 4
-    max_line_bytes: int = 96
-    long_commands: frozenset[str] = DEFAULT_LONG_COMMANDS
-    coil_variables: Mapping[str, object] = field(default_factory=dict)
-    name: str | None = None
-
-
-DEFAULT_STREAM_PROFILE = StreamProfile(DEFAULT_COIL_COMMANDS, ("M104 S0", "M140 S0", "M107", "M84"))
-
-
-def stream_profile_from(profile) -> StreamProfile:
-    """Adapt a :class:`gcodemag.profiles.Profile` (its ``[coil]`` templates n/s/off, ``[variables]``,
-    and a ``["stream"]`` section holding cancel, dialect, command_buffer, max_line_bytes)."""
-    section = profile["stream"]
-    coil = profile["coil"]
-    return StreamProfile(
-        coil_commands={state: tuple(coil[key]) for state, key in (("N", "n"), ("S", "s"), ("off", "off"))},
-        coil_variables=dict(profile["variables"]),
-        cancel_script=tuple(section["cancel"]), dialect=section["dialect"],
-        command_buffer=int(section["command_buffer"]), max_line_bytes=int(section["max_line_bytes"]),
-        name=getattr(profile, "name", None))
+__all__ = ["add_commands"]
 
 
 def _default_resolve_profile(name: str | None) -> StreamProfile:
@@ -98,7 +64,9 @@ def add_commands(group: click.Group, *,
     @click.option("--port", required=True, metavar="PORT",
                   help="Device path or pyserial URL (socket://host:port, rfc2217://host:port, loop://).")
     @click.option("--baud", type=int, default=115200, show_default=True, help="Baud rate.")
-    @click.option("--profile", default=None, metavar="NAME|PATH", help="Printer profile.")
+    @click.option("--profile", default=None, metavar="NAME|PATH",
+                  help="Printer profile [the one named in INPUT's gcodemag-processed header; "
+                       "sandraw-s180 without a header, or with --pole-map].")
     @click.option("--pole-map", "pole_map", default=None, metavar="MAP",
                   help="Process INPUT on the fly with this pole map, as `process` does.")
     @click.option("--dialect", type=click.Choice(["marlin", "klipper"]), default=None,
@@ -138,25 +106,36 @@ def add_commands(group: click.Group, *,
 
         Ctrl-C, SIGTERM or 'c' stop the job: the coil goes off at once, then the profile's cancel
         script. SIGUSR1 or 'p' pause (coil off), SIGUSR2 or 'r' resume (coil restored).
-        """
-        from gcodemag.stream.host import StreamConfig, Streamer
-        from gcodemag.stream.progress import ProgressPrinter
-        from gcodemag.stream.source import scan
 
+        Without --profile, a file that `process` wrote is streamed with the profile its header
+        names (the coil commands it holds are that profile's).
+        """
         from gcodemag.io import Outputs, readable_path
-        prof = resolve(profile)
+        from gcodemag.stream.config import StreamConfig
+        from gcodemag.stream.progress import ProgressPrinter
+        from gcodemag.stream.protocol import ProtocolConfig
+        from gcodemag.stream.source import scan
+        from gcodemag.stream.streamer import Streamer
+
+        from .terminal import job_controls
+        from_header = profile is None and pole_map is None and input != "-"
+        prof = None if from_header else resolve(profile)
         # the log is written as the job runs: it may not be an input, and its folder must exist
         Outputs({"input": input, "pole map": pole_map, "profile": profile}).probe(log_path, "log")
         # a FIFO or /dev/fd/N is read once into a spool: the stream reads its source more than once
         input = readable_path(input) if input != "-" else input
+        if prof is None:
+            profile = _header_profile(input)
+            prof = _resolve_named(resolve, profile, input)
         dialect = dialect or prof.dialect
-        config = StreamConfig(
-            port=port, baud=baud, dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
+        protocol = ProtocolConfig(
+            dialect=dialect, window=window, use_advanced_ok=not no_advanced_ok,
             command_buffer=prof.command_buffer, max_line_bytes=prof.max_line_bytes,
             long_commands=prof.long_commands, ack_timeout_s=ack_timeout_s, keepalive_s=keepalive_s,
             keepalive_margin_s=keepalive_margin_s, long_command_timeout_s=long_command_timeout_s,
-            max_timeouts=max_timeouts,
-            dtr=dtr, startup_wait_s=startup_wait_s, emergency_stop=emergency_stop, keyboard=not no_keys)
+            max_timeouts=max_timeouts)
+        config = StreamConfig(port=port, baud=baud, protocol=protocol, dtr=dtr, startup_wait_s=startup_wait_s,
+                              emergency_stop=emergency_stop)
         total_bytes = None
         if pole_map is not None:
             if process_input is None:
@@ -182,10 +161,12 @@ def add_commands(group: click.Group, *,
 
         log = open(log_path, "w", encoding="utf-8") if log_path else None
         try:
-            result = Streamer(config, coil_commands=prof.coil_commands, coil_variables=prof.coil_variables,
-                              cancel_script=prof.cancel_script,
-                              time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
-                              on_message=message, wire_log=log).run(lines)
+            streamer = Streamer(config, coil_commands=prof.coil_commands, coil_variables=prof.coil_variables,
+                                cancel_script=prof.cancel_script,
+                                time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
+                                on_message=message, wire_log=log)
+            with job_controls(streamer, keys=not no_keys):
+                result = streamer.run(lines)
         finally:
             bar.close()
             if log is not None:
@@ -289,6 +270,29 @@ def add_commands(group: click.Group, *,
                 for event in log:
                     fh.write(f"{event.t_s:.6f}\t{event.state}\t{'' if event.n is None else event.n}\t"
                              f"{event.command}\t{event.reason}\t{event.duty_r:.4g}\n")
+
+
+def _header_profile(path: str) -> str | None:
+    """The profile named in the header ``process`` wrote into ``path`` (None: no header, or none named)."""
+    from gcodemag.gcode.header import find_header
+    with _open_input(path) as fh:
+        header = find_header(fh)
+    return None if header is None else header.profile
+
+
+def _resolve_named(resolve: Callable[[str | None], StreamProfile], profile: str | None,
+                   path: str) -> StreamProfile:
+    """``resolve(profile)`` for a profile taken from ``path``'s header; if it cannot be loaded here
+    the message says where the name came from and how to choose another."""
+    if profile is None:
+        return resolve(None)
+    try:
+        prof = resolve(profile)
+    except ProfileError as err:
+        raise ProfileError(f"{path}'s header names profile {profile}, which cannot be loaded here "
+                           f"({err.message}); choose one with --profile") from None
+    click.echo(f"gcodemag: profile {profile} (named in the header of {path})", err=True)
+    return prof
 
 
 def _no_coil_message(path: str, profile: str | None, header) -> str:
