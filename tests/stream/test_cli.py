@@ -205,3 +205,42 @@ def test_after_a_firmware_halt_the_summary_does_not_claim_the_coil_is_off(tmp_pa
     summary = [line for line in result.output.splitlines() if line.startswith("lines sent")]
     assert summary and summary[0].endswith("coil-off sent, not acknowledged (last acknowledged coil state: N)")
     assert "coil off, acknowledged" not in result.output
+
+
+# -- without --profile, a processed file streams with the profile its header names --------------
+
+
+def test_without_profile_the_header_profile_is_used(tmp_path):
+    from gcodemag.api import process_iter
+    from gcodemag.profiles import load_profile
+
+    processed = tmp_path / "bar.mag.gcode"
+    processed.write_text("".join(process_iter(str(SAMPLES / "prusaslicer_bar.gcode"),
+                                              str(SAMPLES / "bar-snns.toml"), profile="marlin-m42")))
+    m42 = stream_profile_from(load_profile("marlin-m42"))
+    config = EmulatorConfig(time_scale=0, home_s=0.01, heat_s=0.01, boot_delay_s=0.01,
+                            coil_commands=m42.coil_commands, coil_variables=m42.coil_variables)
+    with VirtualPrinter(config) as printer:
+        result = _real_cli(["stream", str(processed), "--port", printer.port, "--startup-wait", "1"])
+        switched = [e.state for e in printer.coil_log() if e.reason == "command"]
+    assert result.exit_code == 0, result.output
+    assert f"profile marlin-m42 (named in the header of {processed})" in result.output
+    # the M42 pin sequences were recognised as the coil commands they are: both poles, then off
+    assert {"N", "S"} <= set(switched) and switched[-1] == "off"
+
+
+def test_a_header_profile_that_cannot_be_loaded_asks_for_profile(tmp_path):
+    gcode = tmp_path / "elsewhere.mag.gcode"
+    gcode.write_text("; gcodemag-processed by gcodemag 0.1.0; map m.toml; profile no-such-printer\n"
+                     "G28\nM3 S255\nG1 X1 E1\nM5\n")
+    with _untouched_printer() as printer:
+        result = _real_cli(["stream", str(gcode), "--port", printer.port, "--startup-wait", "0"])
+        assert printer.stats().boots == 0, "the port was opened"
+    assert result.exit_code == 2, result.output
+    assert "header names profile no-such-printer" in result.output and "--profile" in result.output
+
+
+def test_stream_help_says_where_the_default_profile_comes_from():
+    result = _real_cli(["stream", "--help"])
+    assert result.exit_code == 0
+    assert "header" in " ".join(result.output.split()).split("--profile", 1)[1].split("--pole-map", 1)[0]
