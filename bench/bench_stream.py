@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter  # noqa: E402
 from gcodemag.stream.config import StreamConfig  # noqa: E402
-from gcodemag.stream.protocol import ProtocolConfig  # noqa: E402
+from gcodemag.stream.link import ProtocolConfig  # noqa: E402
 from gcodemag.stream.streamer import Streamer  # noqa: E402
 
 COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}

@@ -113,7 +113,7 @@ def add_commands(group: click.Group, *,
         from gcodemag.io import Outputs, readable_path
         from gcodemag.stream.config import StreamConfig
         from gcodemag.stream.progress import ProgressPrinter
-        from gcodemag.stream.protocol import ProtocolConfig
+        from gcodemag.stream.link import ProtocolConfig
         from gcodemag.stream.source import scan
         from gcodemag.stream.streamer import Streamer
 

@@ -1,7 +1,8 @@
 """Streaming G-code to a printer: the host protocol (pure), the serial streamer and its progress display.
 
-* ``wire`` (line framing), ``responses`` (what the firmware says) and ``protocol`` (the link state
-  machine) have no I/O and import nothing beyond the standard library and the G-code lexer;
+* ``wire`` (line framing), ``responses`` (what the firmware says), ``link`` (settings and records),
+  ``handshake``, ``resend`` and ``protocol`` (the link state machine) have no I/O and import
+  nothing beyond the standard library and the G-code lexer;
 * ``config`` holds a job's options, ``source`` reads the input through :mod:`gcodemag.gcode` (layers,
   comments), ``coil`` follows the coil state;
 * ``transport`` is the serial port (pyserial) and its reader thread, ``safety`` the coil-off and
@@ -12,7 +13,8 @@ command does that (:mod:`gcodemag.cli.stream`, :mod:`gcodemag.cli.terminal`). Al
 are imported on first use.
 """
 
-from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS, LinkProtocol, ProtocolConfig, ProtocolFault
+from gcodemag.stream.link import DEFAULT_LONG_COMMANDS, ProtocolConfig, ProtocolFault
+from gcodemag.stream.protocol import LinkProtocol
 
 __all__ = [
     "DEFAULT_CANCEL_SCRIPT",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from gcodemag.stream.protocol import ProtocolConfig
+from gcodemag.stream.link import ProtocolConfig
 
 __all__ = ["StreamConfig", "DEFAULT_CANCEL_SCRIPT"]
 

@@ -10,7 +10,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS
-from gcodemag.stream.protocol import DEFAULT_LONG_COMMANDS
+from gcodemag.stream.link import DEFAULT_LONG_COMMANDS
 
 __all__ = ["StreamProfile", "stream_profile_from", "DEFAULT_STREAM_PROFILE"]
 

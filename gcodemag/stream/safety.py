@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from gcodemag.errors import StreamError
-from gcodemag.stream.protocol import ProtocolFault
+from gcodemag.stream.link import ProtocolFault
 from gcodemag.stream.source import SourceLine
 
 __all__ = ["Abort", "Sent", "SafetySequence", "coil_report", "mode_for"]

@@ -24,7 +24,8 @@ from gcodemag.errors import GcodemagError, StreamError
 from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.config import DEFAULT_CANCEL_SCRIPT, StreamConfig
 from gcodemag.stream.progress import Progress
-from gcodemag.stream.protocol import Ack, LinkProtocol, Outgoing, ProtocolFault
+from gcodemag.stream.link import Ack, Outgoing, ProtocolFault
+from gcodemag.stream.protocol import LinkProtocol
 from gcodemag.stream.responses import Busy, Info
 from gcodemag.stream.safety import Abort, SafetySequence, Sent, coil_report, mode_for
 from gcodemag.stream.source import SourceLine, iter_commands

@@ -16,7 +16,7 @@ import pytest
 from gcodemag.cli.terminal import job_controls
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
 from gcodemag.stream.config import StreamConfig
-from gcodemag.stream.protocol import ProtocolConfig
+from gcodemag.stream.link import ProtocolConfig
 from gcodemag.stream.streamer import Streamer, StreamResult
 from gcodemag.stream.wire import command_text
 

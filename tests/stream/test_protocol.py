@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from gcodemag.errors import StreamError
 from gcodemag.gcode.lexer import command_word
-from gcodemag.stream.protocol import LinkProtocol, ProtocolConfig, ProtocolFault
+from gcodemag.stream.link import ProtocolConfig, ProtocolFault
+from gcodemag.stream.protocol import LinkProtocol
 from gcodemag.stream.responses import (
     Busy,
     CommError,

@@ -11,7 +11,7 @@ import pytest
 
 from gcodemag.emulate import Faults
 from gcodemag.errors import StreamError
-from gcodemag.stream.protocol import ProtocolConfig
+from gcodemag.stream.link import ProtocolConfig
 from gcodemag.stream.streamer import Streamer
 from gcodemag.stream.source import scan
 
