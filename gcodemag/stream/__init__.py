@@ -6,7 +6,8 @@
 * ``config`` holds a job's options, ``source`` reads the input through :mod:`gcodemag.gcode` (layers,
   comments), ``coil`` follows the coil state;
 * ``transport`` is the serial port (pyserial) and its reader thread, ``safety`` the coil-off and
-  cancel sequence, ``streamer`` the scheduling loop, ``progress`` the progress snapshot and display.
+  cancel sequence, ``streamer`` the scheduling loop, ``status`` its tally and result, ``progress``
+  the progress snapshot and display.
 
 No module here installs signal handlers, reads the terminal, prints or exits: the ``gcodemag stream``
 command does that (:mod:`gcodemag.cli.stream`, :mod:`gcodemag.cli.terminal`). All but the protocol
@@ -31,7 +32,7 @@ __all__ = [
 ]
 
 _LAZY = {"DEFAULT_CANCEL_SCRIPT": "config", "StreamConfig": "config", "Progress": "progress",
-         "StreamResult": "streamer", "Streamer": "streamer", "stream": "streamer", "scan": "source"}
+         "StreamResult": "status", "Streamer": "streamer", "stream": "streamer", "scan": "source"}
 
 
 def __getattr__(name: str):

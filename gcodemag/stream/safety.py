@@ -4,33 +4,25 @@ On cancel, a printer error, a resend loop, an unresponsive printer or a lost lin
 profile's coil-off lines go out at once, ahead of the window (numbered as the next lines, or after an
 ``M110`` resync when the numbering is broken, or unnumbered after a reset or a reconnect), then the
 cancel script (or ``M112`` if asked). A lost link is reopened to send them. Only an acknowledgement
-counts as proof that the coil is off; :func:`coil_report` says no more than is known.
+counts as proof that the coil is off; :func:`gcodemag.stream.status.coil_report` says no more
+than is known.
 
 :class:`SafetySequence` is the part of :class:`gcodemag.stream.streamer.Streamer` that does this;
-it uses the streamer's link (``_link``, ``_proto``), coil tracker (``_coil``) and its waiting and
-submitting steps (``_wait``, ``_flush_due``, ``_submit_coil``, ``_await_boot``, ``_open``).
+it uses the streamer's link (``_link``, ``_proto``), coil tracker (``_coil``), tally (``_status``)
+and its waiting and submitting steps (``_wait``, ``_flush_due``, ``_submit_coil``, ``_await_boot``,
+``_open``).
 """
 
 from __future__ import annotations
 
 import queue
-from dataclasses import dataclass
 from typing import Literal
 
 from gcodemag.errors import StreamError
 from gcodemag.stream.link import ProtocolFault
-from gcodemag.stream.source import SourceLine
+from gcodemag.stream.status import Sent
 
-__all__ = ["Abort", "Sent", "SafetySequence", "coil_report", "mode_for"]
-
-
-@dataclass(frozen=True, slots=True)
-class Sent:
-    """Tag stored with every submitted line."""
-
-    role: Literal["file", "coil_off", "cancel", "pause", "resume", "final"]
-    coil_after: str
-    source: SourceLine | None = None
+__all__ = ["Abort", "SafetySequence", "mode_for"]
 
 
 class Abort(Exception):
@@ -55,21 +47,6 @@ def mode_for(fault: ProtocolFault) -> Literal["inband", "resync", "reset"]:
     return "inband"
 
 
-def coil_report(aborted: str | None, confirmed: bool | None, coil_acked: str, coil_off_written: bool) -> str:
-    """What is known about the coil at the end, in words (see ``StreamResult.coil_report``)."""
-    # Only an acknowledgement proves the printer ran a line; say no more than is known.
-    if aborted is None:
-        return f"coil {coil_acked}, acknowledged"
-    if confirmed:
-        return "coil off, acknowledged"
-    if confirmed is None:
-        return f"coil {coil_acked}: nothing was sent"
-    if coil_off_written:
-        return f"coil-off sent, not acknowledged (last acknowledged coil state: {coil_acked})"
-    return (f"coil state unknown: no coil-off could be sent (last acknowledged coil state: "
-            f"{coil_acked}); switch it off at the printer")
-
-
 class SafetySequence:
     """The streamer's stopping steps (a base class of the streamer; see the module's notes)."""
 
@@ -77,13 +54,13 @@ class SafetySequence:
         """Coil off, then cancel script (or M112). Returns whether the coil-off was acknowledged."""
         self._state = "stopping"
         self._log("#", f"stopping: {stop.reason}")
-        self._message(f"stopping: {stop.reason}; last acknowledged: {self._where()}")
+        self._message(f"stopping: {stop.reason}; last acknowledged: {self._status.where()}")
         mode = stop.mode
         if mode == "reconnect":
             if not self._reconnect():
                 self._message(f"could not reach the printer again within {self.config.reconnect_timeout_s:g} s; "
                               f"the coil may still be {self._coil.state}")
-                self._coil_lost = self._coil.state != "off"
+                self._status.coil_lost = self._coil.state != "off"
                 return False
             mode = "raw"
         elif mode == "reset":
@@ -100,7 +77,7 @@ class SafetySequence:
             self._raw_coil_off()
         self._state = "aborted"
         self._message(("coil off acknowledged" if confirmed else "coil off NOT acknowledged by the printer")
-                      + f"; stopped after {self._where()}")
+                      + f"; stopped after {self._status.where()}")
         return confirmed
 
     def _raw_coil_off(self) -> None:
@@ -120,7 +97,7 @@ class SafetySequence:
             proto.resync(now)
         else:
             proto.begin_abort()
-        wanted = self._acked_roles.get("coil_off", 0) + len(self._coil.commands_for("off"))
+        wanted = self._status.acked_count("coil_off") + len(self._coil.commands_for("off"))
         self._submit_coil("off", "coil_off")
         if not self.config.emergency_stop:
             for line in self.cancel_script:
@@ -132,7 +109,7 @@ class SafetySequence:
                     self._message(f"cancel script line skipped: {err.message}")
 
         def coil_off_acked() -> bool:
-            return self._acked_roles.get("coil_off", 0) >= wanted
+            return self._status.acked_count("coil_off") >= wanted
 
         deadline = self._now() + self.config.safety_timeout_s
         while self._now() < deadline:
@@ -153,7 +130,7 @@ class SafetySequence:
             except Abort as again:
                 self._log("#", f"during the safety sequence: {again.reason}")
                 if again.mode == "reconnect":
-                    self._coil_lost = not coil_off_acked()
+                    self._status.coil_lost = not coil_off_acked()
                     return coil_off_acked()
         if self.config.emergency_stop and self._link.is_open:
             try:

@@ -17,7 +17,6 @@ from __future__ import annotations
 import queue
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from typing import IO
 
 from gcodemag.errors import GcodemagError, StreamError
@@ -27,72 +26,12 @@ from gcodemag.stream.progress import Progress
 from gcodemag.stream.link import Ack, Outgoing, ProtocolFault
 from gcodemag.stream.protocol import LinkProtocol
 from gcodemag.stream.responses import Busy, Info
-from gcodemag.stream.safety import Abort, SafetySequence, Sent, coil_report, mode_for
+from gcodemag.stream.safety import Abort, SafetySequence, mode_for
 from gcodemag.stream.source import SourceLine, iter_commands
+from gcodemag.stream.status import JobStatus, Sent, StreamResult
 from gcodemag.stream.transport import LinkLost, SerialTransport, WireLog
 
-__all__ = ["StreamResult", "Streamer", "stream"]
-
-
-@dataclass(frozen=True, slots=True)
-class StreamResult:
-    """How a job ended.
-
-    Attributes
-    ----------
-    completed : bool
-        Every line was acknowledged.
-    aborted : str or None
-        Why the job stopped early (None when completed).
-    cancelled : bool
-        It stopped because it was asked to (cancel call, signal, key), not because of a fault.
-    lines_sent, lines_acked : int
-        File commands sent at least once, and acknowledged by the printer.
-    resends : int
-        Lines transmitted again after resend requests.
-    resend_requests, timeouts : int
-        Resend requests received; ack timeouts (each polled with M105).
-    duration_s : float
-        Wall time from opening the port to closing it.
-    coil_state : str
-        Last coil state sent to the printer: "N", "S", "off", or "unknown" when the link was lost
-        with the coil possibly on.
-    coil_off_confirmed : bool or None
-        Whether the printer acknowledged the coil-off lines of the safety sequence (None: no safety
-        sequence was needed).
-    last_acked_line : int or None
-        1-based input line number of the last acknowledged command.
-    last_acked_layer : int or None
-        Its 0-based layer.
-    last_acked_z_mm : float or None
-        Its layer height, when the slicer wrote one.
-    advanced_ok : bool
-        The firmware reported ADVANCED_OK.
-    window : int
-        Lines in flight that were allowed.
-    coil_report : str
-        What is known about the coil at the end, in words: ``"coil off, acknowledged"`` only when the
-        printer acknowledged the line that switched it off; otherwise what was sent and what was not
-        (``"coil-off sent, not acknowledged ..."``, ``"coil state unknown ..."``).
-    """
-
-    completed: bool
-    aborted: str | None
-    cancelled: bool
-    lines_sent: int
-    lines_acked: int
-    resends: int
-    resend_requests: int
-    timeouts: int
-    duration_s: float
-    coil_state: str
-    coil_off_confirmed: bool | None
-    last_acked_line: int | None
-    last_acked_layer: int | None
-    last_acked_z_mm: float | None
-    advanced_ok: bool
-    window: int
-    coil_report: str = ""
+__all__ = ["Streamer", "stream"]
 
 
 class Streamer(SafetySequence):
@@ -151,18 +90,10 @@ class Streamer(SafetySequence):
         self._coil_at_pause = "off"
         self._duty_at_pause = 0.0
         self._hurry = False
-        self._lines_sent = 0
-        self._lines_acked = 0
-        self._last_acked: SourceLine | None = None
-        self._coil_acked = "off"
-        self._first_send_s: float | None = None
+        self._status = JobStatus()
         self._last_progress_s = 0.0
         self._source_done = False
         self._ran = False
-        self._coil_lost = False
-        self._coil_off_written = False  # a coil-off line of the safety sequence reached the port
-        self._cancelled = False
-        self._acked_roles: dict[str, int] = {}
 
     # -- requests (any thread, or a signal handler: SimpleQueue.put is reentrant) ----------------
 
@@ -205,7 +136,7 @@ class Streamer(SafetySequence):
             except Abort as stop:
                 # nothing was sent yet: there is nothing to make safe
                 aborted = stop.reason
-                self._cancelled = stop.kind == "cancel"
+                self._status.cancelled = stop.kind == "cancel"
                 self._message(f"stopped before the job started: {stop.reason}")
                 return self._result(aborted, None)
             self._state = "streaming"
@@ -213,11 +144,11 @@ class Streamer(SafetySequence):
                 self._stream(source)
             except Abort as stop:
                 aborted = stop.reason
-                self._cancelled = stop.kind == "cancel"
+                self._status.cancelled = stop.kind == "cancel"
                 confirmed = self._make_safe(stop)
             except KeyboardInterrupt:
                 aborted = "interrupted (KeyboardInterrupt)"
-                self._cancelled = True
+                self._status.cancelled = True
                 confirmed = self._make_safe(Abort(aborted, "inband", "cancel"))
             except Exception as err:
                 # a bug or a failing callback must still leave the coil off before it propagates
@@ -300,7 +231,7 @@ class Streamer(SafetySequence):
                     continue
                 self._state = "done"
                 self._progress(force=True)
-                self._message(f"done: {self._lines_acked} lines acknowledged")
+                self._message(f"done: {self._status.lines_acked} lines acknowledged")
                 return
             self._wait(proto.deadline_s())
 
@@ -310,9 +241,7 @@ class Streamer(SafetySequence):
             self._proto.submit(src.command, Sent("file", self._coil.state, src))
         except StreamError as err:
             raise Abort(f"line {src.index + 1}: {err.message}", "inband", "input") from None
-        self._lines_sent += 1
-        if self._first_send_s is None:
-            self._first_send_s = self._now()
+        self._status.sent(self._now())
 
     def _submit_coil(self, state: str, role: str, duty_r: float = 1.0) -> None:
         """The profile's lines for ``state`` at ``duty_r``, out of band: they go ahead of the window."""
@@ -333,7 +262,7 @@ class Streamer(SafetySequence):
             self._coil_at_pause = self._coil.state
             self._duty_at_pause = self._coil.duty_r
             self._submit_coil("off", "pause")
-            where = self._where()
+            where = self._status.where()
             self._message(f"paused after {where}; coil off (was {self._coil_at_pause})")
             self._progress(force=True)
 
@@ -462,11 +391,7 @@ class Streamer(SafetySequence):
         tag = ack.tag
         if not isinstance(tag, Sent):
             return
-        self._coil_acked = tag.coil_after
-        self._acked_roles[tag.role] = self._acked_roles.get(tag.role, 0) + 1
-        if tag.role == "file" and tag.source is not None:
-            self._lines_acked += 1
-            self._last_acked = tag.source
+        self._status.acked(tag)
 
     def _flush_due(self) -> None:
         deadline = self._proto.deadline_s()
@@ -487,23 +412,12 @@ class Streamer(SafetySequence):
             raise Abort(err.message, "reconnect", "disconnect") from None
         self._log(">", out.text)
         if self._state == "stopping" and out.command == self._coil.commands_for("off")[-1]:
-            self._coil_off_written = True
+            self._status.coil_off_written = True
 
     # -- progress, messages, log ------------------------------------------------------------------
 
     def _now(self) -> float:
         return time.monotonic()
-
-    def _where(self) -> str:
-        src = self._last_acked
-        if src is None:
-            return "no line yet"
-        text = f"line {src.index + 1} ({src.command!r})"
-        if src.layer is not None:
-            text += f", layer {src.layer}"
-        if src.z_mm is not None:
-            text += f" at Z {src.z_mm:g} mm"
-        return text
 
     def _message(self, text: str) -> None:
         self._log("#", text)
@@ -525,41 +439,11 @@ class Streamer(SafetySequence):
     def progress(self) -> Progress:
         """A snapshot of where the job is."""
         now = self._now()
-        src = self._last_acked
-        done = src.bytes_end if src is not None else 0
-        total = self.total_bytes
-        percent = None if not total else min(100.0, 100.0 * done / total)
-        eta, eta_source = None, None
-        if src is not None and self._time_remaining_s is not None:
-            eta, eta_source = float(self._time_remaining_s(src.index)), "simulator"
-        elif src is not None and total and done and self._first_send_s is not None:
-            eta, eta_source = (now - self._first_send_s) * (total - done) / done, "bytes"
-        if self._state == "done":
-            eta = 0.0
-            percent = None if percent is None else 100.0  # trailing comments are never acknowledged
-        return Progress(
-            state=self._state, lines_sent=self._lines_sent, lines_acked=self._lines_acked, bytes_done=done,
-            total_bytes=total, percent=percent, line=None if src is None else src.index + 1,
-            layer=None if src is None else src.layer, z_mm=None if src is None else src.z_mm,
-            coil=self._coil_acked, eta_s=eta, eta_source=eta_source, elapsed_s=now - self._t0,
-            resend_requests=self._proto.resend_requests, timeouts=self._proto.timeouts,
-            temperatures=self._proto.last_temperatures)
+        return self._status.progress(self._state, now, now - self._t0, self.total_bytes, self._time_remaining_s,
+                                     self._proto)
 
     def _result(self, aborted: str | None, confirmed: bool | None) -> StreamResult:
-        src = self._last_acked
-        coil = self._coil.state
-        if aborted is not None and not confirmed and self._coil_lost:
-            coil = "unknown"
-        return StreamResult(
-            completed=aborted is None, aborted=aborted, cancelled=self._cancelled, lines_sent=self._lines_sent,
-            lines_acked=self._lines_acked, resends=self._proto.retransmissions,
-            resend_requests=self._proto.resend_requests, timeouts=self._proto.timeouts,
-            duration_s=self._now() - self._t0, coil_state=coil, coil_off_confirmed=confirmed,
-            last_acked_line=None if src is None else src.index + 1,
-            last_acked_layer=None if src is None else src.layer,
-            last_acked_z_mm=None if src is None else src.z_mm,
-            advanced_ok=self._proto.advanced_ok, window=self._proto.window,
-            coil_report=coil_report(aborted, confirmed, self._coil_acked, self._coil_off_written))
+        return self._status.result(aborted, confirmed, self._coil.state, self._now() - self._t0, self._proto)
 
 
 def stream(lines: Iterable[str], config: StreamConfig, **options) -> StreamResult:

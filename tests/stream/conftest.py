@@ -17,7 +17,8 @@ from gcodemag.cli.terminal import job_controls
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
 from gcodemag.stream.config import StreamConfig
 from gcodemag.stream.link import ProtocolConfig
-from gcodemag.stream.streamer import Streamer, StreamResult
+from gcodemag.stream.status import StreamResult
+from gcodemag.stream.streamer import Streamer
 from gcodemag.stream.wire import command_text
 
 COIL = {"N": ["M3 S255"], "S": ["M4 S255"], "off": ["M5"]}
