@@ -1,13 +1,14 @@
 """Streaming G-code to a printer: the host protocol (pure), the serial streamer and its progress display.
 
-* ``wire`` (line framing), ``responses`` (what the firmware says), ``link`` (settings and records),
-  ``handshake``, ``resend`` and ``protocol`` (the link state machine) have no I/O and import
-  nothing beyond the standard library and the G-code lexer;
+* ``wire`` (line framing), ``responses`` (what the firmware says), ``link`` (settings and records)
+  and the link state machine (``protocol``, with its parts ``handshake``, ``acks``, ``resend`` and
+  ``timeouts``) have no I/O and import nothing beyond the standard library and the G-code lexer;
 * ``config`` holds a job's options, ``source`` reads the input through :mod:`gcodemag.gcode` (layers,
   comments), ``coil`` follows the coil state;
-* ``transport`` is the serial port (pyserial) and its reader thread, ``safety`` the coil-off and
-  cancel sequence, ``streamer`` the scheduling loop, ``status`` its tally and result, ``progress``
-  the progress snapshot and display.
+* ``transport`` is the serial port (pyserial) and its reader thread; ``streamer`` the scheduling
+  loop, with its parts ``connection`` (opening, boot banner, handshake), ``pausing`` and ``safety``
+  (the coil-off and cancel sequence); ``status`` its tally and result; ``progress`` the progress
+  snapshot and display.
 
 No module here installs signal handlers, reads the terminal, prints or exits: the ``gcodemag stream``
 command does that (:mod:`gcodemag.cli.stream`, :mod:`gcodemag.cli.terminal`). All but the protocol

@@ -4,7 +4,8 @@ The link state machine, a pure function of the lines fed in and the times passed
 the resend history and the ack timeout. Lines are framed by :mod:`gcodemag.stream.wire` and the
 firmware's answers parsed by :mod:`gcodemag.stream.responses`; :class:`LinkProtocol` decides what
 they mean, with its handshake in :mod:`gcodemag.stream.handshake` and its resend recovery in
-:mod:`gcodemag.stream.resend` (the records they share, settings included, are in
+:mod:`gcodemag.stream.resend`, its ``ok`` handling in :mod:`gcodemag.stream.acks` and its ack
+timeouts in :mod:`gcodemag.stream.timeouts` (the records they share, settings included, are in
 :mod:`gcodemag.stream.link`). The transport (:mod:`gcodemag.stream.transport`) only moves bytes, and
 the streamer (:mod:`gcodemag.stream.streamer`) calls this.
 
@@ -29,8 +30,9 @@ from collections import deque
 from typing import Literal
 
 from gcodemag.gcode.lexer import command_word
+from gcodemag.stream.acks import Acknowledgements
 from gcodemag.stream.handshake import Handshake
-from gcodemag.stream.link import Ack, Entry, Kind, Outgoing, ProtocolConfig, ProtocolFault, Received, Tx
+from gcodemag.stream.link import Entry, Kind, Outgoing, ProtocolConfig, ProtocolFault, Received, Tx
 from gcodemag.stream.resend import ResendRecovery
 from gcodemag.stream.responses import (
     Busy,
@@ -46,6 +48,7 @@ from gcodemag.stream.responses import (
     TemperatureReport,
     parse_response,
 )
+from gcodemag.stream.timeouts import AckTimeouts
 from gcodemag.stream.wire import (
     HANDSHAKE_COMMAND,
     POLL_COMMAND,
@@ -58,7 +61,7 @@ from gcodemag.stream.wire import (
 __all__ = ["LinkProtocol"]
 
 
-class LinkProtocol(ResendRecovery):
+class LinkProtocol(Acknowledgements, ResendRecovery, AckTimeouts):
     """Host side of the link: what to send, when, and what each response means.
 
     Usage: :meth:`begin` (handshake), then repeatedly :meth:`submit` new commands while
@@ -291,65 +294,6 @@ class LinkProtocol(ResendRecovery):
             deadline = self._settle_at_s if deadline is None else min(deadline, self._settle_at_s)
         return deadline
 
-    def _on_timeout(self, now_s: float) -> None:
-        settle = self._settle_at_s is not None and now_s >= self._settle_at_s
-        ack_limit = self._ack_deadline()
-        self._settle_at_s = None
-        if ack_limit is not None and now_s >= ack_limit:
-            self.timeouts += 1
-            self._timeouts_in_row += 1
-            if self._timeouts_in_row > self.config.max_timeouts:
-                raise ProtocolFault("timeout", f"the printer stopped answering: {self._timeouts_in_row - 1} "
-                                    f"polls with {POLL_COMMAND} went unanswered")
-        elif not settle:
-            return
-        if self._hold_from is not None:
-            self._rewind(self._floor, stale=0)
-            self._last_activity_s = now_s
-            return
-        if self._send_ptr < self._next_n:
-            # resends are waiting for the window: the first of them, pushed past the window, probes
-            # as well as an M105 would (taken or refused, the answer is definite) and floods nothing
-            self._stale = 0
-            self._force_until = max(self._force_until, self._send_ptr)
-            self._last_activity_s = now_s
-            return
-        self._append_poll(now_s)
-
-    def _ack_deadline(self) -> float | None:
-        if not self._inflight:
-            return None
-        return self._last_activity_s + self._ack_limit_s()
-
-    def _ack_limit_s(self) -> float:
-        """How long the link may stay silent before it is polled.
-
-        A long command follows the firmware's busy keepalive. Marlin (gcode/gcode.cpp,
-        ``GcodeSuite::host_keepalive``) prints ``busy: processing`` / ``paused for user`` /
-        ``paused for input`` every ``host_keepalive_interval`` seconds while ``busy_state`` is not
-        ``NOT_BUSY``, i.e. while a command handler blocks (``planner.synchronize()`` for M400, homing,
-        heater waits, dwell); the interval is set by M113 (gcode/host/M113.cpp, at most 60 s). So
-        while busy lines keep coming the wait goes on (each one moves ``_last_activity_s``); once
-        none has come for an interval plus a margin, the command has ended and its ``ok`` was lost,
-        or the printer is gone: poll. A firmware that never sent a busy line may simply not have the
-        feature (HOST_KEEPALIVE_FEATURE off, Klipper): it is polled once at the same point (an idle
-        printer answers at once), then only every ``long_command_timeout_s``.
-        """
-        if not any(tx.entry.is_long for tx in self._inflight):
-            return self.config.ack_timeout_s
-        keepalive = self._keepalive_s
-        if keepalive > 0 and (self.busy_seen or self._timeouts_in_row == 0):
-            return keepalive + self.config.keepalive_margin_s
-        return self.config.long_command_timeout_s
-
-    def _append_poll(self, now_s: float) -> None:
-        # A numbered M105 is a probe: accepted, its "ok T:" proves every earlier line was taken;
-        # rejected, the error says exactly which line the firmware wants. It is never a duplicate.
-        self.polls += 1
-        self._stale = 0  # anything still on the wire arrives before the poll does
-        self.submit(POLL_COMMAND, None, kind="poll", oob=True)
-        self._last_activity_s = now_s
-
     # -- receiving ---------------------------------------------------------------------------------
 
     def receive(self, text: str, now_s: float) -> Received:
@@ -402,95 +346,6 @@ class LinkProtocol(ResendRecovery):
             self._settle_at_s = now_s
             return Received(response, note="printer idle while lines are in flight")
         return Received(response)
-
-    def _on_ok(self, ok: Ok, now_s: float, after_resend: bool) -> Received:
-        if ok.temperatures:
-            self.last_temperatures = ok.temperatures
-        if self.state == "new":
-            return Received(ok)
-        if self.state == "raw":
-            return Received(ok, self._pop_head(now_s))
-        if self.advanced_ok and ok.buffer_free is not None:
-            self.capacity = max(self.capacity or 1, ok.buffer_free + 1)
-        if ok.temperatures and any(tx.entry.is_m105 for tx in self._inflight):
-            self._m105_has_temps = True
-            return Received(ok, self._pop_through_m105(now_s))
-        if self.numbered and ok.line is not None and (self.advanced_ok or ok.line >= self._acked_n):
-            return Received(ok, self._ack_through(ok.line, now_s))
-        if self.numbered and self.advanced_ok:
-            # with ADVANCED_OK every ok for a numbered line names it; a bare one answers a resend
-            if self._inflight and self._inflight[0].n is None:
-                return Received(ok, self._pop_head(now_s))
-            return Received(ok, note="ok without a line number ignored")
-        if self._resync_n is not None:
-            return Received(ok, note="ok before the resync barrier ignored")
-        if after_resend and self._swallow_resend_ok():
-            return Received(ok, note="ok after the resend request")
-        if self._inflight and self._inflight[0].entry.is_m105 and self._m105_has_temps:
-            return Received(ok, note="extra ok ignored (M105 answers with temperatures)")
-        return Received(ok, self._pop_head(now_s))
-
-    def _swallow_resend_ok(self) -> bool:
-        # Marlin 1.1 sends an ok after "Resend:", 2.x does not, and a host cannot tell the two apart
-        # for certain. Without a setting the next bare ok is taken for the resend's own: if that was
-        # wrong, one ok too few was counted, which only holds the window shut until the numbered
-        # M105 that follows every resend in plain mode answers; counting one too many would let
-        # more lines out than the firmware has room for.
-        cfg = self.config.ok_after_resend
-        return True if cfg is None else cfg
-
-    def _pop_head(self, now_s: float) -> tuple[Ack, ...]:
-        if not self._inflight:
-            return ()
-        tx = self._inflight.popleft()
-        return self._acked([tx], now_s)
-
-    def _pop_through_m105(self, now_s: float) -> tuple[Ack, ...]:
-        popped = []
-        while self._inflight:
-            tx = self._inflight.popleft()
-            popped.append(tx)
-            if tx.entry.is_m105:
-                break
-        return self._acked(popped, now_s)
-
-    def _ack_through(self, n: int, now_s: float) -> tuple[Ack, ...]:
-        popped = [tx for tx in self._inflight if tx.n is not None and tx.n <= n]
-        self._inflight = deque(tx for tx in self._inflight if tx.n is None or tx.n > n)
-        return self._acked(popped, now_s, through=n)
-
-    def _acked(self, txs: list[Tx], now_s: float, through: int | None = None) -> tuple[Ack, ...]:
-        acks: list[Ack] = []
-        top = through
-        for tx in txs:
-            if tx.n is None:
-                acks.append(Ack(None, tx.entry.command, tx.entry.kind, tx.entry.tag))
-            elif top is None or tx.n > top:
-                top = tx.n
-        if top is not None and top > self._acked_n:
-            # taking line n implies taking every line before it (the firmware keeps order)
-            for n in range(self._acked_n + 1, top + 1):
-                entry = self._history.get(n)
-                if entry is not None:
-                    acks.append(Ack(n, entry.command, entry.kind, entry.tag))
-            self._acked_n = top
-            self._prune()
-        if txs or acks:
-            self._last_activity_s = now_s
-            self._timeouts_in_row = 0
-        if self._hold_from is not None and self._acked_n >= self._hold_from - 1:
-            self._hold_from = None
-            self._resync_n = None
-        if self._rewind_n is not None and self._acked_n >= self._rewind_n:
-            self._settle_at_s = None
-        if not self._inflight:
-            self._settle_at_s = None
-        return tuple(acks)
-
-    def _prune(self) -> None:
-        keep_from = self._acked_n - max(self.config.history_margin, 4 * self.window)
-        for n in [k for k in self._history if k < keep_from]:
-            del self._history[n]
 
     # -- stopping ----------------------------------------------------------------------------------
 

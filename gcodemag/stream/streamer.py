@@ -22,8 +22,10 @@ from typing import IO
 from gcodemag.errors import GcodemagError, StreamError
 from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.config import DEFAULT_CANCEL_SCRIPT, StreamConfig
+from gcodemag.stream.connection import Connection
 from gcodemag.stream.progress import Progress
 from gcodemag.stream.link import Ack, Outgoing, ProtocolFault
+from gcodemag.stream.pausing import Pausing
 from gcodemag.stream.protocol import LinkProtocol
 from gcodemag.stream.responses import Busy, Info
 from gcodemag.stream.safety import Abort, SafetySequence, mode_for
@@ -34,7 +36,7 @@ from gcodemag.stream.transport import LinkLost, SerialTransport, WireLog
 __all__ = ["Streamer", "stream"]
 
 
-class Streamer(SafetySequence):
+class Streamer(Connection, Pausing, SafetySequence):
     """Sends G-code lines to a printer and keeps the coil safe.
 
     Parameters
@@ -159,47 +161,6 @@ class Streamer(SafetySequence):
             self._link.close()
             self._wire.flush()
 
-    # -- connection -------------------------------------------------------------------------------
-
-    def _open(self) -> None:
-        self._link.open()
-        self._log("#", f"port {self.config.port} open")
-
-    def _connect(self) -> None:
-        self._open()
-        if self.config.startup_wait_s > 0:
-            self._await_boot(self.config.startup_wait_s, need_start=True)
-        for out in self._proto.begin(self._now()):
-            self._write(out)
-        while self._proto.state == "handshake":
-            try:
-                outs = self._proto.due(self._now())
-            except ProtocolFault as fault:
-                raise StreamError(f"the printer on {self.config.port} does not answer: {fault.message}") from None
-            for out in outs:
-                self._write(out)
-            self._wait(self._proto.deadline_s())
-        mode = "ADVANCED_OK, window %d" % self._proto.window if self._proto.advanced_ok else \
-            "window %d" % self._proto.window
-        self._message(f"connected to {self.config.port} ({mode})")
-
-    def _await_boot(self, limit_s: float, *, need_start: bool) -> None:
-        """Wait for ``start`` (if ``need_start``) and then for the banner to end, within ``limit_s``."""
-        deadline = self._now() + limit_s
-        seen_start = not need_start
-        last_rx = self._now()
-        while True:
-            now = self._now()
-            if now >= deadline:
-                return
-            if seen_start and now - last_rx >= self.config.boot_quiet_s:
-                return
-            until = deadline if not seen_start else min(deadline, last_rx + self.config.boot_quiet_s)
-            for lines in self._wait_raw(until - now):
-                last_rx = self._now()
-                if any(line.strip().lower() == "start" for line in lines):
-                    seen_start = True
-
     # -- the job ----------------------------------------------------------------------------------
 
     def _stream(self, source: Iterator[SourceLine]) -> None:
@@ -249,38 +210,6 @@ class Streamer(SafetySequence):
             self._coil.feed(line)
             self._proto.submit(line, Sent(role, self._coil.state), kind="safety", oob=True)
 
-    def _apply_pause_requests(self) -> None:
-        if self._pause_requested and not self._paused:
-            # a multi-line coil command is finished first, so that its pins end consistent
-            if self._coil.mid_sequence and self._pause_deferred < 8 and not self._source_done:
-                self._pause_deferred += 1
-                return
-            self._pause_requested = False
-            self._pause_deferred = 0
-            self._paused = True
-            self._state = "paused"
-            self._coil_at_pause = self._coil.state
-            self._duty_at_pause = self._coil.duty_r
-            self._submit_coil("off", "pause")
-            where = self._status.where()
-            self._message(f"paused after {where}; coil off (was {self._coil_at_pause})")
-            self._progress(force=True)
-
-    def _resume(self) -> None:
-        if self._pause_requested and not self._paused:
-            self._pause_requested = False
-            return
-        if not self._paused:
-            return
-        self._paused = False
-        self._state = "streaming"
-        if self._coil_at_pause in ("N", "S"):
-            self._submit_coil(self._coil_at_pause, "resume", self._duty_at_pause)
-            self._message(f"resumed; coil {self._coil_at_pause} restored at duty {self._duty_at_pause:.3g}")
-        else:
-            self._message("resumed")
-        self._progress(force=True)
-
     # -- waiting and events -----------------------------------------------------------------------
 
     def _wait(self, deadline_s: float | None) -> None:
@@ -312,30 +241,6 @@ class Streamer(SafetySequence):
                 return
             self._handle(event)
 
-    def _wait_raw(self, timeout_s: float) -> list[list[str]]:
-        """Wait for received lines without feeding the protocol (boot banner); honours cancel."""
-        batches = []
-        try:
-            event = self._events.get(timeout=max(0.0, timeout_s))
-        except queue.Empty:
-            return batches
-        pending = [event]
-        while True:
-            try:
-                pending.append(self._events.get_nowait())
-            except queue.Empty:
-                break
-        for ev in pending:
-            if ev[0] == "rx" and ev[1] == self._link.generation:
-                for text in ev[3]:
-                    self._log("<", text, ev[2])
-                batches.append(ev[3])
-            elif ev[0] == "lost" and ev[1] == self._link.generation:
-                raise Abort(f"link lost: {ev[2]}", "reconnect", "disconnect")
-            elif ev[0] == "cancel":
-                self._handle(ev)
-        return batches
-
     def _handle(self, event: tuple) -> None:
         kind = event[0]
         if kind == "rx":
@@ -366,10 +271,6 @@ class Streamer(SafetySequence):
             self._message("second cancel: sending the coil-off line raw and leaving")
             return
         raise Abort(reason, "inband", "cancel")
-
-    def _request_pause(self) -> None:
-        if self._state == "streaming" and not self._paused:
-            self._pause_requested = True
 
     def _receive(self, text: str, at_s: float) -> None:
         self._log("<", text, at_s)
