@@ -277,6 +277,22 @@ def test_keyboard_interrupt_without_handlers_still_stops_safely(make_printer):
     _assert_stopped_safely(printer, run, lines)
 
 
+def test_the_library_streamer_leaves_signals_and_the_terminal_alone(make_printer):
+    # a notebook's Streamer: run on the main thread, it installs no handler of its own (the
+    # command's are in gcodemag.cli.terminal)
+    printer = make_printer()
+    lines = job(layers=3, segments=40)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGHUP)}
+    during: dict = {}
+
+    def look(streamer):
+        when(printer, executed_count(40), lambda: during.update({s: signal.getsignal(s) for s in before}))
+
+    run = stream_to(printer, lines, in_thread=False, on_start=look)
+    assert run.result.completed
+    assert during == before
+
+
 def test_cancel_with_a_full_buffer_sends_the_coil_off_at_once(make_printer):
     # slow moves keep the 4-slot buffer full: the coil-off must not wait for the window
     printer = make_printer(advanced_ok=True, time_scale=1.0, planner_blocks=2, keepalive_s=0.05)
