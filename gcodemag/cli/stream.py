@@ -58,7 +58,11 @@ def add_commands(group: click.Group, *,
         part-frame map is placed (printed before streaming).
     """
     resolve = resolve_profile or _default_resolve_profile
+    _add_stream(group, resolve, process_input, estimate_time, describe_placement)
+    _add_emulate(group, resolve)
 
+
+def _add_stream(group, resolve, process_input, estimate_time, describe_placement) -> None:
     @group.command("stream")
     @click.argument("input", metavar="INPUT")
     @click.option("--port", required=True, metavar="PORT",
@@ -183,6 +187,8 @@ def add_commands(group: click.Group, *,
             sys.exit(130)
         raise StreamError(f"{result.aborted}; last acknowledged: {where}", file=input)
 
+
+def _add_emulate(group, resolve) -> None:
     @group.command("emulate")
     @click.option("--profile", default=None, metavar="NAME|PATH",
                   help="Printer profile: coil commands, dialect and command buffer to emulate.")
