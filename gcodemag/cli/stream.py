@@ -116,8 +116,8 @@ def _add_stream(group, resolve, process_input, estimate_time, describe_placement
         """
         from gcodemag.io import Outputs, readable_path
         from gcodemag.stream.config import StreamConfig
-        from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.link import ProtocolConfig
+        from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.source import scan
         from gcodemag.stream.streamer import Streamer
 

@@ -23,9 +23,9 @@ from gcodemag.errors import GcodemagError, StreamError
 from gcodemag.stream.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.config import DEFAULT_CANCEL_SCRIPT, StreamConfig
 from gcodemag.stream.connection import Connection
-from gcodemag.stream.progress import Progress
 from gcodemag.stream.link import Ack, Outgoing, ProtocolFault
 from gcodemag.stream.pausing import Pausing
+from gcodemag.stream.progress import Progress
 from gcodemag.stream.protocol import LinkProtocol
 from gcodemag.stream.responses import Busy, Info
 from gcodemag.stream.safety import Abort, SafetySequence, mode_for

@@ -5,9 +5,9 @@ from __future__ import annotations
 import click
 from click.testing import CliRunner
 
+from gcodemag.cli.stream import add_commands
 from gcodemag.emulate import EmulatorConfig, VirtualPrinter
 from gcodemag.errors import StreamError
-from gcodemag.cli.stream import add_commands
 from gcodemag.stream.profile import DEFAULT_STREAM_PROFILE, StreamProfile, stream_profile_from
 
 from .conftest import COIL, job

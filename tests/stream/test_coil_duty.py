@@ -7,8 +7,8 @@ import pytest
 
 from gcodemag.coilstate import CoilMatcher
 from gcodemag.profiles import list_profiles, load_profile
-from gcodemag.stream.profile import stream_profile_from
 from gcodemag.stream.coil import CoilTracker
+from gcodemag.stream.profile import stream_profile_from
 
 from .conftest import commands, delivered, executed_count, stream_to, when
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import io
 
-from gcodemag.stream.responses import HeaterReading
 from gcodemag.stream.progress import Progress, ProgressPrinter, format_bar, format_duration, format_status
+from gcodemag.stream.responses import HeaterReading
 
 
 def snapshot(**overrides) -> Progress:

@@ -12,8 +12,8 @@ import pytest
 from gcodemag.emulate import Faults
 from gcodemag.errors import StreamError
 from gcodemag.stream.link import ProtocolConfig
-from gcodemag.stream.streamer import Streamer
 from gcodemag.stream.source import scan
+from gcodemag.stream.streamer import Streamer
 
 from .conftest import COIL, FAST, commands, delivered, executed_count, job, stream_config, stream_to, when
 
