@@ -57,7 +57,7 @@ main.add_command(slicer_group)
 
 def _register_stream() -> None:
     from ..frame import describe_placement
-    from ..stream.cli_commands import add_commands as stream_commands
+    from .stream import add_commands as stream_commands
     stream_commands(main, process_input=_stream_process, estimate_time=_stream_eta,
                     describe_placement=describe_placement)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from gcodemag.stream.protocol import checksum
+from gcodemag.stream.wire import checksum
 
 __all__ = ["Framed", "leading_n", "unframe", "emergency_command", "check_numbered"]
 

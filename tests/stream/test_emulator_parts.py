@@ -16,7 +16,7 @@ from gcodemag.emulate.firmware import read_command
 from gcodemag.emulate.framing import check_numbered, emergency_command, leading_n, unframe
 from gcodemag.emulate.motion import MotionState
 from gcodemag.emulate.records import new_counters
-from gcodemag.stream.protocol import format_numbered
+from gcodemag.stream.wire import format_numbered
 
 
 def _wire(n: int, command: str) -> str:

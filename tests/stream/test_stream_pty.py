@@ -11,10 +11,11 @@ import pytest
 
 from gcodemag.emulate import Faults
 from gcodemag.errors import StreamError
-from gcodemag.stream.host import StreamConfig, Streamer
+from gcodemag.stream.link import ProtocolConfig
 from gcodemag.stream.source import scan
+from gcodemag.stream.streamer import Streamer
 
-from .conftest import COIL, FAST, commands, delivered, executed_count, job, stream_to, when
+from .conftest import COIL, FAST, commands, delivered, executed_count, job, stream_config, stream_to, when
 
 FAULTS = Faults(corrupt_rate=0.03, lost_ok_rate=0.02, resend_without_ok_rate=0.3)
 
@@ -133,7 +134,7 @@ def test_plain_window_is_configurable_and_capped_by_the_command_buffer(make_prin
     assert run.result.completed and run.result.window == 3
     assert printer.stats().max_in_flight == 3
     with pytest.raises(StreamError, match="window"):
-        StreamConfig(port="loop://", window=5, command_buffer=4).protocol_config()
+        ProtocolConfig(window=5, command_buffer=4)
 
 
 def test_lost_ok_recovers_through_the_m105_poll(make_printer):
@@ -274,6 +275,22 @@ def test_keyboard_interrupt_without_handlers_still_stops_safely(make_printer):
                                             lambda: os.kill(os.getpid(), signal.SIGINT)))
     assert run.result.aborted == "interrupted (KeyboardInterrupt)"
     _assert_stopped_safely(printer, run, lines)
+
+
+def test_the_library_streamer_leaves_signals_and_the_terminal_alone(make_printer):
+    # a notebook's Streamer: run on the main thread, it installs no handler of its own (the
+    # command's are in gcodemag.cli.terminal)
+    printer = make_printer()
+    lines = job(layers=3, segments=40)
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGUSR1, signal.SIGHUP)}
+    during: dict = {}
+
+    def look(streamer):
+        when(printer, executed_count(40), lambda: during.update({s: signal.getsignal(s) for s in before}))
+
+    run = stream_to(printer, lines, in_thread=False, on_start=look)
+    assert run.result.completed
+    assert during == before
 
 
 def test_cancel_with_a_full_buffer_sends_the_coil_off_at_once(make_printer):
@@ -453,6 +470,17 @@ def test_a_file_ending_with_the_coil_on_is_switched_off(make_printer):
     assert any("ends with the coil N" in m for m in run.messages)
 
 
+def test_parenthesis_comments_stay_on_the_host(make_printer):
+    # "( )" comments are comments: nothing of them reaches the printer, and the coil lines they
+    # annotate still switch the coil
+    printer = make_printer()
+    lines = ["(part: bar)", "G28 (home)", "M3 S255 (coil N)", "G1 X1 (edge) Y2 E0.1 F1800", "M5 (coil off)"]
+    run = stream_to(printer, lines)
+    assert run.result.completed
+    assert delivered(printer) == ["G28", "M3 S255", "G1 X1 Y2 E0.1 F1800", "M5"]
+    assert [e.state for e in printer.coil_log() if e.reason == "command"] == ["N", "off"]
+
+
 # -- dialects, input errors, handshake -------------------------------------------------------------
 
 
@@ -502,7 +530,7 @@ def test_too_long_line_from_a_generator_aborts_safely(make_printer):
 
 def test_no_answer_to_the_handshake_raises(make_printer):
     printer = make_printer(faults=Faults(hang_at_line=0))
-    streamer = Streamer(StreamConfig(port=printer.port, **{**FAST, "handshake_attempts": 2}),
+    streamer = Streamer(stream_config(printer.port, **{**FAST, "handshake_attempts": 2}),
                         coil_commands=COIL)
     with pytest.raises(StreamError, match="does not answer"):
         streamer.run(["G1 X1"])
@@ -510,7 +538,7 @@ def test_no_answer_to_the_handshake_raises(make_printer):
 
 def test_unopenable_port_raises():
     with pytest.raises(StreamError, match="cannot open"):
-        Streamer(StreamConfig(port="/nonexistent/ttyUSB9", **FAST), coil_commands=COIL).run(["G1 X1"])
+        Streamer(stream_config("/nonexistent/ttyUSB9", **FAST), coil_commands=COIL).run(["G1 X1"])
 
 
 def test_opening_the_port_waits_for_the_boot_banner(make_printer):
@@ -557,7 +585,7 @@ def test_byte_proportional_eta_is_labelled(make_printer):
 
 
 def test_streamer_runs_once():
-    streamer = Streamer(StreamConfig(port="/nonexistent", **FAST), coil_commands=COIL)
+    streamer = Streamer(stream_config("/nonexistent", **FAST), coil_commands=COIL)
     with pytest.raises(StreamError):
         streamer.run([])
     with pytest.raises(StreamError, match="runs once"):
