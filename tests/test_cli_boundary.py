@@ -12,9 +12,11 @@ import pytest
 import gcodemag
 
 PKG = Path(gcodemag.__file__).resolve().parent
-#: The CLI itself; stream/ and emulate/ until their click and terminal code has moved into
-#: gcodemag/cli/ (issue 12), when they leave this list.
-OUTSIDE = ("cli", "_entry.py", "stream", "emulate")
+#: The CLI itself and the console script.
+OUTSIDE = ("cli", "_entry.py")
+#: The one exception, by module and offence: the virtual printer sets up the pseudo-terminal it
+#: *is* (raw mode on its own pty), not the user's terminal.
+ALLOWED = {"emulate/link.py": {"import termios", "import tty"}}
 #: Calls that talk to the user or end the process.
 CALLS = {"print", "input", "exit", "quit", "sys.exit", "os._exit", "signal.signal", "click.echo",
          "click.secho", "click.confirm", "click.prompt", "sys.stdin.read", "sys.stdin.readline",
@@ -63,4 +65,6 @@ def test_the_check_sees_each_kind_of_offence():
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PKG)))
 def test_no_printing_or_exiting_below_the_cli(path):
-    assert _offences(path.read_text(encoding="utf-8")) == []
+    allowed = ALLOWED.get(path.relative_to(PKG).as_posix(), set())
+    found = [o for o in _offences(path.read_text(encoding="utf-8")) if o.split(": ", 1)[1] not in allowed]
+    assert found == []
