@@ -4,18 +4,13 @@ polarity (checked by an independent reader, tests/core/oracle.py), coil off at t
 from __future__ import annotations
 
 import pathlib
-import re
 
 import numpy as np
 import pytest
 
 import gcodemag
-from gcodemag.polemap import load_pole_map
-from gcodemag.process import MARK, is_marked
-from gcodemag.profiles import load_profile
 
-
-from .oracle import CORPUS, SAMPLES, points_along, walk
+from .oracle import CORPUS, SAMPLES, is_inserted, points_at, read_moves, split_check
 
 BAR = SAMPLES / "bar-snns.toml"
 CAPSULE = SAMPLES / "capsule-nssn-snns.toml"
@@ -34,75 +29,45 @@ def _coil(profile):
     return {p: list(profile.coil_commands(p)) for p in ("N", "S", "off")}
 
 
-def _split_check(inp: list[str], out: list[str]) -> tuple[int, int]:
-    """Every input line comes out identical, except extrusion moves replaced by their pieces: the
-    first piece ends in "; gcodemag-split 1/n of: <the original line>", the others follow.
-
-    Returns (split moves, lines added).
-    """
-    kept = [ln for ln in out if not is_marked(ln)]
-    j = 0
-    splits = 0
-    for k, line in enumerate(inp):
-        if kept[j] == line:
-            j += 1
-            continue
-        m = re.search(r" ; gcodemag-split 1/(\d+) of: (.*)$", kept[j].rstrip("\r\n"))
-        assert m and m.group(2) == line.rstrip("\r\n"), f"line {k + 1} changed: {line!r}"
-        n = int(m.group(1))
-        assert n >= 2
-        for q in range(2, n + 1):
-            assert re.match(r"G[0123] .* ; gcodemag-split %d/%d$" % (q, n), kept[j + q - 1].rstrip())
-        j += n
-        splits += 1
-    assert j == len(kept)
-    return splits, len(kept) - len(inp)
-
-
 @pytest.mark.parametrize("name,map_path", CASES, ids=[c[0] + ":" + c[1].stem for c in CASES])
 def test_sample_realises_map(tmp_path, name, map_path):
     src = (CORPUS / name[7:]) if name.startswith("corpus/") else SAMPLES / name
     out = tmp_path / "out.gcode"
-    profile = load_profile()
+    profile = gcodemag.load_profile()
     summary = gcodemag.process(str(src), str(map_path), output=str(out))
     inp_text = src.read_text()
     out_text = out.read_text()
-    assert out_text.count(MARK) >= 2
+    assert out_text.count("; gcodemag") >= 2
 
     # 1. byte preservation (lines kept identical, except split moves)
-    runs, added = _split_check(inp_text.splitlines(keepends=True), out_text.splitlines(keepends=True))
+    runs, added = split_check(inp_text.splitlines(keepends=True),
+                              out_text.splitlines(keepends=True))
     assert added == summary.pieces_added
     assert runs == summary.split_moves
 
     # 2. E and length preserved
     coil = _coil(profile)
-    pin = list(walk(inp_text, coil))
-    pout = list(walk(out_text, coil))
-    e_in = sum(p[2] for p in pin)
-    e_out = sum(p[2] for p in pout)
-    assert e_out == pytest.approx(e_in, rel=1e-6, abs=1e-3)
+    pin = read_moves(inp_text, coil)
+    pout = read_moves(out_text, coil)
+    pin, pout = pin.take(pin.extruding), pout.take(pout.extruding)
+    assert pout.de.sum() == pytest.approx(pin.de.sum(), rel=1e-6, abs=1e-3)
 
-    # 3. each piece deposited with its target polarity (independent evaluation of the map)
-    pmap = load_pole_map(map_path).translated(np.array(summary.frame_offset_mm))
-    good = total = 0.0
-    for start, end, de, state, arc, no in pout:
-        pts = np.array(points_along(start, end, arc, [0.5]))
-        target = pmap.polarity_at(pts)[0]
-        total += de
-        if target == state:
-            good += de
-    fidelity = good / total
+    # 3. each piece deposited with its target polarity (independent evaluation of the map), the
+    # map evaluated once for all piece midpoints
+    pmap = gcodemag.load_pole_map(map_path).translated(np.array(summary.frame_offset_mm))
+    target = pmap.polarity_at(points_at(pout, 0.5))
+    fidelity = pout.de[target == pout.state].sum() / pout.de.sum()
     assert fidelity >= 0.999, f"{name}: fidelity {fidelity:.5f}"
 
     # 4. the coil is off after the last extrusion and at the end
-    last_ext = max(no for *_, no in pout)
+    last_ext = int(pout.line_no.max())
     lines = out_text.splitlines()
     off = coil["off"][-1]
-    after = [ln for ln in lines[last_ext:] if is_marked(ln)]
-    if pout[-1][3] != "off":  # the coil was on for the last bead: the next coil line is an off
+    after = [ln for ln in lines[last_ext:] if is_inserted(ln)]
+    if pout.state[-1] != "off":  # the coil was on for the last bead: the next coil line is an off
         assert after and after[0].startswith(off), "coil not switched off after the last extrusion"
     assert not any(ln.startswith(tuple(coil["N"] + coil["S"])) for ln in after)
-    coil_lines = [ln for ln in lines if is_marked(ln) and not ln.startswith(";")]
+    coil_lines = [ln for ln in lines if is_inserted(ln) and not ln.startswith(";")]
     assert coil_lines[-1].startswith(off)
 
 
@@ -120,11 +85,7 @@ def test_capsule_domains_along_z(tmp_path):
     """The capsule's lower half is S-N-N-S and the upper half N-S-S-N from bottom to top."""
     out = tmp_path / "c.gcode"
     gcodemag.process(str(SAMPLES / "prusaslicer_capsule.gcode"), str(CAPSULE), output=str(out))
-    coil = _coil(load_profile())
-    seq = []
-    for start, end, de, state, arc, no in walk(out.read_text(), coil):
-        if start[2] < 0.1 or state == "off":
-            continue
-        if not seq or seq[-1] != state:
-            seq.append(state)
+    mv = read_moves(out.read_text(), _coil(gcodemag.load_profile()))
+    mv = mv.take(mv.extruding & (mv.start[:, 2] >= 0.1) & (mv.state != "off"))
+    seq = [s for k, s in enumerate(mv.state) if k == 0 or mv.state[k - 1] != s]
     assert "".join(s for s in seq) == "SNSNSN"  # S N (N) S | N S (S) N, merged runs
