@@ -30,6 +30,7 @@ _TOKEN = re.compile(r"([XYZEIJR])([-+]?(?:\d+\.?\d*|\.\d+))|\n")
 # Lines gcodemag inserts end their command with "; gcodemag" or "; gcodemag: why"; its header
 # starts "; gcodemag-processed ". (A user's comment that mentions gcodemag is not one.)
 _INSERTED = re.compile(r"; gcodemag(?::.*)?$|^; gcodemag-processed ")
+_ANNOTATION = re.compile(r" ; pole=(?:N|S|off)(?=\r?\n?$)")  # --annotate-moves, at the line's end
 _PIECE = re.compile(r" ; gcodemag-split (\d+)/(\d+)(?: of: (.*))?$")
 
 
@@ -223,11 +224,13 @@ def is_inserted(line: str) -> bool:
 def split_check(inp: list[str], out: list[str]) -> tuple[int, int]:
     """Every input line comes out identical, except extrusion moves replaced by their pieces: the
     first piece ends in "; gcodemag-split 1/n of: <the original line>", the others follow with
-    "; gcodemag-split q/n". Lines keep their endings.
+    "; gcodemag-split q/n". Lines keep their endings; a --annotate-moves "; pole=..." at the end of
+    a line is taken off first.
 
     Returns (split moves, lines added).
     """
-    kept = [ln for ln in out if not is_inserted(ln)]
+    kept = [_ANNOTATION.sub("", ln, count=1) if " ; pole=" in ln else ln
+            for ln in out if not is_inserted(ln)]
     q = np.zeros(len(kept), dtype=np.int64)
     nn = np.zeros(len(kept), dtype=np.int64)
     restored = []

@@ -114,7 +114,8 @@ def test_the_header_holds_the_offset_process_used(tmp_path):
 
 def test_a_bed_map_header_has_no_offset(tmp_path):
     out = tmp_path / "bed.mag.gcode"
-    gcodemag.process(str(ROOT / "tests/core/golden/bar_abs.gcode"), ROOT / "tests/core/golden/bar_abs.toml",
+    from .golden_case import load_case
+    gcodemag.process(str(load_case("bar_abs").write_input(tmp_path)), ROOT / "tests/core/golden/bar_abs.toml",
                      output=str(out), jobs=1)
     assert " offset " not in out.read_text().splitlines()[0] + out.read_text().splitlines()[1]
 

@@ -1,32 +1,125 @@
-"""Golden cases: input + map -> expected output, byte for byte; each also stable under --reprocess."""
+"""Golden cases, one file per case (tests/core/golden/*.case, format in golden_case.py): input +
+map + options -> expected output, byte for byte. Every case is also checked, as black checks its
+own cases, for what must hold whatever the expected text says:
+
+- stable: processing the output again (--reprocess) gives the same bytes;
+- lines preserved: every input line comes out unchanged, or as split pieces whose first piece
+  carries it (the oracle's split check);
+- E preserved per layer, and geometry preserved: the output's path visits the input's points in
+  order, every added point lying on the move it splits (read by the independent oracle).
+"""
 
 from __future__ import annotations
 
-import pathlib
-
+import numpy as np
 import pytest
 
 import gcodemag
 
-GOLDEN = pathlib.Path(__file__).parent / "golden"
-CASES = sorted(p.stem for p in GOLDEN.glob("*.gcode") if not p.name.endswith(".expected.gcode"))
+from .golden_case import GOLDEN, case_names, load_case, run_case
+from .oracle import read_moves, split_check
+
+CASES = case_names()
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_golden(tmp_path, case):
-    out = tmp_path / "out.gcode"
-    # The header names the map file; run from the golden folder's copies so names match.
-    gcodemag.process(str(GOLDEN / f"{case}.gcode"), str(GOLDEN / f"{case}.toml"), output=str(out))
-    expected = (GOLDEN / f"{case}.expected.gcode").read_text()
-    assert out.read_text() == expected
+def _coil():
+    prof = gcodemag.load_profile()
+    return {p: list(prof.coil_commands(p)) for p in ("N", "S", "off")}
+
+
+def _e_per_layer(moves, layers: np.ndarray) -> dict[float, float]:
+    """E extruded per layer; a piece belongs to the first layer Z at or above its end (so the pieces
+    of a move rising in Z, as in a spiral vase, count with the move they come from)."""
+    ext = moves.take(moves.extruding)
+    k = np.searchsorted(layers, ext.end[:, 2] - 1e-6)
+    assert np.all(k < len(layers)), "extrusion above the input's last layer"
+    return {float(z): float(ext.de[k == i].sum()) for i, z in enumerate(layers)}
+
+
+def _fraction_along(moves, k: int, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(fraction 0..1 along input move k, distance off it) of points."""
+    s, e = moves.start[k], moves.end[k]
+    if np.isnan(moves.centre[k, 0]):
+        d = e - s
+        L2 = float(d @ d)
+        t = np.zeros(len(pts)) if L2 == 0 else (pts - s) @ d / L2
+        off = np.linalg.norm(pts - (s + np.clip(t, 0, 1)[:, None] * d), axis=1)
+        return t, off
+    c = moves.centre[k]
+    r = np.hypot(*(s[:2] - c))
+    a0 = np.arctan2(s[1] - c[1], s[0] - c[0])
+    sweep = np.arctan2(e[1] - c[1], e[0] - c[0]) - a0
+    cw = bool(moves.cw[k])
+    if cw and sweep >= 0:
+        sweep -= 2 * np.pi
+    if not cw and sweep <= 0:
+        sweep += 2 * np.pi
+    a = np.arctan2(pts[:, 1] - c[1], pts[:, 0] - c[0]) - a0
+    a = np.where(cw, -np.mod(-a, 2 * np.pi), np.mod(a, 2 * np.pi))  # the way the arc turns
+    t = a / sweep
+    z = s[2] + (e[2] - s[2]) * t
+    off = np.abs(np.hypot(pts[:, 0] - c[0], pts[:, 1] - c[1]) - r) + np.abs(pts[:, 2] - z)
+    return t, off
+
+
+def assert_geometry_preserved(inp: str, out: str, tol_mm: float = 2e-3) -> None:
+    """The output's moves follow the input's: each input move ends where one output move ends, in
+    order, and the output moves between are pieces of it (their ends on it, in order)."""
+    coil = _coil()
+    a, b = read_moves(inp, coil), read_moves(out, coil)
+    j = 0
+    for k in range(len(a)):
+        start_j = j
+        while j < len(b) and np.abs(b.end[j] - a.end[k]).max() > tol_mm:
+            j += 1
+        assert j < len(b), f"input move at line {a.line_no[k]} never reached in the output"
+        pieces = b.end[start_j:j + 1]
+        t, off = _fraction_along(a, k, pieces)
+        where = f"the pieces of input line {a.line_no[k]} (output lines {b.line_no[start_j]}.." \
+                f"{b.line_no[j]})"
+        assert np.all(off < tol_mm), f"{where} leave the move by {off.max():.4f} mm"
+        if len(pieces) > 1:
+            assert np.all(np.diff(t) > 0) and t[0] > 0, f"{where} go back along it: {t}"
+        j += 1
+    assert j == len(b), f"output moves after the input's last: from line {b.line_no[j]}"
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_golden(tmp_path, name):
+    case = load_case(name)
+    assert case.output is not None, f"{name}.case has no output section"
+    out = run_case(case, tmp_path)
+    assert out.decode() == case.output
+    # stable: the output processed again is the output
     again = tmp_path / "again.gcode"
-    gcodemag.process(str(out), str(GOLDEN / f"{case}.toml"), output=str(again), reprocess=True)
-    assert again.read_text() == expected
+    gcodemag.process(str(tmp_path / f"{name}.out.gcode"), str(case.map_path), output=str(again),
+                     reprocess=True, **case.options)
+    assert again.read_bytes() == out
+    # the input's lines are all there, and the path and E are the input's
+    text = out.decode()
+    split_check(case.input.splitlines(keepends=True), text.splitlines(keepends=True))
+    coil = _coil()
+    moves_in = read_moves(case.input, coil)
+    layers = np.unique(np.round(moves_in.end[moves_in.extruding, 2], 4))
+    e_in, e_out = _e_per_layer(moves_in, layers), _e_per_layer(read_moves(text, coil), layers)
+    assert e_out == pytest.approx(e_in, rel=1e-6, abs=1e-4)
+    assert_geometry_preserved(case.input, text)
+
+
+def test_every_sample_map_has_a_case():
+    maps = {load_case(n).map_path.name for n in CASES}
+    from .oracle import SAMPLES
+    missing = {p.name for p in SAMPLES.glob("*.toml")} - maps
+    assert not missing, f"sample maps with no golden case: {sorted(missing)}"
+
+
+def _case_input(name: str, folder) -> str:
+    return str(load_case(name).write_input(folder))
 
 
 def test_annotate_moves(tmp_path):
     out = tmp_path / "out.gcode"
-    gcodemag.process(str(GOLDEN / "bar_abs.gcode"), str(GOLDEN / "bar_abs.toml"), output=str(out),
+    gcodemag.process(_case_input("bar_abs", tmp_path), str(GOLDEN / "bar_abs.toml"), output=str(out),
                      annotate_moves=True)
     ext = [ln for ln in out.read_text().splitlines() if " E" in ln and ln.startswith("G1 X")]
     assert ext and all(ln.split(" ; pole=")[-1] in ("N", "S", "off") for ln in ext)
@@ -74,7 +167,7 @@ def test_crlf_kept_and_no_final_newline(tmp_path):
 def test_stdin_stdout():
     from click.testing import CliRunner
     from gcodemag.cli import main
-    text = (GOLDEN / "bar_abs.gcode").read_text()
+    text = load_case("bar_abs").input
     r = CliRunner().invoke(main, ["process", "-", "--pole-map", str(GOLDEN / "bar_abs.toml"), "-o",
                                   "-"], input=text)
     assert r.exit_code == 0
@@ -99,7 +192,7 @@ CHUNK_CASES = [("bar_abs", {}), ("bar_abs", {"annotate_moves": True}),
 def test_chunk_size_does_not_change_output(case, opts, size):
     """Streaming in chunks of any size gives the same file (state carried across chunks)."""
     pmap = gcodemag.load_pole_map(GOLDEN / f"{case}.toml")
-    text = (GOLDEN / f"{case}.gcode").read_text()
+    text = load_case(case).input
     whole, s1 = _run(text, pmap, **opts)
     parts, s2 = _run(text, pmap, chunk_lines=size, **opts)
     assert parts == whole
