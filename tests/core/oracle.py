@@ -169,7 +169,7 @@ def _centre_from_radius(p0, p1, r, cw):
 
 
 def points_at(moves: Moves, fraction) -> np.ndarray:
-    """(n, 3) points at a fraction along every move (straight or arc); fraction: a number or (n,)."""
+    """(n, 3) points at a fraction (a number, or one per move) along every move, straight or arc."""
     f = np.broadcast_to(np.asarray(fraction, dtype=float), (len(moves),))
     s, e = moves.start, moves.end
     out = s + (e - s) * f[:, None]
@@ -190,7 +190,7 @@ def points_at(moves: Moves, fraction) -> np.ndarray:
 
 
 def walk(text: str, coil_lines: dict[str, list[str]]):
-    """Yield (start (x,y,z), end (x,y,z), e_mm, coil_state, arc or None, line_no) for extrusion pieces.
+    """Yield (start (x,y,z), end (x,y,z), e_mm, coil_state, arc or None, line_no) per extruded piece.
 
     arc: (centre x, centre y, clockwise). The tuple form of :func:`read_moves`, for tests that look
     at pieces one by one.

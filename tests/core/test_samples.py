@@ -30,11 +30,10 @@ def _coil(profile):
 
 
 @pytest.mark.parametrize("name,map_path", CASES, ids=[c[0] + ":" + c[1].stem for c in CASES])
-def test_sample_realises_map(tmp_path, name, map_path):
+def test_sample_realises_map(processed, name, map_path):
     src = (CORPUS / name[7:]) if name.startswith("corpus/") else SAMPLES / name
-    out = tmp_path / "out.gcode"
     profile = gcodemag.load_profile()
-    summary = gcodemag.process(str(src), str(map_path), output=str(out))
+    out, summary = processed(src, map_path)
     inp_text = src.read_text()
     out_text = out.read_text()
     assert out_text.count("; gcodemag") >= 2
@@ -72,19 +71,17 @@ def test_sample_realises_map(tmp_path, name, map_path):
 
 
 @pytest.mark.parametrize("name,map_path", CASES[:3], ids=[c[0] for c in CASES[:3]])
-def test_reprocess_is_stable(tmp_path, name, map_path):
+def test_reprocess_is_stable(tmp_path, processed, name, map_path):
     src = SAMPLES / name
-    once = tmp_path / "once.gcode"
+    once, _ = processed(src, map_path)
     twice = tmp_path / "twice.gcode"
-    gcodemag.process(str(src), str(map_path), output=str(once))
     gcodemag.process(str(once), str(map_path), output=str(twice), reprocess=True)
     assert once.read_bytes() == twice.read_bytes()
 
 
-def test_capsule_domains_along_z(tmp_path):
+def test_capsule_domains_along_z(processed):
     """The capsule's lower half is S-N-N-S and the upper half N-S-S-N from bottom to top."""
-    out = tmp_path / "c.gcode"
-    gcodemag.process(str(SAMPLES / "prusaslicer_capsule.gcode"), str(CAPSULE), output=str(out))
+    out, _ = processed(SAMPLES / "prusaslicer_capsule.gcode", CAPSULE)
     mv = read_moves(out.read_text(), _coil(gcodemag.load_profile()))
     mv = mv.take(mv.extruding & (mv.start[:, 2] >= 0.1) & (mv.state != "off"))
     seq = [s for k, s in enumerate(mv.state) if k == 0 or mv.state[k - 1] != s]

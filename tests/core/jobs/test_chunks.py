@@ -1,0 +1,285 @@
+"""Many chunks through Processor.run: the same text whatever the chunk size and the number of
+processes (real files and random programs), and the chunk-size bugs this comparison found
+(fixed): the coil-off after the last extrusion placed wrongly when lines after it were dropped or
+added, and painted poles that depended on where the first chunk ended."""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import re
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import gcodemag
+from gcodemag.api import resolve_profile
+from gcodemag.errors import GcodemagError
+from gcodemag.io import open_gcode_lines
+from gcodemag.polemap import parse_pole_map, PoleMap
+from gcodemag.process import ProcessOptions, Processor
+
+from .support import (BAR, CAPSULE, LINUX_FORK, SAMPLES, STRIPES_TOML, WORKER_NAME, _FORKS,
+                      _children_of, _file_lines, _message_sizes, _pipe_capacity, _processor, _run,
+                      _workers)
+
+pytestmark = LINUX_FORK
+
+
+# == 2. many chunks, through Processor.run directly ===============================================
+CHUNK_CASES = [
+    pytest.param(SAMPLES / "prusaslicer_bar.gcode", BAR, None, k, id=f"prusaslicer_bar-{k}")
+    for k in (1, 7, 64, 333)
+] + [
+    pytest.param(SAMPLES / "cura_bar_2tool.gcode", None, ((0, "N"), (1, "S")), k,
+                 id=f"cura_bar_2tool:tools-{k}") for k in (1, 7, 64, 333)
+] + [
+    pytest.param(SAMPLES / "prusaslicer_capsule_vase.gcode", CAPSULE, None, k,
+                 id=f"capsule_vase-{k}") for k in (64, 333)
+]
+
+
+@pytest.mark.parametrize("src,map_path,tools,chunk_lines", CHUNK_CASES)
+def test_many_chunks_same_text(src, map_path, tools, chunk_lines):
+    opts = {"coil_off_on_travel_mm": 2.0, "annotate_moves": True}
+    ref = _processor(src, map_path, tools=tools, **opts)  # one process, default chunk size
+    ref_text = "".join(_run(ref, src, two=False))
+    one = _processor(src, map_path, tools=tools, chunk_lines=chunk_lines, jobs=1, **opts)
+    one_text = "".join(_run(one, src, two=False))
+    two = _processor(src, map_path, tools=tools, chunk_lines=chunk_lines, jobs=2, **opts)
+    forks = _FORKS[0]
+    two_chunks = _run(two, src, two=True)
+    assert _FORKS[0] - forks == 1
+    n_lines = len(src.read_text().splitlines())
+    assert len(two_chunks) >= n_lines // chunk_lines  # one string per chunk (+ the end)
+    assert one_text == ref_text
+    assert "".join(two_chunks) == ref_text
+    assert two.summary.to_dict() == one.summary.to_dict()
+    # (float sums differ in the last digits with the chunking; the counts do not)
+    counts = ("extrusion_moves", "split_moves", "pieces_added", "toggles", "coil_commands",
+              "pauses", "tool_changes_removed", "lines_in", "warnings")
+    assert [getattr(two.summary, f) for f in counts] == [getattr(ref.summary, f) for f in counts]
+    # The analysis was done in the worker: this process's reader never read a chunk (it only
+    # counts the first comment line that the header check passes through).
+    assert one.reader.line_no >= n_lines - 1
+    assert two.reader.line_no <= 1
+    assert not _workers()
+
+
+def test_worker_runs_while_iterating_and_is_gone_after():
+    src = SAMPLES / "prusaslicer_bar.gcode"
+    k = 4
+    sizes = _message_sizes(src, BAR, k)
+    # precondition: after the first message the worker still has far more to write than the pipe
+    # holds, so it cannot have finished when this process has taken one chunk
+    assert sum(sizes[1:]) > 3 * _pipe_capacity()
+    proc = _processor(src, BAR, chunk_lines=k, jobs=2)
+    with open_gcode_lines(str(src)) as lines:
+        gen = proc.run(lines, reopen=_file_lines(src))
+        first = next(gen)
+        workers = _workers()
+        assert [w.name for w in workers] == [WORKER_NAME]
+        (w,) = workers
+        assert w.is_alive() and w.daemon and w.pid in _children_of(os.getpid())
+        rest = list(gen)
+    assert not w.is_alive() and w.exitcode == 0
+    assert w.pid not in _children_of(os.getpid())  # waited for: no zombie
+    assert not multiprocessing.active_children()
+    ref = _processor(src, BAR)
+    assert first + "".join(rest) == "".join(_run(ref, src, two=False))
+
+
+def test_no_reopen_means_one_process():
+    src = SAMPLES / "prusaslicer_bar.gcode"
+    proc = _processor(src, BAR, chunk_lines=64, jobs=2)
+    forks = _FORKS[0]
+    text = "".join(_run(proc, src, two=False))
+    assert _FORKS[0] == forks
+    assert text == "".join(_run(_processor(src, BAR), src, two=False))
+
+
+
+
+# == random programs: property =====================================================================
+coord = st.floats(min_value=-2.0, max_value=42.0, allow_nan=False).map(lambda v: round(v, 3))
+
+
+@st.composite
+def programs(draw, *, pauses=True, tool_lines=True, painted=True):
+    rel_e = draw(st.booleans())
+    tools = painted and draw(st.booleans())
+    lines = []
+    if draw(st.booleans()):
+        lines.append("; generated by a test")
+    lines += ["G21", "G90", "M83" if rel_e else "M82", "G92 E0", "G1 Z0.2 F1200"]
+    e = 0.0
+    x = y = 5.0
+    for _ in range(draw(st.integers(0, 80))):
+        kind = draw(st.sampled_from(["ext"] * 8 + ["travel"] * 3 + [
+            "arc", "z", "g92e", "g92x", "comment", "blank", "fan"]
+            + ["pause"] * pauses + ["tool"] * tool_lines))
+        if kind == "ext":
+            nx, ny = draw(coord), draw(coord)
+            de = round(draw(st.floats(0.001, 2.0)), 5)
+            e = de if rel_e else round(e + de, 5)
+            f = f" F{draw(st.integers(300, 3000))}" if draw(st.booleans()) else ""
+            cmt = " ; perimeter" if draw(st.integers(0, 5)) == 0 else ""
+            lines.append(f"G1 X{nx} Y{ny} E{e:.5f}{f}{cmt}")
+            x, y = nx, ny
+        elif kind == "travel":
+            x, y = draw(coord), draw(coord)
+            lines.append(f"G0 X{x} Y{y} F6000")
+        elif kind == "arc":
+            r = round(draw(st.floats(0.5, 8.0)), 3)
+            de = round(draw(st.floats(0.01, 2.0)), 5)
+            e = de if rel_e else round(e + de, 5)
+            g = draw(st.sampled_from(["G2", "G3"]))
+            lines.append(f"{g} X{round(x + 2 * r, 3)} Y{y} I{r} J0 E{e:.5f}")
+            x = round(x + 2 * r, 3)
+        elif kind == "z":
+            lines.append(f"G1 Z{round(draw(st.floats(0.2, 3.0)), 2)}")
+        elif kind == "g92e":
+            lines.append("G92 E0")
+            e = 0.0
+        elif kind == "g92x":
+            shift = draw(st.integers(-3, 3))
+            lines.append(f"G92 X{round(x + shift, 3)}")
+            x = round(x + shift, 3)
+        elif kind == "pause":
+            lines.append(draw(st.sampled_from(["M600", "M0", "PAUSE", "M601"])))
+        elif kind == "comment":
+            lines.append(";TYPE:" + draw(st.sampled_from(["Perimeter", "Skirt", "Solid infill"])))
+        elif kind == "blank":
+            lines.append("")
+        elif kind == "tool":
+            lines.append(draw(st.sampled_from(["T0", "T1"])))
+        else:
+            lines.append("M106 S255")
+    bad = draw(st.sampled_from([None, None, None, "G1 X1..2 Y3 E4", "G1 Xnan E1", "G1 X E1"]))
+    if bad is not None:
+        lines.insert(draw(st.integers(0, len(lines))), bad)
+    nl = draw(st.sampled_from(["\n", "\r\n"]))
+    text = nl.join(lines) + (nl if draw(st.booleans()) else "")
+    return text, tools
+
+
+def _attempt(lines, options, reopen):
+    """Output text and summary, or the error (type, message, place)."""
+    pmap = parse_pole_map(STRIPES_TOML, source="stripes.toml")
+    proc = Processor(pmap, resolve_profile(None), options, file="prog.gcode")
+    try:
+        return "".join(proc.run(iter(lines), reopen=reopen)), proc.summary.to_dict()
+    except GcodemagError as exc:
+        return type(exc), str(exc), exc.line, exc.col
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(prog=programs(), chunk_lines=st.integers(1, 40),
+       travel=st.sampled_from([None, 0.0, 2.0]), annotate=st.booleans())
+def test_random_programs_same_output_or_same_error(prog, chunk_lines, travel, annotate):
+    """The pipeline property: with the same chunks, two processes give exactly what one gives
+    (text and summary), or the same error at the same place."""
+    text, tools = prog
+    lines = text.splitlines(keepends=True)
+    opts = dict(coil_off_on_travel_mm=travel, annotate_moves=annotate, chunk_lines=chunk_lines,
+                tool_polarity=((0, "N"), (1, "S")) if tools else None)
+    one = _attempt(lines, ProcessOptions(jobs=1, **opts), None)
+    forks = _FORKS[0]
+    two = _attempt(lines, ProcessOptions(jobs=2, **opts), lambda: iter(lines))
+    assert _FORKS[0] - forks == 1
+    assert two == one
+    assert not _workers()
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(prog=programs(), chunk_lines=st.integers(1, 40), travel=st.sampled_from([None, 0.0, 2.0]),
+       annotate=st.booleans())
+def test_random_programs_chunks_do_not_matter(prog, chunk_lines, travel, annotate):
+    """jobs=2 with small chunks gives the text of jobs=1 with the default chunk size (pauses, tool
+    lines and painted poles included)."""
+    text, tools = prog
+    lines = text.splitlines(keepends=True)
+    opts = dict(coil_off_on_travel_mm=travel, annotate_moves=annotate,
+                tool_polarity=((0, "N"), (1, "S")) if tools else None)
+    one = _attempt(lines, ProcessOptions(jobs=1, **opts), None)
+    two = _attempt(lines, ProcessOptions(jobs=2, chunk_lines=chunk_lines, **opts),
+                   lambda: iter(lines))
+    if isinstance(one[0], str):
+        assert two[0] == one[0]
+    else:
+        assert two == one
+
+
+
+
+# == chunk-size bugs found while comparing chunk sizes (not specific to jobs=2; fixed) ============
+def _coil_states(text: str) -> list[tuple[int, str]]:
+    """(output line, coil state) of every extruded piece, read by the tests' independent oracle."""
+    from ..oracle import walk
+    prof = resolve_profile(None)
+    coil = {pol: list(prof.coil_commands(pol)) for pol in ("N", "S", "off")}
+    return [(no, state) for _, _, _, state, _, no in walk(text, coil)]
+
+
+def test_dropped_tool_line_after_last_extrusion_keeps_its_coil(tmp_path):
+    """--poles-from-tools drops T lines. A T line after the last extrusion (the usual default chunk
+    size) made the final coil-off land one line early: before the last extrusion, which was then
+    printed unmagnetised. Every extrusion of this T0 file must be printed N.
+
+    (The emitter once assumed the lines after a chunk's last extrusion were copied one for one,
+    but a dropped T line removes one and a pause's coil-off adds some.)"""
+    src = tmp_path / "t.gcode"
+    src.write_text("G21\nG90\nM83\nT0\nG1 Z0.2 F1200\nG1 X100 Y100 E1\nG1 X101 Y100 E1\n"
+                   "G1 X102 Y100 E1\nT1\nG0 X0 Y0\n")
+    outs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"o{jobs}.gcode"
+        gcodemag.process(str(src), None, poles_from_tools="T0=N,T1=S", output=str(out), jobs=jobs)
+        outs[jobs] = out.read_text()
+    assert outs[1] == outs[2]
+    states = _coil_states(outs[1])
+    assert len(states) == 3
+    assert [s for _, s in states] == ["N", "N", "N"], outs[1]
+
+
+def test_pause_after_last_extrusion_final_off_right_after_it():
+    """"switched off right after the last extrusion": with a pause after the last extrusion, the
+    final coil-off must come right after it, whatever the chunk size (it came after the travel
+    that follows, with the default chunk size: the pause's inserted lines were not counted).
+"""
+    text = ("G21\nG90\nM83\nG1 Z0.2 F1200\nG1 X1 Y1 E1\nG1 X2 Y1 E1\nG0 X30 Y30 F6000\n"
+            "M600\nG0 X0 Y0 F6000\n")
+    lines = text.splitlines(keepends=True)
+    got = {}
+    for k in (1, 3, 16384):
+        res = _attempt(lines, ProcessOptions(chunk_lines=k, jobs=2), lambda: iter(lines))
+        assert isinstance(res[0], str), res
+        out = res[0].splitlines()
+        last = out.index("G1 X2 Y1 E1")
+        assert out[last + 1] == "M5 ; gcodemag: after the last extrusion", (k, res[0])
+        got[k] = res[0]
+    assert got[1] == got[3] == got[16384]
+
+
+def test_painted_poles_start_gcode_stays_off_whatever_the_chunk_size():
+    """Painted poles leave the start G-code (moves before the first ;TYPE: comment) at the map
+    default. Whether they did depended on the chunk size: a chunk read before any feature comment
+    was painted with the tool's polarity.
+
+    (The painter once judged from the feature comments read so far; the processor now holds the
+    first chunks back until it knows.)"""
+    text = ("G21\nG90\nM83\nT0\nG1 Z0.2 F1200\nG1 X1 Y1 E1 ; purge\nG1 X9 Y1 E1 ; purge\n"
+            ";TYPE:Perimeter\nG1 X10 Y10 E1\nG1 X11 Y10 E1\n")
+    lines = text.splitlines(keepends=True)
+    pmap = PoleMap([], source="<tools>")
+    texts = {}
+    for k in (16384, 6, 2):
+        proc = Processor(pmap, resolve_profile(None),
+                         ProcessOptions(chunk_lines=k, jobs=2, annotate_moves=True,
+                                        tool_polarity=((0, "N"), (1, "S"))), file="p.gcode")
+        texts[k] = "".join(proc.run(iter(lines), reopen=lambda: iter(lines)))
+        poles = re.findall(r"^(G1 X\S+ Y\S+ E1).* ; pole=(\w+)$", texts[k], re.M)
+        assert poles == [("G1 X1 Y1 E1", "off"), ("G1 X9 Y1 E1", "off"),
+                         ("G1 X10 Y10 E1", "N"), ("G1 X11 Y10 E1", "N")], (k, texts[k])
+    assert texts[2] == texts[6] == texts[16384]
