@@ -1,4 +1,6 @@
+import os
 import pathlib
+from typing import Any, NamedTuple
 
 import pytest
 
@@ -12,10 +14,20 @@ def samples_dir():
     return SAMPLES
 
 
+_FORKS = [0]  # forks made by this (pytest) process, counted in the parent after each fork
+os.register_at_fork(after_in_parent=lambda: _FORKS.__setitem__(0, _FORKS[0] + 1))
+
+
+class Processed(NamedTuple):
+    path: pathlib.Path
+    summary: Any      # gcodemag.ProcessSummary
+    forks: int        # processes the run forked (0 in one process, 1 with the worker)
+
+
 @pytest.fixture(scope="session")
 def processed(tmp_path_factory):
-    """processed(src, pole_map, **options) -> (output path, summary): ``gcodemag.process`` of a
-    file, run once per session for each set of arguments.
+    """processed(src, pole_map, **options) -> Processed(output path, summary, forks):
+    ``gcodemag.process`` of a file, run once per session for each set of arguments.
 
     Several tests read the same sample processed the same way (the sample checks, the reprocess
     checks); processing is deterministic, so they share one run. Options left at None are the
@@ -35,8 +47,9 @@ def processed(tmp_path_factory):
         key = (str(src), None if pole_map is None else str(pole_map), tuple(sorted(options.items())))
         if key not in runs:
             out = folder / f"{len(runs)}-{pathlib.Path(src).stem}.gcode"
+            before = _FORKS[0]
             summary = gcodemag.process(str(src), key[1], output=str(out), **options)
-            runs[key] = (out, summary)
+            runs[key] = Processed(out, summary, _FORKS[0] - before)
         return runs[key]
 
     return run

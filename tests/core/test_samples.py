@@ -33,7 +33,7 @@ def _coil(profile):
 def test_sample_realises_map(processed, name, map_path):
     src = (CORPUS / name[7:]) if name.startswith("corpus/") else SAMPLES / name
     profile = gcodemag.load_profile()
-    out, summary = processed(src, map_path)
+    out, summary, _ = processed(src, map_path)
     inp_text = src.read_text()
     out_text = out.read_text()
     assert out_text.count("; gcodemag") >= 2
@@ -73,7 +73,7 @@ def test_sample_realises_map(processed, name, map_path):
 @pytest.mark.parametrize("name,map_path", CASES[:3], ids=[c[0] for c in CASES[:3]])
 def test_reprocess_is_stable(tmp_path, processed, name, map_path):
     src = SAMPLES / name
-    once, _ = processed(src, map_path)
+    once = processed(src, map_path).path
     twice = tmp_path / "twice.gcode"
     gcodemag.process(str(once), str(map_path), output=str(twice), reprocess=True)
     assert once.read_bytes() == twice.read_bytes()
@@ -81,7 +81,7 @@ def test_reprocess_is_stable(tmp_path, processed, name, map_path):
 
 def test_capsule_domains_along_z(processed):
     """The capsule's lower half is S-N-N-S and the upper half N-S-S-N from bottom to top."""
-    out, _ = processed(SAMPLES / "prusaslicer_capsule.gcode", CAPSULE)
+    out = processed(SAMPLES / "prusaslicer_capsule.gcode", CAPSULE).path
     mv = read_moves(out.read_text(), _coil(gcodemag.load_profile()))
     mv = mv.take(mv.extruding & (mv.start[:, 2] >= 0.1) & (mv.state != "off"))
     seq = [s for k, s in enumerate(mv.state) if k == 0 or mv.state[k - 1] != s]

@@ -27,17 +27,19 @@ VARIANTS = {
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 @pytest.mark.parametrize("src,map_path,tools", SAMPLE_CASES)
-def test_sample_same_output_and_summary(tmp_path, src, map_path, tools, variant):
+def test_sample_same_output_and_summary(tmp_path, processed, src, map_path, tools, variant):
     opts = VARIANTS[variant]
     results = {}
-    for jobs in (1, 2):
-        out = tmp_path / f"out{jobs}.gcode"
-        forks = _FORKS[0]
-        s = gcodemag.process(str(src), str(map_path) if map_path else None, output=str(out),
-                             poles_from_tools=tools, jobs=jobs, **opts)
-        # jobs=2 really forked its worker (once); jobs=1 did not fork at all
-        assert _FORKS[0] - forks == (1 if jobs == 2 else 0)
-        results[jobs] = (out.read_bytes(), s.to_dict())
+    # jobs=1 as the other sample tests run it (one run per session, its forks counted)
+    one = processed(src, map_path, poles_from_tools=tools, jobs=1, **opts)
+    assert one.forks == 0  # jobs=1 did not fork at all
+    results[1] = (one.path.read_bytes(), one.summary.to_dict())
+    out = tmp_path / "out2.gcode"
+    forks = _FORKS[0]
+    s = gcodemag.process(str(src), str(map_path) if map_path else None, output=str(out),
+                         poles_from_tools=tools, jobs=2, **opts)
+    assert _FORKS[0] - forks == 1  # jobs=2 really forked its worker (once)
+    results[2] = (out.read_bytes(), s.to_dict())
     (b1, d1), (b2, d2) = results[1], results[2]
     assert b1 == b2
     assert d1 == d2
@@ -45,12 +47,12 @@ def test_sample_same_output_and_summary(tmp_path, src, map_path, tools, variant)
     if tools is not None:
         assert d1["tool_changes_removed"] > 0  # filled by the worker with jobs=2
     assert d1["length_mm"]["N"] > 0 and d1["length_mm"]["S"] > 0  # both poles printed
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out1.gcode", "out2.gcode"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out2.gcode"]
 
 
 @pytest.mark.parametrize("src,map_path,tools", SAMPLE_CASES)
 def test_sample_reprocess_same_output(tmp_path, processed, src, map_path, tools):
-    once, _ = processed(src, map_path, poles_from_tools=tools, jobs=1)
+    once = processed(src, map_path, poles_from_tools=tools, jobs=1).path
     if tools is not None:
         # painted poles refuse a processed file (its tool changes are gone): the same refusal
         errs = {}
