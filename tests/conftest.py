@@ -53,3 +53,39 @@ def processed(tmp_path_factory):
         return runs[key]
 
     return run
+
+
+# -- CPU time per test (opt-in): the machine is shared, so CPU seconds say more than wall seconds --
+def pytest_addoption(parser):
+    parser.addoption("--cpu-durations", type=int, default=None, metavar="N",
+                     help="show the N tests that used most CPU time (this process and the child "
+                          "processes it waited for), 0 for all; serial runs only")
+
+
+_CPU_S: dict[str, float] = {}
+
+
+def _cpu_now_s() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if item.config.getoption("--cpu-durations") is None:
+        yield
+        return
+    start = _cpu_now_s()
+    yield
+    _CPU_S[item.nodeid] = _cpu_now_s() - start
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    n = config.getoption("--cpu-durations")
+    if n is None or not _CPU_S:
+        return
+    worst = sorted(_CPU_S.items(), key=lambda kv: -kv[1])
+    terminalreporter.write_sep("=", f"CPU seconds per test (setup + call + teardown), total "
+                                    f"{sum(_CPU_S.values()):.1f} s")
+    for nodeid, cpu_s in worst[:n or None]:
+        terminalreporter.write_line(f"{cpu_s:8.2f}s {nodeid}")
