@@ -283,3 +283,19 @@ def test_painted_poles_start_gcode_stays_off_whatever_the_chunk_size():
         assert poles == [("G1 X1 Y1 E1", "off"), ("G1 X9 Y1 E1", "off"),
                          ("G1 X10 Y10 E1", "N"), ("G1 X11 Y10 E1", "N")], (k, texts[k])
     assert texts[2] == texts[6] == texts[16384]
+
+
+@pytest.mark.xfail(strict=True, reason="open bug: with a G92 X later in the same chunk the piece "
+                   "ending at X0 is written 'X-0' (found by test_random_programs_chunks_do_not_matter)")
+def test_negative_zero_piece_does_not_depend_on_the_chunk_size():
+    """A piece ending at x = 0 is written X0 whatever the chunk size. (Reduced from a failing
+    example of the random-program property: in one chunk, a later G92 X made it 'X-0'.)"""
+    text = ("G1 X-2.0 Y0.0 E6.49057 F300 ; perimeter\nG1 X23.341 Y0.0 E7.59057\n"
+            "G1 X0.0 Y0.314 E7.33291 ; perimeter\nG0 X0.0 Y0.0 F6000\nG92 X2.0\n"
+            "G2 X3.0 Y0.0 I0.5 J0 E1.00000\nG1 X0.0 Y0.601 E5.00000 ; perimeter\n")
+    lines = text.splitlines(keepends=True)
+    whole = _attempt(lines, ProcessOptions(jobs=1), None)
+    by_line = _attempt(lines, ProcessOptions(jobs=1, chunk_lines=1), None)
+    assert isinstance(whole[0], str) and isinstance(by_line[0], str)
+    assert "X-0 " not in whole[0] + by_line[0]
+    assert whole[0] == by_line[0]
