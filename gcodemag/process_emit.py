@@ -15,6 +15,7 @@ before a long travel, goes at its start.
 from __future__ import annotations
 
 import bisect
+import math
 
 import numpy as np
 
@@ -56,7 +57,7 @@ class CoilEmitter:
         # The held-back stretch: None before any extrusion.
         self._carry: list[str] | None = None
         self._carry_offs: list[tuple[int, int]] = []  # (position, lines) of pause coil-offs in it
-        self._carry_travel_mm = 0.0
+        self._carry_travel_parts: list[float] = []  # travel lengths since the last extrusion
         self._stretch_state = "off"
         self._stretch_why = _AFTER_LAST
         self.nl = "\n"
@@ -241,21 +242,27 @@ class CoilEmitter:
         than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves. The off
         goes right after the gap's last input coil command that can switch the coil on (``on_in``,
         sorted line indices), if there is one, else right after the extrusion."""
-        cum = np.concatenate([[0.0], np.cumsum(lens)])
+        # Each gap's length is math.fsum of its moves' lengths (the travel begun in the previous
+        # chunk carried as its parts, not their sum): correctly rounded whatever the grouping, so
+        # the off and the "travel of N mm" text do not depend on where a chunk ends.
+        lens = lens.tolist() if hasattr(lens, "tolist") else list(lens)
         out = []
         bounds = [-1] + list(idx)
         for k in range(len(bounds)):
             a = bounds[k]
             b = bounds[k + 1] if k + 1 < len(bounds) else None
+            lo = int(np.searchsorted(tidx, a, side="right"))
             if b is None:
-                self._carry_travel_mm += float(cum[-1] - cum[np.searchsorted(tidx, a, side="right")])
+                self._carry_travel_parts.extend(lens[lo:])
                 break
-            dist = float(cum[np.searchsorted(tidx, b)] - cum[np.searchsorted(tidx, a, side="right")])
+            parts = lens[lo:int(np.searchsorted(tidx, b))]
+            if k == 0:
+                parts = self._carry_travel_parts + parts
+                self._carry_travel_parts = []
+            dist = math.fsum(parts)
             j = bisect.bisect_left(on_in, b) - 1
             last_on = on_in[j] if j >= 0 and on_in[j] > a else None
             if k == 0:
-                dist += self._carry_travel_mm
-                self._carry_travel_mm = 0.0
                 if dist > limit and last_on is not None:
                     out.append((last_on + 1, dist, k))  # the input switched the coil in this chunk
                 elif dist > limit and self._carry is not None and self._stretch_state != "off":

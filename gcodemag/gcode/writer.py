@@ -29,6 +29,12 @@ def fmt_number(value: float, decimals: int) -> str:
     return text
 
 
+def _no_negative_zero(text: str) -> str:
+    """``0`` for a number that rounds to zero from below (``-0``) or was all zeros, as
+    :func:`fmt_number` writes it, so the batch and the one-line paths give the same text."""
+    return "0" if text in ("-0", "") else text
+
+
 def split_e_relative(text: str, fractions: list[float], min_decimals: int = 0) -> list[str]:
     """Share a relative E value among pieces so their printed values add up exactly to ``text``.
 
@@ -230,10 +236,10 @@ def batch_piece_texts(lines: list[str], splits: dict[int, list], split_keys: np.
         decs = [_decimals(p[4].get(letter, ""), least) for p in parsed]
         if min(decs) == max(decs):
             fmt = _FMT[decs[0]]
-            texts_of[letter] = [(fmt % v).rstrip("0").rstrip(".") or "0" for v in vals]
+            texts_of[letter] = [_no_negative_zero((fmt % v).rstrip("0").rstrip(".")) for v in vals]
         else:
             row_dec = np.repeat(decs, counts).tolist()
-            texts_of[letter] = [(_FMT[d] % v).rstrip("0").rstrip(".") or "0"
+            texts_of[letter] = [_no_negative_zero((_FMT[d] % v).rstrip("0").rstrip("."))
                                 for v, d in zip(vals, row_dec)]
     rel_e = ((sub["flags"] & FLAG_REL_E) != 0).tolist()
     out: dict[int, list[str]] = {}

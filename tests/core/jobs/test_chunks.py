@@ -286,8 +286,6 @@ def test_painted_poles_start_gcode_stays_off_whatever_the_chunk_size():
     assert texts[2] == texts[6] == texts[16384]
 
 
-@pytest.mark.xfail(strict=True, reason="open bug: with a G92 X later in the same chunk the piece "
-                   "ending at X0 is written 'X-0' (found by test_random_programs_chunks_do_not_matter)")
 def test_negative_zero_piece_does_not_depend_on_the_chunk_size():
     """A piece ending at x = 0 is written X0 whatever the chunk size. (Reduced from a failing
     example of the random-program property: in one chunk, a later G92 X made it 'X-0'.)"""
@@ -300,3 +298,21 @@ def test_negative_zero_piece_does_not_depend_on_the_chunk_size():
     assert isinstance(whole[0], str) and isinstance(by_line[0], str)
     assert "X-0 " not in whole[0] + by_line[0]
     assert whole[0] == by_line[0]
+
+
+def test_travel_length_does_not_depend_on_the_chunk_size():
+    """A 31.05 mm travel of eight moves: summed in chunk-sized groups (a cumulative sum and the part
+    carried from the previous chunk) it came out just below 31.05 in one grouping and just above in
+    another, so the coil-off said "travel of 31.0 mm" or "31.1 mm" depending on where a chunk ended
+    (found by test_random_programs_chunks_do_not_matter). Each gap is now math.fsum of its moves'
+    lengths, which is correctly rounded whatever the grouping."""
+    xs = ["11.331", "20.198", "21.073", "26.938", "33.074", "35.727", "40.621", "41.050"]
+    text = ("G21\nG90\nM83\nG1 Z0.2 F1200\nG1 X0 Y10\nG1 X10 Y10 E1\n"
+            + "".join(f"G0 X{x} Y10\n" for x in xs) + "G1 X51.050 Y10 E1\n")
+    lines = text.splitlines(keepends=True)
+    texts = {k: _attempt(lines, ProcessOptions(jobs=1, chunk_lines=k, coil_off_on_travel_mm=1.0), None)[0]
+             for k in (16384, 1, 2, 3)}
+    assert all(isinstance(t, str) for t in texts.values())
+    assert len(set(texts.values())) == 1, texts
+    # 41.05 - 10 = 31.05 on paper; the moves' float lengths sum to a hair below it
+    assert "travel of 31.0 mm" in texts[16384]
