@@ -45,6 +45,7 @@ class Processor:
 
     def __init__(self, pole_map: PoleMap, profile: Profile, options: ProcessOptions | None = None,
                  *, file: str = "<input>") -> None:
+        self._unterminated = False  # the output so far ends without a line ending
         self.map = pole_map
         self.profile = profile
         self.opt = options or ProcessOptions()
@@ -106,15 +107,25 @@ class Processor:
                 self.summary.lines_in += len(chunk)
                 if chunk:
                     self.emitter.last_raw = chunk[-1]
-                yield "".join(self.emitter.emit(chunk, analysis, out))
+                yield self._counted("".join(self.emitter.emit(chunk, analysis, out)))
             if stage is not None:
                 stage.finish(self.summary)
                 stage = None
         finally:
             if stage is not None:
                 stage.close()
-        yield "".join(self.emitter.finish())
+        tail = self._counted("".join(self.emitter.finish()))
+        if self._unterminated:  # the file's last line has no line ending: it is a line too
+            self.summary.lines_out += 1
+        yield tail
         self._regions_warnings()
+
+    def _counted(self, text: str) -> str:
+        """Count the output's lines (every ending: \n, \r\n and a lone \r) as it goes out."""
+        if text:
+            self.summary.lines_out += text.count("\n") + text.count("\r") - text.count("\r\n")
+            self._unterminated = text[-1] not in "\r\n"
+        return text
 
     # -- both stages -------------------------------------------------------------------------------
     def _decide_features(self, todo: Iterator[tuple[list[str], bool]]

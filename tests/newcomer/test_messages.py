@@ -116,3 +116,21 @@ def test_no_e_axis_says_why(tmp_path, command):
             "preview": ["preview", p, "-o", tmp_path / "o.png"],
             "map-new": ["map", "new", p, "--polarity", "N"]}[command]
     _fails(*args, words=["no E axis", "slice the part for an extruder"])
+
+
+@pytest.mark.parametrize("ending,last", [("\n", "\n"), ("\r\n", "\r\n"), ("\n", ""), ("\r", "\r")],
+                         ids=["lf", "crlf", "no-final-newline", "cr"])
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_report_counts_the_lines_written(tmp_path, ending, last, jobs):
+    """--report's lines_out is the output file's line count (it was always 0)."""
+    text = (SAMPLES / "prusaslicer_bar.gcode").read_text(encoding="utf-8").splitlines()
+    src = tmp_path / "in.gcode"
+    src.write_bytes((ending.join(text) + last).encode())
+    out, rep = tmp_path / "o.gcode", tmp_path / "r.json"
+    r = CliRunner().invoke(main, ["process", str(src), "--pole-map", str(SAMPLES / "bar-snns.toml"),
+                                  "-o", str(out), "--report", str(rep), "--jobs", jobs])
+    assert r.exit_code == 0, r.output
+    import json
+    d = json.loads(rep.read_text())
+    assert d["lines_in"] == len(text)
+    assert d["lines_out"] == len(out.read_bytes().decode().splitlines()) > d["lines_in"]
