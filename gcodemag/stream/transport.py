@@ -24,6 +24,27 @@ __all__ = ["LinkLost", "SerialTransport", "WireLog"]
 _READ_WAKE_S = 0.2  # reader thread re-checks its stop flag this often while the port is silent
 
 
+def _port_hint(port: str, err: BaseException) -> str:
+    """What to do about a port that would not open: the ports this machine has (pyserial's
+    ``list_ports``), or the group a Linux user needs for a port that exists."""
+    if "://" in port:
+        return ""  # a URL (socket://, rfc2217://): no local device to suggest
+    text = str(err)
+    if getattr(err, "errno", None) == 13 or "Permission denied" in text:
+        return ("; on Linux the port needs the dialout group: sudo usermod -aG dialout \"$USER\", "
+                "then log out and in again")
+    try:
+        from serial.tools import list_ports
+        found = sorted(list_ports.comports(), key=lambda p: p.device)
+    except Exception:  # a platform list_ports cannot read: the message still names the port
+        return ""
+    if not found:
+        return "; no serial ports found on this machine (is the printer plugged in and powered?)"
+    names = ", ".join(p.device + (f" ({p.description})" if p.description and p.description != "n/a" else "")
+                      for p in found[:8])
+    return f"; serial ports on this machine: {names} (details: python -m serial.tools.list_ports -v)"
+
+
 class LinkLost(StreamError):
     """A write failed: the port is gone (unplugged, the board reset its USB, the peer closed)."""
 
@@ -112,7 +133,7 @@ class SerialTransport:
                 ser.dtr = self.dtr
             ser.open()
         except (serial.SerialException, OSError, ValueError) as err:
-            raise StreamError(f"cannot open {self.port}: {err}") from None
+            raise StreamError(f"cannot open {self.port}: {err}{_port_hint(self.port, err)}") from None
         self.generation += 1
         self._ser = ser
         self._reader = _Reader(ser, self.events, self.generation)

@@ -134,3 +134,24 @@ def test_report_counts_the_lines_written(tmp_path, ending, last, jobs):
     d = json.loads(rep.read_text())
     assert d["lines_in"] == len(text)
     assert d["lines_out"] == len(out.read_bytes().decode().splitlines()) > d["lines_in"]
+
+
+def test_a_wrong_port_lists_the_ports_there_are(tmp_path):
+    from serial.tools import list_ports
+    processed = tmp_path / "bar.mag.gcode"
+    assert CliRunner().invoke(main, ["process", BAR, "--pole-map", str(SAMPLES / "bar-snns.toml"),
+                                     "-o", str(processed)]).exit_code == 0
+    out = _fails("stream", processed, "--port", tmp_path / "ttyUSB9", "--no-keys", "--startup-wait", "0",
+                 words=["cannot open", "ttyUSB9"])
+    ports = [p.device for p in list_ports.comports()]
+    if ports:
+        assert "serial ports on this machine:" in out and all(p in out for p in ports[:8])
+    else:
+        assert "no serial ports found" in out
+
+
+def test_a_port_without_permission_names_the_dialout_group():
+    from gcodemag.stream.transport import _port_hint
+    err = PermissionError(13, "Permission denied", "/dev/ttyUSB0")
+    assert "dialout" in _port_hint("/dev/ttyUSB0", err)
+    assert _port_hint("socket://localhost:9", ConnectionRefusedError(111, "refused")) == ""
