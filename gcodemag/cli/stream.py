@@ -8,8 +8,10 @@ on an error (the message says why and where), 130 it was cancelled (Ctrl-C, SIGT
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
+import tempfile
 import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -19,6 +21,8 @@ import click
 from gcodemag.errors import ProfileError, StreamError
 from gcodemag.coil import CoilTracker
 from gcodemag.stream.profile import DEFAULT_STREAM_PROFILE, StreamProfile, stream_profile_from
+
+from .exitcodes import INTERRUPTED
 
 __all__ = ["add_commands"]
 
@@ -72,7 +76,8 @@ def _add_stream(group, resolve, process_input, estimate_time, describe_placement
                   help="Printer profile [the one named in INPUT's gcodemag-processed header; "
                        "sandraw-s180 without a header, or with --pole-map].")
     @click.option("--pole-map", "pole_map", default=None, metavar="MAP",
-                  help="Process INPUT on the fly with this pole map, as `process` does.")
+                  help="Process INPUT with this pole map first, as `process` does (into a temporary "
+                       "file, then streamed with its progress and ETA).")
     @click.option("--dialect", type=click.Choice(["marlin", "klipper"]), default=None,
                   help="Host protocol [from the profile].")
     @click.option("--window", type=click.IntRange(min=1), default=1, show_default=True,
@@ -140,52 +145,79 @@ def _add_stream(group, resolve, process_input, estimate_time, describe_placement
             max_timeouts=max_timeouts)
         config = StreamConfig(port=port, baud=baud, protocol=protocol, dtr=dtr, startup_wait_s=startup_wait_s,
                               emergency_stop=emergency_stop)
-        total_bytes = None
+        workdir = contextlib.ExitStack()
+        sent = input
         if pole_map is not None:
             if process_input is None:
                 raise StreamError("--pole-map needs the processing pipeline, which is not wired in here")
-            lines: Iterable[str] = process_input(input, pole_map, profile)
-        else:
+            # Processed into a temporary file first (seconds, before a print of hours): the job is
+            # then streamed like any processed file, with its size for the progress, the
+            # simulator's ETA and the coil-command check.
+            sent = str(Path(workdir.enter_context(tempfile.TemporaryDirectory(prefix="gcodemag-stream-")))
+                       / (Path(input).stem + ".mag.gcode"))
+            n = _write_lines(sent, process_input(input, pole_map, profile))
+            click.echo(f"gcodemag: processed {input} with {pole_map} ({n:,} lines) before sending", err=True)
+        with workdir:
             coil = CoilTracker(prof.coil_commands, prof.coil_variables)
-            with _open_input(input) as fh:
-                scanned = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, file=input, coil=coil)
+            with _open_input(sent) as fh:
+                scanned = scan(fh, dialect=dialect, max_line_bytes=prof.max_line_bytes, coil=coil,
+                               file=input if sent == input else f"{input} (processed)")
             total_bytes = scanned.total_bytes
             if coil.on_events == 0 and not allow_no_coil:
                 raise StreamError(_no_coil_message(input, profile or prof.name, scanned.header))
-            lines = _iter_file(input)
-        placed = describe_placement(input, pole_map, profile) if describe_placement is not None else None
-        if placed:
-            click.echo(f"gcodemag: {placed}", err=True)
-        remaining = estimate_time(input, profile) if estimate_time is not None and pole_map is None else None
-        bar = ProgressPrinter(sys.stdout)
+            lines = _iter_file(sent)
+            placed = describe_placement(input, pole_map, profile) if describe_placement is not None else None
+            if placed:
+                click.echo(f"gcodemag: {placed}", err=True)
+            remaining = estimate_time(sent, profile) if estimate_time is not None else None
+            _run_job(config, prof, lines, remaining, total_bytes, log_path, no_keys, input)
 
-        def message(text: str) -> None:
-            bar.interrupt()
-            click.echo(f"gcodemag: {text}", err=True)
 
-        log = open(log_path, "w", encoding="utf-8") if log_path else None
-        try:
-            streamer = Streamer(config, coil_commands=prof.coil_commands, coil_variables=prof.coil_variables,
-                                cancel_script=prof.cancel_script,
-                                time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
-                                on_message=message, wire_log=log)
-            with job_controls(streamer, keys=not no_keys):
-                result = streamer.run(lines)
-        finally:
-            bar.close()
-            if log is not None:
-                log.close()
-        click.echo(f"lines sent {result.lines_sent}, acknowledged {result.lines_acked}, resends "
-                   f"{result.resends}, timeouts {result.timeouts}, {result.duration_s:.1f} s, "
-                   f"{result.coil_report}", err=True)
-        if result.completed:
-            return
-        where = "no line" if result.last_acked_line is None else f"line {result.last_acked_line}" + (
-            f", layer {result.last_acked_layer}" if result.last_acked_layer is not None else "")
-        if result.cancelled:
-            click.echo(f"gcodemag: cancelled; last acknowledged: {where}", err=True)
-            sys.exit(130)
-        raise StreamError(f"{result.aborted}; last acknowledged: {where}", file=input)
+def _write_lines(path: str, lines: Iterable[str]) -> int:
+    """Write the pipeline's lines (with their endings; a bare line gets ``\n``); returns the count."""
+    n = 0
+    with open(path, "w", encoding="utf-8", newline="") as out:
+        for line in lines:
+            out.write(line if line.endswith(("\n", "\r")) else line + "\n")
+            n += 1
+    return n
+
+
+def _run_job(config, prof, lines, remaining, total_bytes, log_path, no_keys, input) -> None:
+    """Stream ``lines`` with the terminal's signals and keys mapped to the job, and report."""
+    from gcodemag.stream.progress import ProgressPrinter
+    from gcodemag.stream.streamer import Streamer
+
+    from .terminal import job_controls
+    bar = ProgressPrinter(sys.stdout)
+
+    def message(text: str) -> None:
+        bar.interrupt()
+        click.echo(f"gcodemag: {text}", err=True)
+
+    log = open(log_path, "w", encoding="utf-8") if log_path else None
+    try:
+        streamer = Streamer(config, coil_commands=prof.coil_commands, coil_variables=prof.coil_variables,
+                            cancel_script=prof.cancel_script,
+                            time_remaining_s=remaining, total_bytes=total_bytes, on_progress=bar,
+                            on_message=message, wire_log=log)
+        with job_controls(streamer, keys=not no_keys):
+            result = streamer.run(lines)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    click.echo(f"lines sent {result.lines_sent}, acknowledged {result.lines_acked}, resends "
+               f"{result.resends}, timeouts {result.timeouts}, {result.duration_s:.1f} s, "
+               f"{result.coil_report}", err=True)
+    if result.completed:
+        return
+    where = "no line" if result.last_acked_line is None else f"line {result.last_acked_line}" + (
+        f", layer {result.last_acked_layer}" if result.last_acked_layer is not None else "")
+    if result.cancelled:
+        click.echo(f"gcodemag: cancelled; last acknowledged: {where}", err=True)
+        sys.exit(130)
+    raise StreamError(f"{result.aborted}; last acknowledged: {where}", file=input)
 
 
 def _add_emulate(group, resolve) -> None:

@@ -76,3 +76,22 @@ def test_no_bar_when_stderr_is_not_a_terminal(work):
     r = subprocess.run(GCODEMAG + CASES["check"], capture_output=True, text=True, cwd=work,
                        env=dict(os.environ, GCODEMAG_PROGRESS_DELAY_S="0"))
     assert "%|" not in r.stderr and "%|" not in r.stdout
+
+
+def test_stream_with_a_pole_map_shows_percent_and_eta(tmp_path):
+    """`stream --pole-map` processes first, so the job has a size and a simulated ETA (it showed
+    'progress ?' throughout). Through the real CLI to the virtual printer on a real pty."""
+    from gcodemag.emulate import EmulatorConfig, VirtualPrinter
+    from gcodemag.profiles import load_profile
+    from gcodemag.stream.profile import stream_profile_from
+    coil = stream_profile_from(load_profile("sandraw-s180")).coil_commands
+    with VirtualPrinter(EmulatorConfig(time_scale=0, home_s=0.01, boot_delay_s=0.01, coil_commands=coil)) as printer:
+        r = subprocess.run(GCODEMAG + ["stream", str(SAMPLES / "prusaslicer_bar.gcode"), "--pole-map",
+                                       str(SAMPLES / "bar-snns.toml"), "--port", printer.port, "--no-keys",
+                                       "--startup-wait", "1"], capture_output=True, text=True, timeout=300)
+        taken = [a.command for a in printer.accepted() if a.n]
+    assert r.returncode == 0, r.stderr
+    assert "processed" in r.stderr and "before sending" in r.stderr
+    assert "progress ?" not in r.stdout and "progress 100.0%" in r.stdout
+    assert "(simulated)" in r.stdout
+    assert "M3 S255" in taken and "M4 S255" in taken   # the processed job reached the printer
