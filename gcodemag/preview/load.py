@@ -62,6 +62,12 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         seg = _segments_from_sim(res, pmap)
         tp = None
     seg = _realise(seg, res)
+    unprocessed = pmap is not None and not res.summary.get("coil_commands")
+    if unprocessed:
+        # A slicer file seen with a map (before process): there is no coil to realise, so the
+        # picture shows what process would program, the map's target on every bead.
+        ext = seg["kind"] == 1
+        seg["realised"][ext] = seg["target"][ext]
     _tolerate(seg, res.moves)
     if tp is None:
         tp = _finish(seg, path, float(res.filament_diameter_mm or 1.75), pmap, "", [])
@@ -69,13 +75,17 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         tp.seg = seg
     s = res.summary
     tp.source = f"simulator (sync model: {profile.sync})"
+    if unprocessed:
+        tp.source = "the map's target (file not processed yet)"
     if s.get("frame_offset_mm") is not None:
         from ..frame import Placement
         tp.placement = Placement(tuple(s["frame_offset_mm"]), s["frame_offset_source"])
         tp.notes.extend(w for w in s.get("warnings", []) if w not in tp.notes)
     tp.time_s = float(res.total_time_s)
     tp.toggles = int(s.get("toggles", 0))
-    if s.get("fidelity_r") is not None:
+    if unprocessed:
+        tp.fidelity_r = None  # nothing realised to judge
+    elif s.get("fidelity_r") is not None:
         tp.fidelity_r = float(s["fidelity_r"])
     tp.coil_t_s = np.asarray(res.coil.get("t_s")) if res.coil.get("t_s") is not None else None
     tp.coil_temp_c = np.asarray(res.coil.get("temp_c")) if res.coil.get("temp_c") is not None else None

@@ -211,3 +211,19 @@ def test_snapped_faces_give_each_layer_the_stripe_holding_most_of_it(heights, fr
             if abs(below - 0.5) > 1e-9:
                 # the bead at z = t is below the snapped face iff most of its layer is below the face
                 assert (t < s) == (below > 0.5), (f, s, b, t)
+
+
+def test_preview_of_an_unprocessed_file_shows_the_target(tmp_path):
+    """Before process there is no coil to realise: the picture shows what process would program
+    (it showed every bead 'coil off' and 'not the map's polarity')."""
+    from gcodemag.preview.load import load_toolpath
+    tp = load_toolpath(str(SAMPLES / "prusaslicer_bar.gcode"), SAMPLES / "bar-snns.toml")
+    ext = tp.seg[tp.seg["kind"] == 1]
+    part = ext[ext["part"]]
+    assert (part["realised"] == part["target"]).all() and tp.fidelity_r is None
+    assert set(np.unique(part["realised"]).tolist()) >= {1, 2} and "target" in tp.source
+    processed = tmp_path / "bar.mag.gcode"
+    assert _run("process", SAMPLES / "prusaslicer_bar.gcode", "--pole-map", SAMPLES / "bar-snns.toml",
+                "-o", processed).exit_code == 0
+    done = load_toolpath(str(processed), SAMPLES / "bar-snns.toml")
+    assert "simulator" in done.source and done.fidelity_r is not None  # a processed file: realised

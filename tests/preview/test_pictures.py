@@ -131,8 +131,9 @@ def test_svg_is_xml_with_the_polarity_colours(processed, tmp_path):
         assert PALETTES["default"][key] in text
 
 
-def test_unprocessed_file_is_split_at_the_map_and_highlighted(tmp_path):
-    """Without coil commands every bead is 'off': all of the map's N and S is flagged."""
+def test_unprocessed_file_is_split_at_the_map_and_shows_its_target(tmp_path):
+    """Without coil commands there is nothing realised: the beads show the map's target, split at
+    its boundaries (what process would program), and nothing is flagged."""
     from gcodemag.preview import load_toolpath
     from .conftest import SAMPLES
     src = str(SAMPLES / "prusaslicer_bar.gcode")
@@ -143,11 +144,13 @@ def test_unprocessed_file_is_split_at_the_map_and_highlighted(tmp_path):
     n_len = float(length[part["target"] == 1].sum())
     s_len = float(length[part["target"] == 2].sum())
     assert n_len == pytest.approx(s_len, rel=0.05)
-    assert np.all(part["realised"] == 0)
-    assert tp.fidelity_r < 0.3  # only the off-map purge line and skirt (coil off) are right
+    assert np.all(part["realised"] == part["target"]) and tp.fidelity_r is None
+    assert "target" in tp.source
     out = tmp_path / "raw.png"
     res = preview(src, str(out), pole_map=str(BAR_MAP), layer=5, toolpath=tp)
     img = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3).astype(int)
     yellow = np.array(hex_to_rgb(PALETTES["default"]["mismatch"]))
-    assert np.count_nonzero(np.abs(img - yellow).sum(axis=1) < 30) > 500  # highlight drawn
+    red = np.array(hex_to_rgb(PALETTES["default"]["N"]))
+    assert np.count_nonzero(np.abs(img - yellow).sum(axis=1) < 30) == 0  # no highlight
+    assert np.count_nonzero(np.abs(img - red).sum(axis=1) < 30) > 500     # the N domains drawn
     assert res.panels
