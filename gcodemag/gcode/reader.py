@@ -78,6 +78,9 @@ _FEATURE_PREFIXES = (";TYPE:", "; FEATURE:", ";FEATURE:")
 _PLAIN_HEADS = ("G1 ", "G0 ")
 _E_MODE = ("M82", "M83")
 _MODE_CODES = frozenset(("G90", "G91", "M82", "M83"))
+#: Codes whose effect on the reader goes beyond their event (not cached by text, see _event_line).
+_STATEFUL = _MODE_CODES | frozenset(("G20", "G21", "G92", "G28", "G10", "G11"))
+_EVENTS_SEEN_MAX = 4096
 # Plain motion lines hold only G0/G1 and X Y Z E F words with plain numbers; anything else (a letter
 # without a number, exponents, nan, checksums, lower case) sends the run to the careful path.
 _PLAIN_BYTES = b"GXYZEF0123456789. -\r\n"
@@ -200,6 +203,7 @@ class GcodeReader:
         self.line_no = 0                      # lines read so far
         #: (line number, offset) at every change of the G92/G28 offset; the first entry is line 0.
         self.offset_log: list[tuple[int, tuple[float, float, float]]] = [(0, (0.0, 0.0, 0.0))]
+        self._events_seen: dict[str, tuple[str, dict[str, str]]] = {}
 
     # -- public ------------------------------------------------------------------------------------
     def read_chunk(self, lines: list[str]) -> Chunk:
@@ -214,49 +218,58 @@ class GcodeReader:
         events: list[tuple[int, str, dict[str, str]]] = []
         # Plain motion lines ("G1 X.. Y.. E..", no comment) are the bulk of every file: they are read
         # in runs, in bulk (_read_run). Only the other lines are visited one by one.
+        n = len(lines)
         heads = _PLAIN_HEADS
-        others = [i for i, raw in enumerate(lines) if not (raw.startswith(heads) and ";" not in raw)]
-        others.append(len(lines))
-        # The current run: (start, end, text) ranges of plain lines; text is None for lines taken as
-        # they are, or a motion line's code without its comment.
-        ranges: list[tuple[int, int, str | None]] = []
+        others = [i for i, raw in enumerate(lines) if not raw.startswith(heads) or ";" in raw]
+        motion = np.ones(n, dtype=bool)      # the lines a run reads (commented ones added below)
+        motion[others] = False
+        others.append(n)
+        # A run is every motion line from run_start up to the line that ends it; its text is the
+        # lines' own text, a commented motion line's code without its comment, and nothing for the
+        # other lines in between (comments, M codes: set to "" here).
+        text = list(lines)
+        run_start = -1
         feature_at: list[tuple[int, int]] = []
         run_feature = self.feature
         prev = -1
         for i in others:
-            if i > prev + 1:
-                if not ranges:
-                    run_feature = self.feature
-                ranges.append((prev + 1, i, None))
+            if i > prev + 1 and run_start < 0:
+                run_start, run_feature = prev + 1, self.feature
             prev = i
-            if i == len(lines):
+            if i == n:
                 break
             raw = lines[i]
             c = raw[:1]
             if c == ";":
+                text[i] = ""
                 if raw.startswith(_FEATURE_PREFIXES) or raw.startswith(_LAYER_PREFIXES):
                     self._comment(i, raw, events)
-                    if ranges:
+                    if run_start >= 0:
                         feature_at.append((i, self.feature))
                 continue
             if not raw.strip():
+                text[i] = ""
                 continue
             if raw.startswith(heads):  # a motion line with a comment: the run reads its code
-                if not ranges:
-                    run_feature = self.feature
-                ranges.append((i, i + 1, raw[:raw.find(";")] + "\n"))
+                if run_start < 0:
+                    run_start, run_feature = i, self.feature
+                motion[i] = True
+                text[i] = raw[:raw.find(";")] + "\n"
                 continue
+            text[i] = ""
             if (c == "M" and not raw.startswith(_E_MODE)) or (c.isalpha() and "_" in raw.split(None, 1)[0]):
                 # M codes (but M82/M83) and extended commands change no motion state: they are
                 # events, and the run of moves around them goes on.
-                self._line(i, first + i, raw, rows, events)
+                self._event_line(i, first + i, raw, rows, events)
                 continue
-            if ranges:
-                self._flush_run(lines, ranges, feature_at, run_feature, first, rows, segments)
-                ranges, feature_at = [], []
+            if run_start >= 0:
+                self._flush_run(lines, text, motion, run_start, i, feature_at, run_feature, first, rows,
+                                segments)
+                run_start, feature_at = -1, []
             self._line(i, first + i, raw, rows, events)
-        if ranges:
-            self._flush_run(lines, ranges, feature_at, run_feature, first, rows, segments)
+        if run_start >= 0:
+            self._flush_run(lines, text, motion, run_start, n, feature_at, run_feature, first, rows,
+                            segments)
         if rows:
             segments.append(np.array(rows, dtype=MOVE_DTYPE))
         self.line_no += len(lines)
@@ -266,17 +279,17 @@ class GcodeReader:
             moves = segments[0] if len(segments) == 1 else np.concatenate(segments)
         return Chunk(raw_lines, first, moves, events)
 
-    def _flush_run(self, lines, ranges, feature_at, start_feature, first, rows, segments) -> None:
-        """Read a run of plain motion lines (``ranges`` of line indices); ``feature_at`` are the
+    def _flush_run(self, lines, text, motion, start, end, feature_at, start_feature, first, rows,
+                   segments) -> None:
+        """Read the run of motion lines in lines[start:end] (``motion`` marks them, ``text`` holds
+        the code the run reads of each line, "" for the lines between); ``feature_at`` are the
         (index, feature) changes made by comment lines inside it, ``start_feature`` the feature in
         force at its start."""
         if rows:
             segments.append(np.array(rows, dtype=MOVE_DTYPE))
             rows.clear()
-        run = np.concatenate([np.arange(a, b) for a, b, _ in ranges]) if len(ranges) > 1 else \
-            np.arange(ranges[0][0], ranges[0][1])
-        text = "".join(["".join(lines[a:b]) if t is None else t for a, b, t in ranges])
-        block = self._read_run(text, lines, run, feature_at, start_feature, first)
+        run = start + np.flatnonzero(motion[start:end])
+        block = self._read_run("".join(text[start:end]), lines, run, feature_at, start_feature, first)
         if block is None:  # not all plain after all: read them one by one (errors come from there)
             final = self.feature
             changes = list(feature_at)
@@ -455,6 +468,22 @@ class GcodeReader:
 
     def _number(self, words: dict[str, str], letter: str) -> float:
         return float(words[letter])
+
+    def _event_line(self, i: int, line_no: int, raw: str, rows: list, events: list) -> None:
+        """:meth:`_line` for an M code or extended command. Those that only make an event (all but
+        the mode codes) depend on their text alone, so the (code, words) of each text is kept: a
+        processed file repeats a few coil commands by the ten thousand. Callers get their own words."""
+        known = self._events_seen.get(raw)
+        if known is not None:
+            events.append((i, known[0], dict(known[1])))
+            return
+        n = len(events)
+        self._line(i, line_no, raw, rows, events)
+        code = events[-1][1] if len(events) == n + 1 else None
+        if code is not None and code not in _STATEFUL and not (code[0] == "T" and code[1:].isdigit()):
+            if len(self._events_seen) >= _EVENTS_SEEN_MAX:
+                self._events_seen.clear()
+            self._events_seen[raw] = (events[-1][1], dict(events[-1][2]))
 
     def _line(self, i: int, line_no: int, raw: str, rows: list, events: list) -> None:
         w = lex(raw, file=self.file, line_no=line_no)

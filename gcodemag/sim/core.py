@@ -58,6 +58,7 @@ SIM_DTYPE = np.dtype([
 _DRAIN_CODES = frozenset({"M400", "M109", "M190", "M116", "M191"}) | PAUSE_CODES
 _FAN_CODES = frozenset({"M106", "M107"})
 _MISS = object()
+_CACHE_MAX = 4096   # distinct event lines remembered
 _TOL_S = 1e-9
 _WORST = 10
 #: Along the bead, runs of one target polarity shorter than the output's coordinate precision are
@@ -410,11 +411,19 @@ class Core:
                                                          count=len(events)))).tolist()
         evd = self.ev
         matcher = self.matcher
+        lines = ch.lines
+        first_line = ch.first_line
+        cur_k, cur_off, last_drain = self.cur_k, self.cur_off, self.last_drain
+        stop_sync = self.stop_sync
+        # One-line coil commands: the answer depends on the line's text alone, so it is cached by
+        # the raw line (a processed file repeats a few of them by the ten thousand).
+        cache = self.feed_cache if self.single_line else None
+        req = self.req
         for (i, code, words), k in zip(events, ev_k):
-            if k != self.cur_k:
-                self.cur_k, self.cur_off = k, 0.0
+            if k != cur_k:
+                cur_k, cur_off = k, 0.0
             if code in pl.LIMIT_CODES:
-                new = pl.apply_limit_command(self.lim, code, words, ch.lines[i], profile.firmware)
+                new = pl.apply_limit_command(self.lim, code, words, lines[i], profile.firmware)
                 self.limit_cmds += 1
                 if new != self.lim:
                     self.lim = new
@@ -427,46 +436,49 @@ class Core:
             if code[0] == ";":
                 if code == ";LAYER" and k not in self.layer_seen:
                     self.layer_seen.add(k)
-                    self.layer_events.append((k, ch.first_line + i))
+                    self.layer_events.append((k, first_line + i))
                 continue
-            raw = ch.lines[i]
-            semi = raw.find(";")
-            text = raw if semi < 0 else raw[:semi]
-            if matcher.is_candidate(text):
-                if self.single_line:
-                    # One-line commands: the result depends on the text alone, so it is cached.
-                    ev = self.feed_cache.get(text, _MISS)
-                    if ev is _MISS:
-                        ev = self.feed_cache[text] = matcher.feed(text)
+            raw = lines[i]
+            coil = _MISS if cache is None else cache.get(raw, _MISS)
+            if coil is _MISS:
+                semi = raw.find(";")
+                text = raw if semi < 0 else raw[:semi]
+                if not matcher.is_candidate(text):
+                    coil = None
                 else:
                     ev = matcher.feed(text)
+                    coil = (ev,) if ev is None else (ev, POL_CODE[ev.polarity], ev.duty_r)
+                if cache is not None:
+                    if len(cache) >= _CACHE_MAX:
+                        cache.clear()
+                    cache[raw] = coil
+            if coil is not None:
                 e = evd.get(k)
                 if e is None:
                     e = evd[k] = [0, 0, 0, 0]
                 if code == "M400":
                     e[0] += 1
                     e[2] += 1
-                    self.last_drain = k
-                if ev is not None:
-                    if self.stop_sync and code != "M400":
+                    last_drain = k
+                if coil[0] is not None:
+                    if stop_sync and code != "M400":
                         e[0] += 1
                         e[1] += 1
-                        self.last_drain = k
+                        last_drain = k
                     e[3] += 1
-                    self.req.append((k, self.cur_off, self.last_drain, POL_CODE[ev.polarity], ev.duty_r,
-                                     ch.first_line + i))
+                    req.append((k, cur_off, last_drain, coil[1], coil[2], first_line + i))
                     self.n_req += 1
                 continue
             if code == "G4":
                 s = _g4_seconds(words)
                 evd.setdefault(k, [0, 0, 0, 0])[0] += 1
-                self.last_drain = k
+                last_drain = k
                 self.extra[k] = self.extra.get(k, 0.0) + s
                 self.dwell_total += s
-                self.cur_off += s
+                cur_off += s
             elif code in _DRAIN_CODES:
                 evd.setdefault(k, [0, 0, 0, 0])[0] += 1
-                self.last_drain = k
+                last_drain = k
                 if code in PAUSE_CODES:
                     self.pauses += 1
             elif code in _FAN_CODES:
@@ -476,7 +488,8 @@ class Core:
                         on = float(words.get("S", "255") or 255) > 0
                     except ValueError:
                         on = True
-                self.fan_pending.append((k, self.cur_off, on))
+                self.fan_pending.append((k, cur_off, on))
+        self.cur_k, self.cur_off, self.last_drain = cur_k, cur_off, last_drain
         m = len(mv)
         self.n_lines += len(buf)
         if not m:
@@ -1254,20 +1267,19 @@ class Core:
             order = sorted(range(len(fan_t)), key=lambda i: (fan_t[i], fan_on[i]))
             fan_t = [fan_t[i] for i in order]
             fan_on = [fan_on[i] for i in order]
-        state = {"t_prev": 0.0, "duty": 0.0, "fan": False, "any": False, "off_on": False}
+        # The segments are collected a block of switches at a time and integrated together.
         keep = self.keep
+        t_prev, duty, fan, any_seg, off_on = 0.0, 0.0, False, False, False
+        c0: list[float] = []
+        c1: list[float] = []
+        cd: list[float] = []
+        cf: list[bool] = []
 
-        def cut(t):
-            t = min(max(t, 0.0), total)
-            if t > state["t_prev"]:
-                d, f = state["duty"], state["fan"]
-                integ.add(state["t_prev"], t, d, f)
-                if keep:
-                    segs.append(Segment(state["t_prev"], t, d, f))
-                state["any"] = True
-                if d > 0 and not f:
-                    state["off_on"] = True
-                state["t_prev"] = t
+        def flush():
+            integ.add_many(c0, c1, cd, cf)
+            if keep:
+                segs.extend(map(Segment, c0, c1, cd, cf))
+            c0.clear(), c1.clear(), cd.clear(), cf.clear()
 
         jf = 0
         nf = len(fan_t)
@@ -1277,29 +1289,45 @@ class Core:
             b = min(a + 65536, n_sw)
             for t, d in zip(self.sw_t.view[a:b].tolist(), self._duty_now(a, b).tolist()):
                 while jf < nf and fan_t[jf] < t:
-                    cut(fan_t[jf])
-                    state["fan"] = bool(fan_on[jf])
+                    tc = min(max(fan_t[jf], 0.0), total)   # a cut at the fan change
+                    if tc > t_prev:
+                        c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
+                        any_seg = True
+                        if duty > 0 and not fan:
+                            off_on = True
+                        t_prev = tc
+                    fan = bool(fan_on[jf])
                     jf += 1
-                cut(t)
+                tc = min(max(t, 0.0), total)                # a cut at the switch
+                if tc > t_prev:
+                    c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
+                    any_seg = True
+                    if duty > 0 and not fan:
+                        off_on = True
+                    t_prev = tc
                 if t == last_sw_t:
-                    state["duty"] = max(state["duty"], d)   # same time: the larger is sorted last
+                    duty = max(duty, d)   # same time: the larger is sorted last
                 else:
-                    state["duty"] = d
+                    duty = d
                 last_sw_t = t
+            flush()
         while jf < nf:
-            cut(fan_t[jf])
-            state["fan"] = bool(fan_on[jf])
+            tc = min(max(fan_t[jf], 0.0), total)
+            if tc > t_prev:
+                c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
+                any_seg = True
+                if duty > 0 and not fan:
+                    off_on = True
+                t_prev = tc
+            fan = bool(fan_on[jf])
             jf += 1
-        t_prev = state["t_prev"]
-        if total > t_prev or not state["any"]:
-            d, f = state["duty"], state["fan"]
-            integ.add(t_prev, max(total, t_prev), d, f)
-            if keep:
-                segs.append(Segment(t_prev, max(total, t_prev), d, f))
-            if d > 0 and not f:
-                state["off_on"] = True
+        if total > t_prev or not any_seg:
+            c0.append(t_prev), c1.append(max(total, t_prev)), cd.append(duty), cf.append(fan)
+            if duty > 0 and not fan:
+                off_on = True
+        flush()
         res = integ.result()
-        fan_off_while_on = state["off_on"]
+        fan_off_while_on = off_on
         r_th = p.r_th_nofan_k_w if (p.fan_follows_file and fan_off_while_on) else p.r_th_fan_k_w
         ss = steady_state_c(p, worst, r_th)
         summary = {

@@ -8,7 +8,7 @@ splitter must show up as a misplacement here, not be inherited.
 Method: tracing with distance bounds. At a point of a bead, every region gives a lower bound on how far
 along the bead (straight moves: along the ray; arcs: in the ball, which holds for arc length too since
 a chord is never longer than its arc) its membership and stripe index cannot change
-(``Shape._membership_bound`` and the stripe planes here); the minimum over the regions near the bead
+(:func:`.bounds.membership_bound` and the stripe planes here); the minimum over the regions near the bead
 is a stretch over which the domain is certainly constant. The tracer steps past that stretch by
 ``STEP_PAST_MM``, compares the domain there with the current one and records a change where it
 differs. A bead whose first bound covers its whole length is done in one step; most are.
@@ -27,8 +27,8 @@ import math
 import numpy as np
 
 from ..gcode.arcs import arc_geometry, arc_point
-from ..polemap.shapes import (_ON_MM, Box, Cylinder, MeshShape, Prism, box_membership_bound,
-                              halfspace_ray_mm)
+from ..polemap.shapes import _ON_MM, Box, Cylinder, MeshShape, Prism
+from .bounds import box_membership_bound, halfspace_ray_mm, membership_bound
 
 __all__ = ["TargetPlacer", "FLOOR_MM", "STEP_PAST_MM"]
 
@@ -43,6 +43,9 @@ STEP_PAST_MM = 4e-9
 _BISECT = math.ceil(math.log2(FLOOR_MM / STEP_PAST_MM))
 #: Bounds below the floor this many times running switch a bead to floor steps.
 _STALL = 2
+#: A straight bead's box is grown by this to list the regions that may hold its first point: more
+#: than any shape's closed set reaches past its bounds (_ON_MM, and rounding for curved shapes).
+_START_PAD_MM = 1e-5
 
 Pieces = list[tuple[float, float, int]]
 
@@ -72,6 +75,14 @@ class TargetPlacer:
         self.hi = np.array([bounds[k][1] for k in self.bounded]).reshape(-1, 3)
         self.lo_cols = [self.lo[:, k].copy() for k in range(3)]
         self.hi_cols = [self.hi[:, k].copy() for k in range(3)]
+        # Domain ids as the map numbers them: 0 the default, then each region's own in map order.
+        self.first_id = 1 + np.concatenate([[0], np.cumsum([r.n_domains for r in regs])[:-1]]
+                                           ).astype(np.int64)
+        self.n_ids = 1 + sum(r.n_domains for r in regs)
+        # Box.contains's own faces
+        self.box_lo_on = self.box_lo - _ON_MM
+        self.box_hi_on = self.box_hi + _ON_MM
+        self.plain_box = self.is_box & np.array([r.stripes is None for r in regs], dtype=bool)
         self._grid()
 
     # -- which regions can matter to which bead ------------------------------------------------------
@@ -98,21 +109,30 @@ class TargetPlacer:
             table[c, :len(v)] = v
         self.grid = (g, glo, ghi, cell, table)
 
-    def _pairs(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _pairs(self, blo: np.ndarray, bhi: np.ndarray, pad_mm: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(bead, region) pairs, sorted by bead, of every bounded region whose bounds meet the bead's
-        box (a pair may repeat: that costs time, never correctness). Unbounded regions meet every
-        bead and are not listed.
+        box grown by ``pad_mm`` (a pair may repeat: that costs time, never correctness), and which
+        of them meet the box itself. Unbounded regions meet every bead and are not listed.
 
         A region whose bounds miss a bead's box holds none of the bead: its membership is constant
         (false) along it, so it cannot change the domain there."""
         if not len(self.bounded):
-            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+            z = np.zeros(0, dtype=np.int64)
+            return z, z, np.zeros(0, dtype=bool)
+        plo, phi = (blo - pad_mm, bhi + pad_mm) if pad_mm else (blo, bhi)
         if self.grid is None:
-            hit = np.all((bhi[:, None, :] >= self.lo[None]) & (blo[:, None, :] <= self.hi[None]), axis=2)
+            hit = np.all((phi[:, None, :] >= self.lo[None]) & (plo[:, None, :] <= self.hi[None]), axis=2)
             b, j = np.nonzero(hit)
         else:
-            b, j = self._grid_pairs(blo, bhi)
-        return b, self.bounded[j]
+            b, j = self._grid_pairs(plo, phi)
+        if pad_mm:
+            exact = (bhi[b, 0] >= self.lo_cols[0][j]) & (blo[b, 0] <= self.hi_cols[0][j])
+            for k in (1, 2):
+                exact &= (bhi[b, k] >= self.lo_cols[k][j]) & (blo[b, k] <= self.hi_cols[k][j])
+        else:
+            exact = np.ones(len(b), dtype=bool)
+        return b, self.bounded[j], exact
 
     def _grid_pairs(self, blo, bhi):
         g, glo, ghi, cell, table = self.grid
@@ -121,36 +141,69 @@ class TargetPlacer:
         c1 = np.clip(np.floor((bhi[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
         meets_grid = (bhi[:, 0] >= glo[0]) & (blo[:, 0] <= ghi[0]) & (bhi[:, 1] >= glo[1]) & \
             (blo[:, 1] <= ghi[1])
-        one = meets_grid & (c0[:, 0] == c1[:, 0]) & (c0[:, 1] == c1[:, 1])
-        # beads within one cell (most): that cell's list, all at once
-        i1 = np.nonzero(one)[0]
-        cand = table[c0[i1, 0] * g + c0[i1, 1]]
+        beads = np.nonzero(meets_grid)[0]
+        a0, a1 = c0[beads], c1[beads]
+        ny = a1[:, 1] - a0[:, 1] + 1
+        ncell = (a1[:, 0] - a0[:, 0] + 1) * ny
+        if (ncell == 1).all():   # every bead within one cell
+            cells = a0[:, 0] * g + a0[:, 1]
+            cell_bead = beads
+        else:
+            # every cell of each bead's box, bead after bead (a region may come twice)
+            rep = np.repeat(np.arange(len(beads)), ncell)
+            k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+            cells = (a0[rep, 0] + k // ny[rep]) * g + a0[rep, 1] + k % ny[rep]
+            cell_bead = beads[rep]
+        cand = table[cells]                  # (cells, regions listed per cell), -1 padded
         jj = np.maximum(cand, 0)
         ok = cand >= 0
         for k in range(3):
-            ok &= (bhi[i1, k][:, None] >= self.lo_cols[k][jj]) & (blo[i1, k][:, None] <= self.hi_cols[k][jj])
-        r, c = np.nonzero(ok)
-        bb, jj = i1[r], cand[r, c]
-        many = np.nonzero(meets_grid & ~one)[0]
-        if len(many):
-            # beads over several cells: every cell of their box (a region may come twice)
-            a0, a1 = c0[many], c1[many]
-            ny = a1[:, 1] - a0[:, 1] + 1
-            ncell = (a1[:, 0] - a0[:, 0] + 1) * ny
-            rep = np.repeat(np.arange(len(many)), ncell)
-            k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-            cells = (a0[rep, 0] + k // ny[rep]) * g + a0[rep, 1] + k % ny[rep]
-            cm = table[cells]
-            mb = np.repeat(many[rep], cm.shape[1])
-            mj = cm.ravel()
-            keep = mj >= 0
-            mb, mj = mb[keep], mj[keep]
-            meet = np.all((bhi[mb] >= self.lo[mj]) & (blo[mb] <= self.hi[mj]), axis=1)
-            bb = np.concatenate([bb, mb[meet]])
-            jj = np.concatenate([jj, mj[meet]])
-            order = np.argsort(bb, kind="stable")
-            bb, jj = bb[order], jj[order]
-        return bb, jj
+            ok &= (bhi[cell_bead, k][:, None] >= self.lo_cols[k][jj]) & \
+                (blo[cell_bead, k][:, None] <= self.hi_cols[k][jj])
+        r, c = np.nonzero(ok)                # row-major: in bead order
+        return cell_bead[r], cand[r, c]
+
+    # -- the domain at the first point of straight beads -----------------------------------------
+    def _domains_at(self, pts, pb, pr) -> np.ndarray:
+        """Domain id at each bead's point (pts (m, 3)), as :meth:`PoleMap.domain_ids` defines it
+        (of the regions holding the point, the last in the map wins; a striped region's stripe by
+        :meth:`Stripes.index`), from the candidate pairs (pb, pr) of a box around each point and the
+        unbounded regions. Box membership is Box.contains's comparison, on the pairs at once."""
+        regions = self.pmap.regions
+        bead = [pb]
+        reg = [pr]
+        dom = [np.where(self.plain_box[pr], self.first_id[pr], -1)]
+        q = pts[pb]
+        if len(pb):
+            lo, hi = self.box_lo_on[pr], self.box_hi_on[pr]
+            ok = (q[:, 0] >= lo[:, 0]) & (q[:, 0] <= hi[:, 0])
+            for k in (1, 2):
+                ok &= (q[:, k] >= lo[:, k]) & (q[:, k] <= hi[:, k])
+            dom[0] = np.where(ok, dom[0], -1)
+            ask = np.flatnonzero(~self.plain_box[pr])
+            if len(ask):
+                for k in np.unique(pr[ask]).tolist():
+                    sel = ask[pr[ask] == k]
+                    dom[0][sel] = self._region_domains(regions[k], k, q[sel])
+        m = len(pts)
+        for k in self.unbounded.tolist():
+            bead.append(np.arange(m))
+            reg.append(np.full(m, k, dtype=np.int64))
+            dom.append(self._region_domains(regions[k], k, pts))
+        bead, reg, dom = np.concatenate(bead), np.concatenate(reg), np.concatenate(dom)
+        hit = dom >= 0
+        # the latest region holding the point: the largest (region, domain) code per bead
+        code = np.full(m, -1, dtype=np.int64)
+        np.maximum.at(code, bead[hit], reg[hit] * self.n_ids + dom[hit])
+        return np.where(code >= 0, code % self.n_ids, 0)
+
+    def _region_domains(self, r, k, pts) -> np.ndarray:
+        """Domain id of region ``r`` (index k) at each point, -1 where it does not hold it."""
+        inside = r.shape.contains(pts)
+        if r.stripes is None:
+            return np.where(inside, self.first_id[k], -1)
+        idx = r.stripes.index(r.stripes.coordinate(pts))
+        return np.where(inside & (idx >= 0), self.first_id[k] + idx, -1)
 
     # -- the bound at a set of points ----------------------------------------------------------------
     def _bound(self, pb, pr, pts, direction, hull_lo, hull_hi, n_beads, first, bead_pts,
@@ -190,8 +243,8 @@ class TargetPlacer:
                     beads = pb[sel]
                     extra["coaxial"] = (np.abs(cx[beads] - shape.base[0]) <= 1e-9) & \
                         (np.abs(cy[beads] - shape.base[1]) <= 1e-9)
-                inside[sel], b[sel] = shape._membership_bound(
-                    pts[sel], _rows(direction, sel), _rows(hull_lo, sel), _rows(hull_hi, sel), **extra)
+                inside[sel], b[sel] = membership_bound(
+                    shape, pts[sel], _rows(direction, sel), _rows(hull_lo, sel), _rows(hull_hi, sel), **extra)
         for k in self.striped:
             sel = np.nonzero((pr == k) & inside)[0]
             if len(sel):
@@ -204,7 +257,7 @@ class TargetPlacer:
 
     def _region_bound(self, k, pts, direction, hull_lo, hull_hi) -> np.ndarray:
         r = self.pmap.regions[k]
-        inside, b = r.shape._membership_bound(pts, direction, hull_lo, hull_hi)
+        inside, b = membership_bound(r.shape, pts, direction, hull_lo, hull_hi)
         if r.stripes is not None and inside.any():
             sel = np.nonzero(inside)[0]
             b[sel] = np.minimum(b[sel], _stripe_bound(r.stripes, pts[sel], _rows(direction, sel),
@@ -265,12 +318,19 @@ class TargetPlacer:
         # Tracing starts (and stops) STEP_PAST_MM inside the bead: a bead that starts or ends on a
         # boundary (every piece of a processed file does) is not given a piece of no length there.
         s0 = np.where(length > 2 * STEP_PAST_MM, STEP_PAST_MM, length * 0.5)
-        dom = domain_ids(point(allr, s0)).astype(np.int64)
         out: dict[int, Pieces] = {}
         if m == 0 or not self.n_regions:
-            return dom.astype(np.int32), out
+            return domain_ids(point(allr, s0)).astype(np.int32), out
         blo, bhi = hull(allr, zero)
-        pb, pr = self._pairs(blo, bhi)
+        if u is not None:
+            # A straight bead's first point lies in its box: the pairs of the box, grown, list every
+            # region that may hold it.
+            pb, pr, exact = self._pairs(blo, bhi, _START_PAD_MM)
+            dom = self._domains_at(point(allr, s0), pb, pr)
+            pb, pr = pb[exact], pr[exact]
+        else:
+            dom = domain_ids(point(allr, s0)).astype(np.int64)
+            pb, pr, _ = self._pairs(blo, bhi)
         # active beads: rows, their position s, current domain, stall counter
         rows = allr[length > 2 * STEP_PAST_MM]
         s = s0[rows]

@@ -113,9 +113,8 @@ def integrate_arrays(p: CoilParams, seg_t0_s, seg_t1_s, seg_duty_r, seg_fan_on, 
     integ = ThermalIntegrator(p, limit_c, total, t0_c=t0_c, sample_dt_s=sample_dt_s)
     for a in range(0, n_seg, 65536):
         # Python floats a block at a time: no list of the whole print's segments.
-        for row in zip(a_t0[a:a + 65536].tolist(), a_t1[a:a + 65536].tolist(),
-                       a_duty[a:a + 65536].tolist(), a_fan[a:a + 65536].tolist()):
-            integ.add(*row)
+        integ.add_many(a_t0[a:a + 65536].tolist(), a_t1[a:a + 65536].tolist(),
+                       a_duty[a:a + 65536].tolist(), a_fan[a:a + 65536].tolist())
     return integ.result()
 
 
@@ -135,57 +134,71 @@ class ThermalIntegrator:
         self.last_t1: float | None = None
 
     def add(self, s0: float, s1: float, duty: float, fan: bool) -> None:
+        self.add_many((s0,), (s1,), (duty,), (fan,))
+
+    def add_many(self, s0s, s1s, duties, fans) -> None:
+        """:meth:`add` for each (s0, s1, duty, fan) of the columns, in order (Python numbers; the
+        state is held in locals across them: this runs once per coil change)."""
         p = self.p
         limit_c = self.limit_c
         temp = self.temp
-        dur = s1 - s0
-        r_th = p.r_th_fan_k_w if (fan or not p.fan_follows_file) else p.r_th_nofan_k_w
-        on = duty > 0
-        self.ts.append(s0)
-        self.temps.append(temp)
-        self.ons.append(on)
-        self.last_t1 = s1
-        if dur <= 0:
-            return
-        ab = self.coeffs.get((duty, r_th))
-        if ab is None:
-            ab = self.coeffs[(duty, r_th)] = _coeffs(p, duty, r_th)
-        a, b = ab
+        ts, temps, ons = self.ts, self.temps, self.ons
+        coeffs = self.coeffs
         dt_sample = self.dt_sample
-        if dur > 2 * dt_sample:
-            inner = np.arange(dt_sample, dur, dt_sample)
-            vals = step_response_c(p, duty, r_th, temp, inner)
-            self.ts.extend((s0 + inner).tolist())
-            self.temps.extend(vals.tolist())
-            self.ons.extend(bytes([on]) * len(inner))
-        # The same closed form as step_response_c, in scalar math (this runs per toggle).
-        if abs(b) < 1e-15:
-            end = temp + a * dur
-        else:
-            t_inf = -a / b
-            end = t_inf + (temp - t_inf) * math.exp(b * dur)
-        # Time above the limit within the segment (monotonic, so one crossing at most).
-        if temp > limit_c or end > limit_c:
-            if temp > limit_c and end > limit_c:
-                self.above += dur
-                tc = 0.0
+        peak, peak_t, above, first = self.peak, self.peak_t, self.above, self.first
+        fan_r, nofan_r, follows = p.r_th_fan_k_w, p.r_th_nofan_k_w, p.fan_follows_file
+        exp, log = math.exp, math.log
+        s1 = self.last_t1
+        for s0, s1, duty, fan in zip(s0s, s1s, duties, fans):
+            dur = s1 - s0
+            r_th = fan_r if (fan or not follows) else nofan_r
+            on = duty > 0
+            ts.append(s0)
+            temps.append(temp)
+            ons.append(on)
+            if dur <= 0:
+                continue
+            ab = coeffs.get((duty, r_th))
+            if ab is None:
+                ab = coeffs[(duty, r_th)] = _coeffs(p, duty, r_th)
+            a, b = ab
+            if dur > 2 * dt_sample:
+                inner = np.arange(dt_sample, dur, dt_sample)
+                vals = step_response_c(p, duty, r_th, temp, inner)
+                ts.extend((s0 + inner).tolist())
+                temps.extend(vals.tolist())
+                ons.extend(bytes([on]) * len(inner))
+            # The same closed form as step_response_c, in scalar math (this runs per toggle).
+            if abs(b) < 1e-15:
+                end = temp + a * dur
             else:
-                t_inf = -a / b if abs(b) > 1e-15 else None
-                if t_inf is None:
-                    tc = (limit_c - temp) / a
-                else:
-                    tc = math.log((limit_c - t_inf) / (temp - t_inf)) / b
-                tc = min(max(tc, 0.0), dur)
-                if end > limit_c:
-                    self.above += dur - tc
-                else:
-                    self.above += tc
+                t_inf = -a / b
+                end = t_inf + (temp - t_inf) * exp(b * dur)
+            # Time above the limit within the segment (monotonic, so one crossing at most).
+            if temp > limit_c or end > limit_c:
+                if temp > limit_c and end > limit_c:
+                    above += dur
                     tc = 0.0
-            if self.first is None:
-                self.first = s0 + tc
-        if end > self.peak:
-            self.peak, self.peak_t = end, s1
-        self.temp = end
+                else:
+                    t_inf = -a / b if abs(b) > 1e-15 else None
+                    if t_inf is None:
+                        tc = (limit_c - temp) / a
+                    else:
+                        tc = log((limit_c - t_inf) / (temp - t_inf)) / b
+                    tc = min(max(tc, 0.0), dur)
+                    if end > limit_c:
+                        above += dur - tc
+                    else:
+                        above += tc
+                        tc = 0.0
+                if first is None:
+                    first = s0 + tc
+            if end > peak:
+                peak, peak_t = end, s1
+            temp = end
+        self.temp = temp
+        self.peak, self.peak_t, self.above, self.first = peak, peak_t, above, first
+        self.last_t1 = s1
 
     def result(self) -> ThermalResult:
         ts, temps, ons = self.ts, self.temps, self.ons

@@ -12,6 +12,7 @@ from shapely.geometry import Polygon
 
 from gcodemag.polemap import parse_pole_map
 from gcodemag.polemap.shapes import Box, Cylinder, Everywhere, Halfspace, MeshShape, Prism
+from gcodemag.sim.bounds import boundary_distance
 from gcodemag.sim.targets import FLOOR_MM, TargetPlacer, coordinate_decimals, tolerance_mm
 
 from .conftest import REPRO_MAP
@@ -63,7 +64,7 @@ def test_ball_bound_keeps_membership(name):
     shape = _shape(name)
     rng = np.random.default_rng(1)
     p = _points(rng, 400)
-    b = shape.boundary_distance(p)
+    b = boundary_distance(shape, p)
     assert (b >= 0).all()
     q = _in_ball(rng, p, b, 40)
     inside = shape.contains(q.reshape(-1, 3)).reshape(len(p), -1)
@@ -81,8 +82,8 @@ def test_ray_bound_keeps_membership(name):
     u = rng.normal(size=(400, 3))
     u[:100, 2] = 0.0                       # rays in the z faces' planes
     u /= np.linalg.norm(u, axis=1, keepdims=True)
-    b = shape.boundary_distance(p, direction=u)
-    ball = shape.boundary_distance(p)
+    b = boundary_distance(shape, p, direction=u)
+    ball = boundary_distance(shape, p)
     assert (b >= ball - 1e-12).all()        # a ray bound is never below the ball's
     t = np.linspace(0, 1, 400)[None, :] * np.where(np.isfinite(b), b, 50.0)[:, None] * (1 - 1e-9)
     q = p[:, None, :] + u[:, None, :] * t[..., None]
@@ -97,7 +98,7 @@ def test_box_bounds_equal_closed_forms():
     inside = box.contains(p)
     slab = np.minimum(p - box.lo, box.hi - p).min(axis=1)
     outside = np.linalg.norm(np.maximum(np.maximum(box.lo - p, p - box.hi), 0.0), axis=1)
-    b = box.boundary_distance(p)
+    b = boundary_distance(box, p)
     assert np.allclose(b[inside], slab[inside])
     assert (b[~inside] <= outside[~inside] + 1e-12).all()
     # along a ray from inside: exactly where it leaves (slab method)
@@ -105,14 +106,14 @@ def test_box_bounds_equal_closed_forms():
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     with np.errstate(divide="ignore"):
         t_exit = np.where(u > 0, (box.hi - p) / u, np.where(u < 0, (box.lo - p) / u, np.inf)).min(axis=1)
-    assert np.allclose(box.boundary_distance(p, direction=u)[inside], t_exit[inside])
+    assert np.allclose(boundary_distance(box, p, direction=u)[inside], t_exit[inside])
 
 
 def test_cylinder_ray_bound_is_the_wall_crossing():
     cyl = SHAPES["cylinder_z"]
     p = np.array([[0.0, 0.0, 1.0], [-4.0, 0.0, 1.0], [-4.0, 3.0, 1.0]])
     u = np.array([[1.0, 0.0, 0.0]] * 3)
-    b = cyl.boundary_distance(p, direction=u)
+    b = boundary_distance(cyl, p, direction=u)
     assert b[0] == pytest.approx(2.5) and b[1] == pytest.approx(1.5) and b[2] == math.inf
 
 
@@ -133,7 +134,7 @@ def test_true_distance_is_never_exceeded_dense_boundary():
     rng = np.random.default_rng(4)
     p = rng.uniform(-3, 4, (300, 3))
     true_upper = np.array([np.sqrt(((surf - q) ** 2).sum(axis=1)).min() for q in p])
-    assert (cyl.boundary_distance(p) <= true_upper + spacing).all()
+    assert (boundary_distance(cyl, p) <= true_upper + spacing).all()
 
 
 def test_hull_in_a_face_plane_does_not_stall():
@@ -141,14 +142,14 @@ def test_hull_in_a_face_plane_does_not_stall():
     box = SHAPES["box"]
     p = np.array([[0.0, 0.0, 2.0]])
     # on the face: the membership changes _ON_MM beyond it (the closed set, as contains() reads it)
-    assert box.boundary_distance(p)[0] == pytest.approx(0.0, abs=2e-9)
+    assert boundary_distance(box, p)[0] == pytest.approx(0.0, abs=2e-9)
     # the whole bead inside the closed box: nothing changes over its hull
-    b = box.boundary_distance(p, hull_lo=np.array([[-1.0, 0.0, 2.0]]), hull_hi=np.array([[1.0, 0.0, 2.0]]))
+    b = boundary_distance(box, p, hull_lo=np.array([[-1.0, 0.0, 2.0]]), hull_hi=np.array([[1.0, 0.0, 2.0]]))
     assert b[0] == math.inf
     # a bead reaching past x = -2: that face bounds it, the top face still does not
-    b = box.boundary_distance(p, hull_lo=np.array([[-3.0, 0.0, 2.0]]), hull_hi=np.array([[1.0, 0.0, 2.0]]))
+    b = boundary_distance(box, p, hull_lo=np.array([[-3.0, 0.0, 2.0]]), hull_hi=np.array([[1.0, 0.0, 2.0]]))
     assert b[0] == pytest.approx(2.0)
-    assert box.boundary_distance(p, direction=np.array([[1.0, 0.0, 0.0]]))[0] == pytest.approx(3.0)
+    assert boundary_distance(box, p, direction=np.array([[1.0, 0.0, 0.0]]))[0] == pytest.approx(3.0)
 
 
 # -- placement along beads --------------------------------------------------------------------------
