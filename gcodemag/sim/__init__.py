@@ -8,6 +8,9 @@
 evaluates the profile's limits; :func:`apply_thermal_guard` (in :mod:`.guard`) edits processed lines so
 the coil stays within its limits; :func:`fit_coil` (in :mod:`.fit`) fits thermal figures to a
 measured heating curve.
+
+Units are in the names, as docs/units.md sets them out for the whole package: ``_mm``, ``_s``,
+``_mm_s``, ``_mm_s2``, ``_c``, and ``_r`` for ratios 0..1.
 """
 
 from .timeline import POL_CODE, POL_NAME, SIM_DTYPE, SimResult, simulate

@@ -23,7 +23,6 @@ preview and the guard) the placed per-move rows and pieces are kept as well.
 from __future__ import annotations
 
 import math
-from array import array
 
 import numpy as np
 
@@ -32,6 +31,7 @@ from ..gcode.reader import GcodeReader, Kind
 from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile
 from . import planner as pl
+from .accumulate import Duties, GrowingArray, TopN, ValueCounts
 from .planner import distance_at
 from .sync import Switches
 from .targets import TargetPlacer, coordinate_decimals, tolerance_mm
@@ -60,7 +60,6 @@ _FAN_CODES = frozenset({"M106", "M107"})
 _MISS = object()
 _CACHE_MAX = 4096   # distinct event lines remembered
 _TOL_S = 1e-9
-_WORST = 10
 #: Along the bead, runs of one target polarity shorter than the output's coordinate precision are
 #: not domains (float slivers where a move touches a boundary).
 DOMAIN_TOL_MM = 1e-3
@@ -78,140 +77,6 @@ def _g4_seconds(words: dict[str, str]) -> float:
     except ValueError:
         return 0.0
     return 0.0
-
-
-class _Grow:
-    """A growable 1-d buffer of C numbers (``array.array``: about 1/8 spare room, not 2x);
-    ``view`` is a numpy view without a copy (drop it before the next ``extend``)."""
-
-    _CODES = {np.dtype(np.float64): "d", np.dtype(np.int8): "b", np.dtype(np.bool_): "B",
-              np.dtype(np.int32): "i", np.dtype(np.uint8): "B"}
-
-    def __init__(self, dtype):
-        self.dtype = np.dtype(dtype)
-        self.a = array(self._CODES[self.dtype])
-
-    def extend(self, v) -> None:
-        self.a.frombytes(np.ascontiguousarray(v, dtype=self.dtype).tobytes())
-
-    @property
-    def n(self) -> int:
-        return len(self.a)
-
-    @property
-    def view(self) -> np.ndarray:
-        return np.frombuffer(self.a, dtype=self.dtype) if len(self.a) else np.zeros(0, self.dtype)
-
-    def copy(self) -> np.ndarray:
-        return self.view.copy()
-
-
-class _Duties:
-    """Duty of every applied switch: a one-byte code into the few distinct values (or doubles once
-    there are more than 255 of them)."""
-
-    def __init__(self):
-        self.table: dict[float, int] = {}
-        self.values: list[float] = []
-        self.codes = _Grow(np.uint8)
-        self.raw: _Grow | None = None
-
-    def extend(self, d) -> None:
-        d = np.asarray(d, dtype=np.float64)
-        if self.raw is not None:
-            self.raw.extend(d)
-            return
-        for v in np.unique(d).tolist():
-            if v not in self.table:
-                self.table[v] = len(self.values)
-                self.values.append(v)
-        if len(self.values) > 255:
-            self.raw = _Grow(np.float64)
-            self.raw.extend(self.block(0, self.codes.n))
-            self.raw.extend(d)
-            self.codes = _Grow(np.uint8)
-            return
-        lut_keys = np.array(self.values)
-        order = np.argsort(lut_keys)
-        codes = order[np.searchsorted(lut_keys[order], d)].astype(np.uint8)
-        self.codes.extend(codes)
-
-    def block(self, a: int, b: int) -> np.ndarray:
-        if self.raw is not None:
-            return self.raw.view[a:b].copy()
-        return np.array(self.values, dtype=np.float64)[self.codes.view[a:b]] if b > a else np.zeros(0)
-
-
-class _Counts:
-    """A multiset of floats as (distinct value, count): the exact median of many values that take
-    few distinct ones (the resolution of a domain depends on the feedrate at its start)."""
-
-    def __init__(self):
-        self.vals = np.zeros(0)
-        self.counts = np.zeros(0, dtype=np.int64)
-        self.buf: list[np.ndarray] = []
-        self.n_buf = 0
-
-    @property
-    def n(self) -> int:
-        return int(self.counts.sum()) + self.n_buf
-
-    def add(self, v) -> None:
-        v = np.asarray(v, dtype=np.float64)
-        self.buf.append(v)
-        self.n_buf += len(v)
-        if self.n_buf > 65536:
-            self._merge()
-
-    def _merge(self) -> None:
-        if not self.buf:
-            return
-        allv = np.concatenate([self.vals] + self.buf)
-        allc = np.concatenate([self.counts, np.ones(self.n_buf, dtype=np.int64)])
-        self.vals, inv = np.unique(allv, return_inverse=True)
-        self.counts = np.bincount(inv.ravel(), weights=allc, minlength=len(self.vals)).astype(np.int64)
-        self.buf, self.n_buf = [], 0
-
-    def median(self) -> float:
-        self._merge()
-        cum = np.cumsum(self.counts)
-        n = int(cum[-1])
-
-        def nth(i):  # the i-th smallest (0-based)
-            return float(self.vals[int(np.searchsorted(cum, i + 1))])
-
-        if n % 2:
-            return nth(n // 2)
-        return (nth(n // 2 - 1) + nth(n // 2)) / 2.0
-
-
-class _TopN:
-    """The N best rows by ``key`` (smallest first), ties by arrival order; rows are dicts."""
-
-    def __init__(self, n: int = _WORST):
-        self.n = n
-        self.keys = np.zeros(0)
-        self.seq = np.zeros(0, dtype=np.int64)
-        self.rows: list = []
-        self.count = 0
-
-    def add(self, keys: np.ndarray, make_row) -> None:
-        """keys (m,); make_row(i) builds the row of candidate i (only for the kept ones)."""
-        m = len(keys)
-        if not m:
-            return
-        keys = np.asarray(keys, dtype=np.float64)
-        if m > self.n:
-            cand = np.argsort(keys, kind="stable")[:self.n]
-        else:
-            cand = np.arange(m)
-        new_keys = np.concatenate([self.keys, keys[cand]])
-        new_seq = np.concatenate([self.seq, self.count + cand])
-        new_rows = self.rows + [make_row(int(i)) for i in cand]
-        order = np.lexsort((new_seq, new_keys))[:self.n]
-        self.keys, self.seq = new_keys[order], new_seq[order]
-        self.rows = [new_rows[i] for i in order.tolist()]
-        self.count += m
 
 
 def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int,
@@ -277,7 +142,7 @@ class Core:
         self.prev = pl.new_prev()
         self.stop_sync = profile.sync == "stop"
         self.sync = profile.sync
-        self.blocks = lim.planner_blocks
+        self.planner_blocks = lim.planner_blocks
         coil = profile["coil"]
         self.min_interval_s = float(coil["min_interval_s"])
         self.switch_time_s = float(coil["switch_time_s"])
@@ -288,14 +153,14 @@ class Core:
         # -- read stage
         self.n_moves = 0
         self.n_lines = 0
-        self.filament_d = 1.75
-        self.limit_cmds = 0
-        self.cur_k, self.cur_off, self.last_drain = -1, 0.0, 0
-        self.ev: dict[int, list] = {}          # k -> [drains, coil stop drains, M400s, requests]
-        self.extra: dict[int, float] = {}      # dwell seconds before move k
-        self.dwell_total = 0.0
-        self.req: list[tuple] = []             # (k, off, last_drain, pol, duty, line), not yet timed
-        self.n_req = 0
+        self.filament_diameter_mm = 1.75
+        self.n_limit_commands = 0
+        self.cur_move, self.cur_offset_s, self.last_drain = -1, 0.0, 0
+        self.events_at: dict[int, list] = {}          # k -> [drains, coil stop drains, M400s, requests]
+        self.dwell_before_s: dict[int, float] = {}      # dwell seconds before move k
+        self.dwell_total_s = 0.0
+        self.requests: list[tuple] = []             # (k, off, last_drain, pol, duty, line), not yet timed
+        self.n_requests = 0
         self.fan_pending: list[tuple] = []     # (k, off, on)
         self.layer_events: list[tuple[int, int]] = []
         self.layer_seen: set[int] = set()
@@ -303,44 +168,44 @@ class Core:
         self.any_coil_drain = False
         self._n_ext = 0
         # -- plan stage
-        self.planner = pl.StreamPlanner(self.blocks, 0.0)
-        self.base_planner = (pl.StreamPlanner(self.blocks, 0.0)
+        self.planner = pl.StreamPlanner(self.planner_blocks, 0.0)
+        self.base_planner = (pl.StreamPlanner(self.planner_blocks, 0.0)
                              if self.stop_sync and with_stop_baseline else None)
-        self.base_time = 0.0
-        self.rows_q = _EMPTY_ROWS                # read, not yet timed
-        self.splits_q: dict[int, list] = {}
+        self.base_time_s = 0.0
+        self.untimed_rows = _EMPTY_ROWS                # read, not yet timed
+        self.unplaced_splits: dict[int, list] = {}
         self.n_timed = 0
-        self.t_end = 0.0                         # end time of the last timed move (+ dwells before)
-        self.hist0 = np.zeros(0)                 # t0/t1 of the last timed moves
-        self.hist1 = np.zeros(0)
-        self.hist_start = 0
+        self.timed_end_s = 0.0                         # end time of the last timed move (+ dwells before)
+        self.recent_t0_s = np.zeros(0)                 # t0/t1 of the last timed moves
+        self.recent_t1_s = np.zeros(0)
+        self.recent_first = 0
         self.home_s = 0.0
-        self.fan_t = _Grow(np.float64)
-        self.fan_on = _Grow(np.bool_)
+        self.fan_t_s = GrowingArray(np.float64)
+        self.fan_on = GrowingArray(np.bool_)
         # layers: [k, line, z_first_ext or None, z1_k, t0_k]
-        self.layers_cm: list[list] = []
-        self.layers_fb: list[list] = []
-        self.fb_top = -math.inf
+        self.layers_commented: list[list] = []
+        self.layers_fallback: list[list] = []
+        self.fallback_top_z = -math.inf
         self.layer_ptr = 0                       # next layer event to time
         self.open_layers: list[list] = []         # layers awaiting their first extrusion
         self.line_range = line_range
-        self.lr_next = 1
-        self.lr_t: list[float] = []
+        self.line_range_next = 1
+        self.line_range_t0_s: list[float] = []
         # -- switch stage
-        self.sw_t = _Grow(np.float64)
-        self.sw_pol = _Grow(np.int8)
-        self.sw_duty = _Duties()
-        self.sw_line = _Grow(np.int32)
+        self.switch_t_s = GrowingArray(np.float64)
+        self.switch_pol = GrowingArray(np.int8)
+        self.switch_duty_r = Duties()
+        self.switch_line = GrowingArray(np.int32)
         self.n_toggles = 0
         self.last_change: tuple[float, int] | None = None   # (t, line) of the last applied change
-        self.gap_lim = float(profile["limits"]["min_toggle_interval_s"])
+        self.gap_limit_s = float(profile["limits"]["min_toggle_interval_s"])
         self.gap_count = 0
-        self.gap_min: float | None = None
-        self.gap_worst = _TopN()
-        self.g_pending: list | None = None
-        self.g_last_t = -math.inf
-        self.prev_req_t: float | None = None
-        self.prev_req_line = 0
+        self.gap_min_s: float | None = None
+        self.gap_worst = TopN()
+        self.gate_pending: list | None = None
+        self.gate_last_t_s = -math.inf
+        self.prev_request_t_s: float | None = None
+        self.prev_request_line = 0
         self.too_close: list[tuple[int, int, float]] = []
         self.too_close_count = 0
         self.delayed: list[tuple[int, float]] = []
@@ -350,32 +215,32 @@ class Core:
         self.prev_applied_pol = 0
         self.n_changes = 0
         # -- place stage
-        self.placed_q = _EMPTY_ROWS              # timed, not yet placed
+        self.unplaced_rows = _EMPTY_ROWS              # timed, not yet placed
         self.n_placed = 0
-        self.sw_ptr = 0                           # first switch not yet assigned to a move
-        self.s_carry = 0.0
+        self.switch_next = 0                           # first switch not yet assigned to a move
+        self.bead_end_mm = 0.0
         self.last_line = 0                        # line of the last placed move
-        self.acc = {"extruded_mm": 0.0, "extruded_e_mm": 0.0, "misplaced_mm": 0.0, "mis_e": 0.0,
+        self.totals = {"extruded_mm": 0.0, "extruded_e_mm": 0.0, "misplaced_mm": 0.0, "mis_e": 0.0,
                     "tgt": [0.0, 0.0, 0.0], "real": [0.0, 0.0, 0.0]}
-        self.worst = _TopN()
-        self.q_s0: list[float] = []   # undefined: change times waiting for s, and s + switch time
-        self.q_s1: list[float] = []
-        self.r_s0: list[float] = []
-        self.r_s1: list[float] = []
-        self.undefined = 0.0
-        self.tgt_prev = None
-        self.rl_prev = None
+        self.worst = TopN()
+        self.undef_from_t_s: list[float] = []   # undefined: change times waiting for s, and s + switch time
+        self.undef_to_t_s: list[float] = []
+        self.undef_from_mm: list[float] = []
+        self.undef_to_mm: list[float] = []
+        self.undefined_mm = 0.0
+        self.target_prev = None
+        self.realised_prev = None
         # pending intended boundaries: s, p, k, line_k, line_prev, v_nom_k, t0_k, lo
-        self.bnd: list[tuple] = []
-        self.bnd_prev_s = 0.0
-        self.rl_buf = (np.zeros(0), np.zeros(0, np.int8), np.zeros(0, np.int64))  # s, p, line
-        self.b_count = self.b_landed = self.b_missing = 0
-        self.b_max = 0.0
-        self.b_sum = 0.0
-        self.b_worst = _TopN()
+        self.boundaries_pending: list[tuple] = []
+        self.bnd_prev_mm = 0.0
+        self.realised_changes = (np.zeros(0), np.zeros(0, np.int8), np.zeros(0, np.int64))  # s, p, line
+        self.bnd_count = self.bnd_landed = self.bnd_missing = 0
+        self.bnd_max_mm = 0.0
+        self.bnd_sum_mm = 0.0
+        self.bnd_worst = TopN()
         self.short_count = 0
-        self.short_worst = _TopN()
-        self.res_vals = _Counts()                # resolution of every inner run (for the median)
+        self.short_worst = TopN()
+        self.resolution_mm = ValueCounts()                # resolution of every inner run (for the median)
         n_dom = len(pmap.domains) if pmap is not None else 0
         self.dom_target_mm = np.zeros(n_dom)      # bead length per map domain, and with its polarity
         self.dom_correct_mm = np.zeros(n_dom)
@@ -393,7 +258,7 @@ class Core:
             for raw in buf:
                 if raw.startswith("; filament_diameter = "):
                     try:
-                        self.filament_d = float(raw.split("=", 1)[1].split(",")[0])
+                        self.filament_diameter_mm = float(raw.split("=", 1)[1].split(",")[0])
                     except ValueError:
                         pass
         self._read(buf)
@@ -409,22 +274,22 @@ class Core:
         events = ch.events
         ev_k = (base + np.searchsorted(idx, np.fromiter((ev[0] for ev in events), dtype=np.int64,
                                                          count=len(events)))).tolist()
-        evd = self.ev
+        evd = self.events_at
         matcher = self.matcher
         lines = ch.lines
         first_line = ch.first_line
-        cur_k, cur_off, last_drain = self.cur_k, self.cur_off, self.last_drain
+        cur_k, cur_off, last_drain = self.cur_move, self.cur_offset_s, self.last_drain
         stop_sync = self.stop_sync
         # One-line coil commands: the answer depends on the line's text alone, so it is cached by
         # the raw line (a processed file repeats a few of them by the ten thousand).
         cache = self.feed_cache if self.single_line else None
-        req = self.req
+        req = self.requests
         for (i, code, words), k in zip(events, ev_k):
             if k != cur_k:
                 cur_k, cur_off = k, 0.0
             if code in pl.LIMIT_CODES:
                 new = pl.apply_limit_command(self.lim, code, words, lines[i], profile.firmware)
-                self.limit_cmds += 1
+                self.n_limit_commands += 1
                 if new != self.lim:
                     self.lim = new
                     if new not in self.lim_index:
@@ -467,14 +332,14 @@ class Core:
                         last_drain = k
                     e[3] += 1
                     req.append((k, cur_off, last_drain, coil[1], coil[2], first_line + i))
-                    self.n_req += 1
+                    self.n_requests += 1
                 continue
             if code == "G4":
                 s = _g4_seconds(words)
                 evd.setdefault(k, [0, 0, 0, 0])[0] += 1
                 last_drain = k
-                self.extra[k] = self.extra.get(k, 0.0) + s
-                self.dwell_total += s
+                self.dwell_before_s[k] = self.dwell_before_s.get(k, 0.0) + s
+                self.dwell_total_s += s
                 cur_off += s
             elif code in _DRAIN_CODES:
                 evd.setdefault(k, [0, 0, 0, 0])[0] += 1
@@ -489,7 +354,7 @@ class Core:
                     except ValueError:
                         on = True
                 self.fan_pending.append((k, cur_off, on))
-        self.cur_k, self.cur_off, self.last_drain = cur_k, cur_off, last_drain
+        self.cur_move, self.cur_offset_s, self.last_drain = cur_k, cur_off, last_drain
         m = len(mv)
         self.n_lines += len(buf)
         if not m:
@@ -508,11 +373,11 @@ class Core:
                 self.placer, self.decimals = TargetPlacer(self.pmap), 0
             # the finest coordinate precision seen so far (a chunk of round numbers says little)
             self.decimals = max(self.decimals, coordinate_decimals(mv[mv["kind"] == Kind.EXTRUDE]))
-            self.splits_q.update(classify(rows, arc, mv[arc], self.pmap, self.pol_code, base,
+            self.unplaced_splits.update(classify(rows, arc, mv[arc], self.pmap, self.pol_code, base,
                                           self.placer, tolerance_mm(self.decimals)))
         self.home_s += float(st["fixed_s"].sum())
         # Drain flags of this chunk's moves are final (later events come after its last move); the
-        # events at the next move boundary (k = base + m) stay in self.ev for the next chunk.
+        # events at the next move boundary (k = base + m) stay in self.events_at for the next chunk.
         drain = np.zeros(m, dtype=bool)
         bdrain = np.zeros(m, dtype=bool) if self.base_planner is not None else None
         done = [k for k in evd if k < base + m]
@@ -526,12 +391,12 @@ class Core:
                 bdrain[k - base] = nd - coil_d > 0
         self.n_moves += m
         self._n_ext += int(np.count_nonzero(mv["kind"] == Kind.EXTRUDE))
-        self.rows_q = np.concatenate([self.rows_q, rows]) if len(self.rows_q) else rows
+        self.untimed_rows = np.concatenate([self.untimed_rows, rows]) if len(self.untimed_rows) else rows
         # MIN_SEGMENT_TIME of the limits in force at each block (M205 B where the file sets it).
         seg_t = np.array([x.min_segment_time_s for x in self.lim_list])[lim_ids]
         out = self.planner.feed(st, drain, seg_t)
         if self.base_planner is not None:
-            self.base_time += float(self.base_planner.feed(st, bdrain, seg_t)[3].sum())
+            self.base_time_s += float(self.base_planner.feed(st, bdrain, seg_t)[3].sum())
         self._timed(*out)
 
     # ------------------------------------------------------------------------------------ plan
@@ -539,30 +404,30 @@ class Core:
         c = len(dur)
         if not c:
             return
-        rows, self.rows_q = self.rows_q[:c], self.rows_q[c:]
+        rows, self.untimed_rows = self.untimed_rows[:c], self.untimed_rows[c:]
         a = self.n_timed
         ex = np.zeros(c)
-        if self.extra:
-            for k in [k for k in self.extra if k < a + c]:
-                ex[k - a] += self.extra.pop(k)
-        t1 = self.t_end + np.cumsum(ex + dur)
+        if self.dwell_before_s:
+            for k in [k for k in self.dwell_before_s if k < a + c]:
+                ex[k - a] += self.dwell_before_s.pop(k)
+        t1 = self.timed_end_s + np.cumsum(ex + dur)
         t0 = t1 - dur
         rows["t0_s"], rows["t1_s"] = t0, t1
         rows["v_in_mm_s"], rows["v_out_mm_s"], rows["v_nom_mm_s"] = v_in, v_out, v_nom
-        self.t_end = float(t1[-1])
-        h = self.blocks + 2
-        self.hist0 = np.concatenate([self.hist0, t0])[-(h + c):]
-        self.hist1 = np.concatenate([self.hist1, t1])[-(h + c):]
-        self.hist_start = a + c - len(self.hist0)
+        self.timed_end_s = float(t1[-1])
+        h = self.planner_blocks + 2
+        self.recent_t0_s = np.concatenate([self.recent_t0_s, t0])[-(h + c):]
+        self.recent_t1_s = np.concatenate([self.recent_t1_s, t1])[-(h + c):]
+        self.recent_first = a + c - len(self.recent_t0_s)
         self.n_timed = a + c
         self._fan_times()
         self._layers(rows, a)
         self._line_ranges(rows)
-        self.placed_q = np.concatenate([self.placed_q, rows]) if len(self.placed_q) else rows
+        self.unplaced_rows = np.concatenate([self.unplaced_rows, rows]) if len(self.unplaced_rows) else rows
 
     def _t_at(self, which: np.ndarray, idx: np.ndarray) -> np.ndarray:
         """t0 or t1 (``which``) of global move indices within the kept history."""
-        j = np.clip(np.asarray(idx, dtype=np.int64) - self.hist_start, 0, max(len(which) - 1, 0))
+        j = np.clip(np.asarray(idx, dtype=np.int64) - self.recent_first, 0, max(len(which) - 1, 0))
         return which[j] if len(which) else np.zeros(len(j))
 
     def _fan_times(self) -> None:
@@ -572,8 +437,8 @@ class Core:
         keep = []
         for k, off, on in self.fan_pending:
             if k <= n:
-                t = (float(self._t_at(self.hist1, [k - 1])[0]) if k > 0 else 0.0) + off
-                self.fan_t.extend([t])
+                t = (float(self._t_at(self.recent_t1_s, [k - 1])[0]) if k > 0 else 0.0) + off
+                self.fan_t_s.extend([t])
                 self.fan_on.extend([on])
             else:
                 keep.append((k, off, on))
@@ -590,7 +455,7 @@ class Core:
             k, line = ev[self.layer_ptr]
             rec = [k, line, None, float(rows["z1"][k - a]), float(rows["t0_s"][k - a]), self.layer_ptr]
             self.layer_ptr += 1
-            self.layers_cm.append(rec)
+            self.layers_commented.append(rec)
             self.open_layers.append(rec)
         if self.open_layers:
             still = []
@@ -607,63 +472,63 @@ class Core:
         flat = ext_loc[rows["z0"][ext_loc] == rows["z1"][ext_loc]]
         if flat.size:
             z = rows["z1"][flat]
-            top = np.maximum.accumulate(np.concatenate([[self.fb_top], z]))
+            top = np.maximum.accumulate(np.concatenate([[self.fallback_top_z], z]))
             new = z > top[:-1] + 0.005
-            if self.fb_top == -math.inf:
+            if self.fallback_top_z == -math.inf:
                 new[0] = True
             for j in np.nonzero(new)[0].tolist():
                 r = flat[j]
-                self.layers_fb.append([a + int(r), int(rows["line"][r]), float(z[j]), float(z[j]),
+                self.layers_fallback.append([a + int(r), int(rows["line"][r]), float(z[j]), float(z[j]),
                                        float(rows["t0_s"][r])])
-            self.fb_top = float(top[-1])
+            self.fallback_top_z = float(top[-1])
 
     def _line_ranges(self, rows: np.ndarray) -> None:
         if not self.line_range:
             return
         lines = rows["line"]
         last = int(lines[-1])
-        if self.lr_next > last:
+        if self.line_range_next > last:
             return
-        starts = np.arange(self.lr_next, last + 1, self.line_range)
+        starts = np.arange(self.line_range_next, last + 1, self.line_range)
         k = np.searchsorted(lines, starts, side="left")
-        self.lr_t.extend(rows["t0_s"][k].tolist())
-        self.lr_next = int(starts[-1]) + self.line_range
+        self.line_range_t0_s.extend(rows["t0_s"][k].tolist())
+        self.line_range_next = int(starts[-1]) + self.line_range
 
     # ---------------------------------------------------------------------------------- switch
     def _switches(self, final: bool) -> float:
         """Time the requests whose moves are timed; return the time before which the applied
         switches are final."""
         n = self.n_timed
-        ready = self.req if final else [r for r in self.req if r[0] <= n]
+        ready = self.requests if final else [r for r in self.requests if r[0] <= n]
         if ready:
-            self.req = self.req[len(ready):]
+            self.requests = self.requests[len(ready):]
             r = np.asarray(ready, dtype=np.float64)
             k = r[:, 0].astype(np.int64)
-            end_prev = np.where(k > 0, self._t_at(self.hist1, k - 1), 0.0)
+            end_prev = np.where(k > 0, self._t_at(self.recent_t1_s, k - 1), 0.0)
             t_req = end_prev + r[:, 1]
             if self.sync == "immediate":
-                j = k - 1 - self.blocks
+                j = k - 1 - self.planner_blocks
                 d = r[:, 2].astype(np.int64)
                 full = j >= d
-                t_full = self._t_at(self.hist1, j)
-                t_fill = np.where(d < n, self._t_at(self.hist0, d), end_prev)
+                t_full = self._t_at(self.recent_t1_s, j)
+                t_fill = np.where(d < n, self._t_at(self.recent_t0_s, d), end_prev)
                 t_fill = np.where(d >= k, t_req, t_fill)
                 t_req = np.where(full, t_full, t_fill)
             self._apply(t_req, r[:, 3].astype(np.int8), r[:, 4], r[:, 5].astype(np.int64))
         if final:
-            if self.g_pending is not None:
+            if self.gate_pending is not None:
                 self._emit_pending()
             return math.inf
         if self.sync == "immediate":
-            j = n - 1 - self.blocks - 1
+            j = n - 1 - self.planner_blocks - 1
         else:
             j = n - 1
-        low = float(self._t_at(self.hist1, [j])[0]) if j >= 0 and n else 0.0
-        if self.g_pending is not None:
-            if self.g_pending[0] <= low:
+        low = float(self._t_at(self.recent_t1_s, [j])[0]) if j >= 0 and n else 0.0
+        if self.gate_pending is not None:
+            if self.gate_pending[0] <= low:
                 self._emit_pending()
             else:
-                low = min(low, self.g_pending[0])
+                low = min(low, self.gate_pending[0])
         return low
 
     def _close(self, line_a: int, line_b: int, dt: float) -> None:
@@ -673,23 +538,23 @@ class Core:
 
     def _apply(self, t, pol, duty, line) -> None:
         if not self.gate:
-            if self.prev_req_t is not None:
-                tt = np.concatenate([[self.prev_req_t], t])
-                ll = np.concatenate([[self.prev_req_line], line])
+            if self.prev_request_t_s is not None:
+                tt = np.concatenate([[self.prev_request_t_s], t])
+                ll = np.concatenate([[self.prev_request_line], line])
             else:
                 tt, ll = t, line
             dt = np.diff(tt)
             for i in np.nonzero(dt < self.min_interval_s)[0].tolist():
                 self._close(int(ll[i]), int(ll[i + 1]), float(dt[i]))
-            self.prev_req_t, self.prev_req_line = float(t[-1]), int(line[-1])
+            self.prev_request_t_s, self.prev_request_line = float(t[-1]), int(line[-1])
             self._applied(t, pol, duty, line)
             return
         gap = self.min_interval_s
         for tq, p, d, ln in zip(t.tolist(), pol.tolist(), duty.tolist(), line.tolist()):
-            if self.prev_req_t is not None and tq - self.prev_req_t < gap:
-                self._close(self.prev_req_line, ln, tq - self.prev_req_t)
-            self.prev_req_t, self.prev_req_line = tq, ln
-            pend = self.g_pending
+            if self.prev_request_t_s is not None and tq - self.prev_request_t_s < gap:
+                self._close(self.prev_request_line, ln, tq - self.prev_request_t_s)
+            self.prev_request_t_s, self.prev_request_line = tq, ln
+            pend = self.gate_pending
             if pend is not None and pend[0] <= tq:
                 self._emit_pending()
                 pend = None
@@ -699,30 +564,30 @@ class Core:
                     self.dropped.append(pend[3])
                 pend[1], pend[2], pend[3], pend[4] = p, d, ln, tq
                 continue
-            t_s = max(tq, self.g_last_t + gap)
+            t_s = max(tq, self.gate_last_t_s + gap)
             if t_s <= tq:
                 self._applied(np.array([tq]), np.array([p], np.int8), np.array([d]), np.array([ln]))
-                self.g_last_t = tq
+                self.gate_last_t_s = tq
             else:
-                self.g_pending = [t_s, p, d, ln, tq]
+                self.gate_pending = [t_s, p, d, ln, tq]
 
     def _emit_pending(self) -> None:
-        p = self.g_pending
-        self.g_pending = None
+        p = self.gate_pending
+        self.gate_pending = None
         self._applied(np.array([p[0]]), np.array([p[1]], np.int8), np.array([p[2]]), np.array([p[3]]))
         if p[0] > p[4]:
             self.n_delayed += 1
             if self.keep:
                 self.delayed.append((p[3], p[0] - p[4]))
-        self.g_last_t = p[0]
+        self.gate_last_t_s = p[0]
 
     def _applied(self, t, pol, duty, line) -> None:
         if not len(t):
             return
-        self.sw_t.extend(t)
-        self.sw_pol.extend(pol)
-        self.sw_duty.extend(duty)
-        self.sw_line.extend(line)
+        self.switch_t_s.extend(t)
+        self.switch_pol.extend(pol)
+        self.switch_duty_r.extend(duty)
+        self.switch_line.extend(line)
         pol = np.asarray(pol, dtype=np.int8)
         prevp = np.concatenate([[self.prev_applied_pol], pol[:-1]])
         ch = np.nonzero(pol != prevp)[0]
@@ -739,23 +604,23 @@ class Core:
             gaps = np.diff(t_all)
             if len(gaps):
                 g = float(gaps.min())
-                self.gap_min = g if self.gap_min is None else min(self.gap_min, g)
-                if self.gap_lim > 0:
-                    ci = np.nonzero(gaps < self.gap_lim)[0]
+                self.gap_min_s = g if self.gap_min_s is None else min(self.gap_min_s, g)
+                if self.gap_limit_s > 0:
+                    ci = np.nonzero(gaps < self.gap_limit_s)[0]
                     self.gap_count += len(ci)
                     self.gap_worst.add(gaps[ci], lambda i: {
                         "line_a": int(l_all[ci[i]]), "line_b": int(l_all[ci[i] + 1]),
                         "dt_s": float(gaps[ci[i]])})
             self.last_change = (float(t_ch[-1]), int(l_ch[-1]))
             tc = t_ch.tolist()
-            self.q_s0.extend(tc)
-            self.q_s1.extend([x + self.switch_time_s for x in tc])
+            self.undef_from_t_s.extend(tc)
+            self.undef_to_t_s.extend([x + self.switch_time_s for x in tc])
             self.n_changes += len(tc)
 
     # ----------------------------------------------------------------------------------- place
     def _advance(self, final: bool) -> None:
         low = self._switches(final)
-        q = self.placed_q
+        q = self.unplaced_rows
         if not len(q):
             return
         if final:
@@ -765,12 +630,12 @@ class Core:
             if c <= 0:
                 return
             t_bound = float(q["t0_s"][c])
-        rows, self.placed_q = q[:c], q[c:]
+        rows, self.unplaced_rows = q[:c], q[c:]
         a = self.n_placed
         splits = {}
-        if self.splits_q:
-            for k in [k for k in self.splits_q if k < a + c]:
-                splits[k - a] = self.splits_q.pop(k)
+        if self.unplaced_splits:
+            for k in [k for k in self.unplaced_splits if k < a + c]:
+                splits[k - a] = self.unplaced_splits.pop(k)
         self._place(rows, splits, a, t_bound, final)
         self.n_placed = a + c
         if self.keep:
@@ -781,22 +646,22 @@ class Core:
         n = len(rows)
         t0 = rows["t0_s"]
         t1 = rows["t1_s"]
-        TS = self.sw_t.view
-        POL = self.sw_pol.view
+        TS = self.switch_t_s.view
+        POL = self.switch_pol.view
         j = np.searchsorted(TS, t0 + _TOL_S, side="right") - 1
         real = np.where(j >= 0, POL[np.maximum(j, 0)] if len(TS) else 0, 0).astype(np.int8)
         rows["realised"] = real
         # Switches strictly inside a move, among those not given to earlier moves.
         hi = len(TS) if final else int(np.searchsorted(TS, t_bound, side="left"))
         inside: dict[int, list[tuple[float, int]]] = {}
-        if hi > self.sw_ptr:
-            ts = TS[self.sw_ptr:hi]
+        if hi > self.switch_next:
+            ts = TS[self.switch_next:hi]
             m = np.searchsorted(t0, ts, side="right") - 1
             mm = np.maximum(m, 0)
             ok = (m >= 0) & (ts > t0[mm] + _TOL_S) & (ts < t1[mm] - _TOL_S)
             for jj in np.nonzero(ok)[0].tolist():
-                inside.setdefault(int(m[jj]), []).append((float(ts[jj]), int(POL[self.sw_ptr + jj])))
-            self.sw_ptr = hi
+                inside.setdefault(int(m[jj]), []).append((float(ts[jj]), int(POL[self.switch_next + jj])))
+            self.switch_next = hi
         is_ext = rows["kind"] == Kind.EXTRUDE
         L = rows["length_mm"]
         e = rows["e_mm"]
@@ -843,7 +708,7 @@ class Core:
                 mis[k] = wrong_u * float(row["length_mm"])
         rows["mismatch_mm"] = mis
         real = rows["realised"]
-        acc = self.acc
+        acc = self.totals
         ext = np.nonzero(is_ext)[0]
         e_ext = e[ext]
         acc["extruded_mm"] += float(L[ext].sum())
@@ -865,7 +730,7 @@ class Core:
             "realised": _NAMES[real[pos[i]]], "mismatch_mm": float(mis[pos[i]])})
         # -- positions along the bead
         step = np.where(is_ext, L, 0.0)
-        s_start = self.s_carry + np.concatenate([[0.0], np.cumsum(step)])[:-1]
+        s_start = self.bead_end_mm + np.concatenate([[0.0], np.cumsum(step)])[:-1]
         s_after = float(s_start[-1] + step[-1])
         self._undefined(rows, s_start, is_ext, t_bound, final, a)
         if have_map and len(ext):
@@ -876,7 +741,7 @@ class Core:
             dom = _sequence(ext, s_start, L, rows["domain"],
                             _flatten(splits, None) if splits else None)
             self._domains(dom, rl, s_after, lines)
-        self.s_carry = s_after
+        self.bead_end_mm = s_after
         self.last_line = int(lines[-1])
         if have_map:
             self._resolve(final)
@@ -894,7 +759,7 @@ class Core:
                 f = np.clip(np.where(dur > 0, (tt - t0[m]) / dur, 1.0), 0.0, 1.0)
             return s_start[m] + np.where(is_ext[m], f * L[m], 0.0)
 
-        for q, r, plus in ((self.q_s0, self.r_s0, 0.0), (self.q_s1, self.r_s1, self.transition_mm)):
+        for q, r, plus in ((self.undef_from_t_s, self.undef_from_mm, 0.0), (self.undef_to_t_s, self.undef_to_mm, self.transition_mm)):
             if not q:
                 continue
             cnt = len(q) if final else int(np.searchsorted(q, t_bound, side="left"))
@@ -904,16 +769,16 @@ class Core:
         self._undef_sum(final)
 
     def _undef_sum(self, final: bool, s_end: float | None = None) -> None:
-        s0, s1 = self.r_s0, self.r_s1
+        s0, s1 = self.undef_from_mm, self.undef_to_mm
         m = min(len(s0) - 1, len(s1))
         if m > 0:
             a0 = np.asarray(s0[:m + 1])
             a1 = np.asarray(s1[:m])
-            self.undefined += float(np.clip(np.minimum(a1, a0[1:]) - a0[:-1], 0.0, None).sum())
+            self.undefined_mm += float(np.clip(np.minimum(a1, a0[1:]) - a0[:-1], 0.0, None).sum())
             del s0[:m]
             del s1[:m]
         if s_end is not None and s0 and s1:
-            self.undefined += float(max(min(s1[0], s_end) - s0[0], 0.0))
+            self.undefined_mm += float(max(min(s1[0], s_end) - s0[0], 0.0))
             s0.clear()
             s1.clear()
 
@@ -973,32 +838,32 @@ class Core:
 
     def _boundaries(self, tgt, rl, rows, prev_line, a) -> None:
         ts_, tp_, tk_ = tgt
-        prev = self.tgt_prev
+        prev = self.target_prev
         pp = np.concatenate([[tp_[0] if prev is None else prev], tp_[:-1]])
         b = np.nonzero(tp_ != pp)[0]
-        self.tgt_prev = int(tp_[-1])
+        self.target_prev = int(tp_[-1])
         if len(b):
             kk = tk_[b]
-            self.bnd.extend(zip(ts_[b].tolist(), tp_[b].tolist(), (kk + a).tolist(),
+            self.boundaries_pending.extend(zip(ts_[b].tolist(), tp_[b].tolist(), (kk + a).tolist(),
                                 rows["line"][kk].tolist(), prev_line[kk].tolist(),
                                 rows["v_nom_mm_s"][kk].astype(np.float64).tolist(),
                                 rows["t0_s"][kk].tolist()))
         rs_, rp_, rk_ = rl
-        prev = self.rl_prev
+        prev = self.realised_prev
         pp = np.concatenate([[rp_[0] if prev is None else prev], rp_[:-1]])
         rb = np.nonzero(rp_ != pp)[0]
-        self.rl_prev = int(rp_[-1])
+        self.realised_prev = int(rp_[-1])
         if len(rb):
-            s, p, ln = self.rl_buf
-            self.rl_buf = (np.concatenate([s, rs_[rb]]), np.concatenate([p, rp_[rb].astype(np.int8)]),
+            s, p, ln = self.realised_changes
+            self.realised_changes = (np.concatenate([s, rs_[rb]]), np.concatenate([p, rp_[rb].astype(np.int8)]),
                            np.concatenate([ln, rows["line"][rk_[rb]]]))
 
     def _resolve(self, final: bool) -> None:
         """Match the intended boundaries whose window is closed with the realised changes."""
-        bnd = self.bnd
+        bnd = self.boundaries_pending
         if not bnd:
             return
-        s_done = self.s_carry
+        s_done = self.bead_end_mm
         # Boundary i needs boundary i + 1 (the end of its window) and every realised change up to it.
         nb = len(bnd)
         bs = np.fromiter((x[0] for x in bnd), dtype=np.float64, count=nb)
@@ -1012,9 +877,9 @@ class Core:
                 return
             hi = bs[1:cnt + 1]
         sb = bs[:cnt]
-        lo = np.concatenate([[self.bnd_prev_s], bs[:cnt - 1]])
+        lo = np.concatenate([[self.bnd_prev_mm], bs[:cnt - 1]])
         bp = np.fromiter((x[1] for x in bnd[:cnt]), dtype=np.int8, count=cnt)
-        rs, rp, rl = self.rl_buf
+        rs, rp, rl = self.realised_changes
         dist = np.full(cnt, np.inf)
         land = np.full(cnt, -1, dtype=np.int64)
         for p in (0, 1, 2):
@@ -1038,14 +903,14 @@ class Core:
             dist[sel_b] = best
             land[sel_b] = np.where(best_j >= 0, rl[sel_r][np.maximum(best_j, 0)], -1)
         landed = np.isfinite(dist)
-        self.b_count += cnt
-        self.b_landed += int(landed.sum())
-        self.b_missing += int((~landed).sum())
+        self.bnd_count += cnt
+        self.bnd_landed += int(landed.sum())
+        self.bnd_missing += int((~landed).sum())
         if landed.any():
-            self.b_max = max(self.b_max, float(dist[landed].max()))
-            self.b_sum += float(dist[landed].sum())
+            self.bnd_max_mm = max(self.bnd_max_mm, float(dist[landed].max()))
+            self.bnd_sum_mm += float(dist[landed].sum())
         recs = bnd[:cnt]
-        self.b_worst.add(-np.where(landed, dist, np.inf), lambda i: {
+        self.bnd_worst.add(-np.where(landed, dist, np.inf), lambda i: {
             "line": int(recs[i][3]), "to": _NAMES[recs[i][1]],
             "lands_line": int(land[i]) if land[i] >= 0 else None,
             "distance_mm": float(dist[i]) if np.isfinite(dist[i]) else None,
@@ -1064,7 +929,7 @@ class Core:
             if gap_s > 0:
                 short |= (t_b - t_a) < gap_s
             self.short_count += int(short.sum())
-            self.res_vals.add(res)
+            self.resolution_mm.add(res)
             idx = np.nonzero(short)[0]
             runs = bnd[:n_run + 1]
             self.short_worst.add((inner - res)[idx], lambda i: {
@@ -1074,24 +939,24 @@ class Core:
                       else int(runs[idx[i]][3])),
                 "polarity": _NAMES[runs[idx[i]][1]], "length_mm": float(inner[idx[i]]),
                 "resolution_mm": float(res[idx[i]]), "duration_s": float(t_b[idx[i]] - t_a[idx[i]])})
-        self.bnd_prev_s = float(bs[cnt - 1])
+        self.bnd_prev_mm = float(bs[cnt - 1])
         del bnd[:cnt]
         # Realised changes left of every open window can no longer be chosen.
-        keep = rs >= self.bnd_prev_s - 1e-9
+        keep = rs >= self.bnd_prev_mm - 1e-9
         if not keep.all():
-            self.rl_buf = (rs[keep], rp[keep], rl[keep])
+            self.realised_changes = (rs[keep], rp[keep], rl[keep])
 
     # ---------------------------------------------------------------------------------- finish
     def finish(self) -> dict:
         out = self.planner.finish()
         if self.base_planner is not None:
-            self.base_time += float(self.base_planner.finish()[3].sum())
+            self.base_time_s += float(self.base_planner.finish()[3].sum())
         self._timed(*out)
         self._fan_times()
         self._advance(final=True)
-        end_extra = sum(self.extra.values())   # dwells after the last move
-        total = self.t_end + end_extra
-        self._undef_sum(True, self.s_carry)
+        end_extra = sum(self.dwell_before_s.values())   # dwells after the last move
+        total = self.timed_end_s + end_extra
+        self._undef_sum(True, self.bead_end_mm)
         if self.run_open is not None:
             self._close_run(self.run_open)
             self.run_open = None
@@ -1102,12 +967,12 @@ class Core:
         have_map = self.pmap is not None
         stops_added = 0.0
         if self.base_planner is not None and self.any_coil_drain:
-            stops_added = total - (self.base_time + self.dwell_total)
+            stops_added = total - (self.base_time_s + self.dwell_total_s)
             if abs(stops_added) < 1e-9:
                 stops_added = 0.0
-        acc = self.acc
+        acc = self.totals
         total_e = acc["extruded_e_mm"]
-        area = math.pi * self.filament_d ** 2 / 4.0
+        area = math.pi * self.filament_diameter_mm ** 2 / 4.0
         place = {
             "extruded_mm": acc["extruded_mm"],
             "extruded_e_mm": total_e,
@@ -1118,7 +983,7 @@ class Core:
             "target_e_mm": ({name: acc["tgt"][c] for c, name in enumerate(_NAMES)} if have_map else {}),
             "realised_e_mm": {name: acc["real"][c] for c, name in enumerate(_NAMES)},
             "worst_moves": list(self.worst.rows),
-            "undefined_mm": self.undefined if self.sw_t.n and self.n_moves else 0.0,
+            "undefined_mm": self.undefined_mm if self.switch_t_s.n and self.n_moves else 0.0,
             "domains": self._domain_list() if have_map else [],
             "missing_domains": {"count": self.n_missing, "listed": list(self.missing)},
         }
@@ -1127,22 +992,22 @@ class Core:
                                    "worst": []}
             place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
         else:
-            worst = [{k: v for k, v in w.items() if not k.startswith("_")} for w in self.b_worst.rows
+            worst = [{k: v for k, v in w.items() if not k.startswith("_")} for w in self.bnd_worst.rows
                      if not w["_landed"] or w["_d"] > 1e-6]
-            place["boundaries"] = {"count": self.b_count, "landed": self.b_landed,
-                                   "missing": self.b_missing, "max_mm": self.b_max,
-                                   "mean_mm": self.b_sum / self.b_landed if self.b_landed else 0.0,
+            place["boundaries"] = {"count": self.bnd_count, "landed": self.bnd_landed,
+                                   "missing": self.bnd_missing, "max_mm": self.bnd_max_mm,
+                                   "mean_mm": self.bnd_sum_mm / self.bnd_landed if self.bnd_landed else 0.0,
                                    "worst": worst}
-            if self.res_vals.n:
+            if self.resolution_mm.n:
                 place["short_domains"] = {"count": self.short_count,
-                                          "resolution_mm": self.res_vals.median(),
+                                          "resolution_mm": self.resolution_mm.median(),
                                           "worst": list(self.short_worst.rows)}
             else:
                 place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
         therm, duty, segs = self._thermal(total)
         toggles = self.n_toggles
-        gap_lim = self.gap_lim
-        toggle_gaps = {"limit_s": gap_lim, "count": self.gap_count, "shortest_s": self.gap_min,
+        gap_lim = self.gap_limit_s
+        toggle_gaps = {"limit_s": gap_lim, "count": self.gap_count, "shortest_s": self.gap_min_s,
                        "worst": list(self.gap_worst.rows)}
         lim_last = self.lim_list[-1]
         summary = {
@@ -1154,13 +1019,13 @@ class Core:
             "moves": self.n_moves,
             "extrusion_moves": self.n_ext_seen(),
             "total_time_s": total,
-            "dwell_s": self.dwell_total,
+            "dwell_s": self.dwell_total_s,
             "home_s": self.home_s,
-            "planner": {"mode": lim_last.mode, "blocks": self.blocks, "limit_commands": self.limit_cmds,
+            "planner": {"mode": lim_last.mode, "blocks": self.planner_blocks, "limit_commands": self.n_limit_commands,
                         "final_limits": _limits_dict(lim_last)},
-            "coil_commands": self.n_req,
+            "coil_commands": self.n_requests,
             "toggles": toggles,
-            "stops": self.n_req if self.stop_sync else 0,
+            "stops": self.n_requests if self.stop_sync else 0,
             "stops_time_added_s": stops_added,
             "pauses": self.pauses,
             "min_interval_s": self.min_interval_s,
@@ -1176,8 +1041,8 @@ class Core:
             **therm["summary"],
         }
         # The applied switches as arrays, made last (the only per-switch arrays of the result).
-        sw = Switches(self.sw_t.view, self.sw_pol.view, self.sw_duty.block(0, self.sw_t.n),
-                      self.sw_line.view, requested=self.n_req)   # line: int32
+        sw = Switches(self.switch_t_s.view, self.switch_pol.view, self.switch_duty_r.block(0, self.switch_t_s.n),
+                      self.switch_line.view, requested=self.n_requests)   # line: int32
         sw.delayed, sw.dropped, sw.too_close = self.delayed, self.dropped, self.too_close
         coil_arrays = {"t_s": therm["t_s"], "temp_c": therm["temp_c"], "on": therm["on"],
                        "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
@@ -1201,17 +1066,17 @@ class Core:
 
     def _duty_now(self, a: int, b: int) -> np.ndarray:
         """Duty in effect after switches a..b (0 when the switch turns the coil off)."""
-        return np.where(self.sw_pol.view[a:b] > 0, self.sw_duty.block(a, b), 0.0)
+        return np.where(self.switch_pol.view[a:b] > 0, self.switch_duty_r.block(a, b), 0.0)
 
     def _duty_stats(self, total: float, window_s: float) -> tuple[float, float, float]:
         """:func:`.thermal.duty_stats` block by block over the stored switches."""
-        n = self.sw_t.n
+        n = self.switch_t_s.n
         if total <= 0 or n == 0:
             return 0.0, 0.0, 0.0
         B = 65536
         tt = np.empty(n + 2)
         tt[0] = 0.0
-        tt[1:n + 1] = np.clip(self.sw_t.view, 0.0, total)
+        tt[1:n + 1] = np.clip(self.switch_t_s.view, 0.0, total)
         tt[-1] = total
         F = np.empty(n + 2)
         F[0] = 0.0
@@ -1261,7 +1126,7 @@ class Core:
         # into constant (duty, fan) segments and integrated one by one: nothing per event is kept.
         integ = ThermalIntegrator(p, limit_c, total)
         segs: list[Segment] = []
-        fan_t = self.fan_t.view.tolist()
+        fan_t = self.fan_t_s.view.tolist()
         fan_on = self.fan_on.view.tolist()
         if fan_t:
             order = sorted(range(len(fan_t)), key=lambda i: (fan_t[i], fan_on[i]))
@@ -1284,10 +1149,10 @@ class Core:
         jf = 0
         nf = len(fan_t)
         last_sw_t = None
-        n_sw = self.sw_t.n
+        n_sw = self.switch_t_s.n
         for a in range(0, n_sw, 65536):
             b = min(a + 65536, n_sw)
-            for t, d in zip(self.sw_t.view[a:b].tolist(), self._duty_now(a, b).tolist()):
+            for t, d in zip(self.switch_t_s.view[a:b].tolist(), self._duty_now(a, b).tolist()):
                 while jf < nf and fan_t[jf] < t:
                     tc = min(max(fan_t[jf], 0.0), total)   # a cut at the fan change
                     if tc > t_prev:
@@ -1340,11 +1205,11 @@ class Core:
         return {"t_s": res.t_s, "temp_c": res.temp_c, "on": res.on, "summary": summary}, duty, segs
 
     def _layer_list(self, total: float):
-        starts = self.layers_cm if self.layer_events else self.layers_fb
+        starts = self.layers_commented if self.layer_events else self.layers_fallback
         # Layer events after the last move (k = n) were never timed.
         if self.layer_events:
-            timed = {rec[0] for rec in self.layers_cm}
-            starts = list(self.layers_cm) + [[k, line, None, 0.0, total, -1]
+            timed = {rec[0] for rec in self.layers_commented}
+            starts = list(self.layers_commented) + [[k, line, None, 0.0, total, -1]
                                              for k, line in self.layer_events if k not in timed]
         out = []
         for j, rec in enumerate(starts):
@@ -1362,7 +1227,7 @@ class Core:
         if not self.n_lines:
             return out
         starts = list(range(1, self.n_lines + 1, n))
-        t = self.lr_t + [total] * (len(starts) - len(self.lr_t))
+        t = self.line_range_t0_s + [total] * (len(starts) - len(self.line_range_t0_s))
         t_end = t[1:] + [total]
         for a, t_a, t_b in zip(starts, t, t_end):
             out.append((a, min(a + n - 1, self.n_lines), t_a, t_b))

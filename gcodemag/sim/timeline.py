@@ -131,7 +131,7 @@ def run(open_lines, profile: Profile, pole_map: PoleMap | None = None, *, file: 
         moves = np.zeros(0, dtype=SIM_DTYPE)
         splits = {}
     return SimResult(moves, out["total"], out["layers"], out["coil"], summary, out["switches"],
-                     list(core.reader.features), core.n_lines, core.filament_d, splits, pmap,
+                     list(core.reader.features), core.n_lines, core.filament_diameter_mm, splits, pmap,
                      out["segments"], out["line_times"])
 
 
