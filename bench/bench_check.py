@@ -7,9 +7,11 @@ The file is first processed with the checkerboard map of bench_process.py (cache
 bench/out/bench.check.mag.gcode), then checked with that map. Prints the seconds and lines/s of the
 bare loop, of the G-code reader alone and of the check, their ratio, the check's peak RSS, and the peak
 RSS of the check of the processed file repeated 4 times end to end (memory must not grow with the
-file). Targets (issue 3): check <= 10 s on the 2-core machine, peak RSS <= 200 MB, the 4x file within
-1.25x of the 1x file's RSS. Each measurement runs in a fresh subprocess so RSS is its own; times are
-the best of three runs (``--quick``: one run, no 4x file).
+file). Targets: check within 12x the bare loop, measured in the same run (issue 10), and <= 10 s on
+the 2-core machine, peak RSS <= 200 MB, the 4x file within 1.25x of the 1x file's RSS (issue 3).
+Each measurement runs in a fresh subprocess so RSS is its own; times are the best of three runs
+(``--quick``: one run, no 4x file). The ratio of CPU times is printed too: on a shared machine it
+moves less with the other load than the ratio of wall times does.
 """
 
 from __future__ import annotations
@@ -30,9 +32,13 @@ DEFAULT = HERE / "out" / "bench.gcode"
 CHILD = r"""
 import resource, sys, time, json
 mode, path, map_path = sys.argv[1:4]
+def cpu():
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 if mode != "split":
     import gcodemag.sim, gcodemag.gcode.reader  # imports are not part of the measurement
 t = time.perf_counter()
+c = cpu()
 if mode == "split":
     n = 0
     with open(path, encoding="utf-8", newline="") as f:
@@ -61,7 +67,7 @@ else:
     extra = {"ok": r.ok, "total_time_s": s["total_time_s"], "toggles": s["toggles"],
              "fidelity_r": s["fidelity_r"], "moves": s["moves"]}
 dt = time.perf_counter() - t
-print(json.dumps({"lines": n, "s": dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+print(json.dumps({"lines": n, "s": dt, "cpu_s": cpu() - c, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   **extra}))
 """
 
@@ -114,11 +120,12 @@ def main() -> None:
               f"({chk4['rss_mb'] / chk['rss_mb']:.2f}x the 1x file; target <= 1.25x)")
     print(f"reader alone:    {read['s']:.2f} s (gcodemag.gcode.reader, the part of check it shares with "
           f"process)")
-    print(f"ratio check / bare: {chk['s'] / base['s']:.1f}x (target: check <= 10 s); check beyond the "
-          f"reader: {chk['s'] - read['s']:.2f} s")
+    ratio = chk["s"] / base["s"]
+    print(f"ratio check / bare: {ratio:.1f}x wall, {chk['cpu_s'] / base['cpu_s']:.1f}x CPU (target: <= 12x, "
+          f"and check <= 10 s); check beyond the reader: {chk['s'] - read['s']:.2f} s")
     print(f"check result: ok={chk['ok']}, moves {chk['moves']}, toggles {chk['toggles']}, "
           f"fidelity {chk['fidelity_r']:.5f}, estimated time {chk['total_time_s'] / 3600:.2f} h")
-    ok = chk["s"] <= 10 and chk["rss_mb"] <= 200 and (chk4 is None or chk4["rss_mb"] <= 1.25 * chk["rss_mb"])
+    ok = ratio <= 12 and chk["s"] <= 10 and chk["rss_mb"] <= 200 and (chk4 is None or chk4["rss_mb"] <= 1.25 * chk["rss_mb"])
     print("PASS" if ok else "FAIL")
 
 
