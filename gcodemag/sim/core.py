@@ -34,9 +34,10 @@ from . import planner as pl
 from .summary import DOMAIN_TOL_MM, summarise
 from .accumulate import Duties, GrowingArray, TopN, ValueCounts
 from .planner import distance_at
+from .placement import classify, flatten, overlay, sequence
 from .targets import TargetPlacer, coordinate_decimals, tolerance_mm
 
-__all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME", "classify"]
+__all__ = ["Core", "SIM_DTYPE", "POL_CODE", "POL_NAME"]
 
 POL_CODE = {"off": 0, "N": 1, "S": 2}
 POL_NAME = ("off", "N", "S")
@@ -73,46 +74,6 @@ def _g4_seconds(words: dict[str, str]) -> float:
     except ValueError:
         return 0.0
     return 0.0
-
-
-def classify(rows: np.ndarray, arc_rows: np.ndarray, arc_recs: np.ndarray, pmap, pol_code, base: int,
-             placer: TargetPlacer | None = None, tol_mm: float = 0.0) -> dict[int, list]:
-    """Fill ``domain`` and ``target`` of the extrusion rows of one chunk, by the check's own
-    placement (:class:`.targets.TargetPlacer`, point membership only, nothing of the splitter); return
-    the pieces of the moves that change domain, keyed by global move index (``base`` + row). Pieces
-    shorter than ``tol_mm`` (the file's coordinate precision) are not targets of their own."""
-    placer = placer if placer is not None else TargetPlacer(pmap)
-    is_ext = rows["kind"] == Kind.EXTRUDE
-    straight = is_ext.copy()
-    if len(arc_rows):
-        straight[arc_rows] = False
-    ext = np.nonzero(straight)[0]
-    splits: dict[int, list] = {}
-    if len(ext):
-        p0 = np.column_stack([rows["x0"][ext], rows["y0"][ext], rows["z0"][ext]])
-        p1 = np.column_stack([rows["x1"][ext], rows["y1"][ext], rows["z1"][ext]])
-        dom, sp = placer.lines(p0, p1, tol_mm)
-        rows["domain"][ext] = dom
-        for r, pieces in sp.items():
-            splits[int(ext[r])] = pieces
-    if len(arc_rows):
-        keep = is_ext[arc_rows]
-        if keep.any():
-            dom, sp = placer.arcs(arc_recs[keep], tol_mm)
-            sel = arc_rows[keep]
-            rows["domain"][sel] = dom
-            for r, pieces in sp.items():
-                splits[int(sel[r])] = pieces
-    all_ext = np.nonzero(is_ext)[0]
-    rows["target"][all_ext] = pol_code[rows["domain"][all_ext]]
-    out: dict[int, list] = {}
-    for k, pieces in sorted(splits.items()):
-        # "Polarity over most of the move" for the per-move column; the pieces keep the detail.
-        best = max(pieces, key=lambda p: p[1] - p[0])
-        rows["domain"][k] = best[2]
-        rows["target"][k] = pol_code[best[2]]
-        out[base + k] = pieces
-    return out
 
 
 class Core:
@@ -665,7 +626,7 @@ class Core:
         have_map = self.pmap is not None
         pol_code = self.pol_code
         mis = np.where(is_ext & (target >= 0) & (real != target), L, 0.0)
-        tgt_flat = _flatten(splits, pol_code) if (splits and have_map) else None
+        tgt_flat = flatten(splits, pol_code) if (splits and have_map) else None
         if tgt_flat is not None:
             fk, fa, fb, fp = tgt_flat
             plain = ~np.isin(fk, np.fromiter(inside.keys(), dtype=np.int64, count=len(inside)))
@@ -731,11 +692,11 @@ class Core:
         self._undefined(rows, s_start, is_ext, t_bound, final, a)
         if have_map and len(ext):
             prev_line = np.concatenate([[self.last_line], lines[:-1]])
-            tgt = _sequence(ext, s_start, L, target, tgt_flat)
-            rl = _sequence(ext, s_start, L, real, _flatten(pieces_r, None) if pieces_r else None)
+            tgt = sequence(ext, s_start, L, target, tgt_flat)
+            rl = sequence(ext, s_start, L, real, flatten(pieces_r, None) if pieces_r else None)
             self._boundaries(tgt, rl, rows, prev_line, a)
-            dom = _sequence(ext, s_start, L, rows["domain"],
-                            _flatten(splits, None) if splits else None)
+            dom = sequence(ext, s_start, L, rows["domain"],
+                           flatten(splits, None) if splits else None)
             self._domains(dom, rl, s_after, lines)
         self.bead_end_mm = s_after
         self.last_line = int(lines[-1])
@@ -781,7 +742,7 @@ class Core:
     def _domains(self, dom, rl, s_end: float, lines: np.ndarray) -> None:
         """Per map domain, the bead length and how much of it has the domain's polarity; and the
         runs of one target polarity along the bead that are never realised (missing domains)."""
-        xs, length, d, q, k = _overlay(dom, rl, s_end)
+        xs, length, d, q, k = overlay(dom, rl, s_end)
         keep = length > 0
         xs, length, d, q, k = xs[keep], length[keep], d[keep], q[keep], k[keep]
         if not len(xs):
@@ -960,45 +921,3 @@ class Core:
 
     def n_ext_seen(self) -> int:
         return self._n_ext
-
-
-def _flatten(pieces: dict[int, list], pol_code):
-    """{move: [(t0, t1, id), ...]} -> flat arrays (move, t0, t1, polarity); ids are mapped through
-    ``pol_code`` (domain ids) unless it is None (already polarities)."""
-    counts = np.fromiter((len(v) for v in pieces.values()), dtype=np.int64, count=len(pieces))
-    k = np.repeat(np.fromiter(pieces.keys(), dtype=np.int64, count=len(pieces)), counts)
-    flat = np.array([q for v in pieces.values() for q in v], dtype=np.float64).reshape(-1, 3)
-    ids = flat[:, 2].astype(np.int64)
-    pol = pol_code[ids].astype(np.int8) if pol_code is not None else ids  # ids may exceed int8
-    return k, flat[:, 0], flat[:, 1], pol
-
-
-def _sequence(ext, s_start, L, pol, flat):
-    """Piece starts along the bead: (s (p,), polarity (p,), move index (p,)), in path order."""
-    s = s_start[ext]
-    p = pol[ext]
-    k = ext
-    if flat is not None:
-        fk, fa, _fb, fp = flat
-        isx = np.isin(fk, ext)
-        fk, fa, fp = fk[isx], fa[isx], fp[isx]
-        keep = ~np.isin(ext, fk)
-        s = np.concatenate([s[keep], s_start[fk] + fa * L[fk]])
-        p = np.concatenate([p[keep], fp])
-        k = np.concatenate([k[keep], fk])
-        order = np.lexsort((s, k))
-        s, p, k = s[order], p[order], k[order]
-    return s, p, k
-
-
-def _overlay(a, b, s_end: float):
-    """Two piecewise-constant sequences along the bead ((s, value, move) each, as from
-    :func:`_sequence`, starting at the same s) cut where either changes: (start s, length, value of
-    a, value of b, move of a) per stretch, the last ending at ``s_end``."""
-    sa, va, ka = a
-    sb, vb, _ = b
-    xs = np.union1d(sa, sb)
-    length = np.append(xs[1:], s_end) - xs
-    ia = np.maximum(np.searchsorted(sa, xs, side="right") - 1, 0)
-    ib = np.maximum(np.searchsorted(sb, xs, side="right") - 1, 0)
-    return xs, length, va[ia].astype(np.int64), vb[ib], ka[ia]
