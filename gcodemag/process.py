@@ -123,7 +123,10 @@ class Processor:
     def _counted(self, text: str) -> str:
         """Count the output's lines (every ending: \n, \r\n and a lone \r) as it goes out."""
         if text:
-            self.summary.lines_out += text.count("\n") + text.count("\r") - text.count("\r\n")
+            n = text.count("\n")
+            if "\r" in text:  # CRLF and lone CR endings (a quick scan where there are none)
+                n += text.count("\r") - text.count("\r\n")
+            self.summary.lines_out += n
             self._unterminated = text[-1] not in "\r\n"
         return text
 
