@@ -27,7 +27,8 @@ __all__ = ["check_command", "coil_group"]
               help="Least fraction of material (by E) with the right polarity [profile's].")
 @click.option("--line-range", "every_lines", type=click.IntRange(min=1), default=1000, show_default=True,
               metavar="N", help="Lines per range in the JSON's line_ranges.")
-def check_command(file, pole_map, profile, json_path, min_fidelity, every_lines):
+@click.option("--explain", is_flag=True, help="Say what each figure of the summary means.")
+def check_command(file, pole_map, profile, json_path, min_fidelity, every_lines, explain):
     """Simulate FILE on the printer: time, where the domains land, coil duty and temperature.
 
     The placement is judged against the --pole-map. Exit 0 when every limit of the profile passes,
@@ -40,7 +41,7 @@ def check_command(file, pole_map, profile, json_path, min_fidelity, every_lines)
     with Outputs(input_files(file, pole_map, profile)) as outs:
         staged = outs.add(json_path, "JSON report") if json_path else None
         report = run(file, pole_map, profile, min_fidelity=min_fidelity, line_range=every_lines)
-        click.echo(report.text())
+        click.echo(report.text(explain=explain))
         if staged is not None:
             staged.write([json_text(report.to_dict(every_lines=every_lines))])
     if json_path:

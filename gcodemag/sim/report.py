@@ -20,6 +20,44 @@ from .timeline import SimResult, run
 __all__ = ["LimitResult", "CheckReport", "check", "evaluate_limits", "format_time"]
 
 
+#: What to do about a failed limit, one line each (docs/check.md section 5 has the detail).
+LIMIT_ADVICE = {
+    "max_coil_temp_c": "the coil would overheat: `process --thermal-guard` adds cool-down dwells (or "
+                       "lowers the duty on a PWM profile); check the fan, or measure the coil with `coil fit`",
+    "max_duty_r": "the coil is on too much of the time: `process --thermal-guard`, or larger off "
+                  "stretches (`--coil-off-on-travel MM`, a map with `off` regions)",
+    "min_toggle_interval_s": "domains too short for the coil to switch cleanly between them: make the "
+                             "stripes wider, or print them slower",
+    "max_toggles": "the coil switches more often than the profile allows (relay or driver wear): use "
+                   "fewer, larger domains; check that the map's stripes run across the layers, not "
+                   "along every bead; raise [limits] max_toggles only if the driver is rated for it",
+    "min_fidelity_r": "material is laid with the wrong polarity: see the worst lines above; was the "
+                      "file processed for this map and profile (the sync model decides when the coil "
+                      "really switches)?",
+    "min_domain_fidelity_r": "a domain is mostly laid with the wrong polarity: the domains listed above "
+                             "are too short for the switching, or the map sits in the wrong place",
+    "missing_domains": "part of the part that the map programs was never given its polarity: process "
+                       "the file with this map (and check the frame and offset printed above)",
+}
+
+#: A line per figure of the summary, for ``check --explain``.
+FIGURES = {
+    "fidelity": "share of the extruded filament (by E) laid down with the map's polarity",
+    "misplaced": "bead length (and volume) laid with another polarity than the map's",
+    "undefined after switches": "bead laid while the coil was still changing (the profile's "
+                                "transition_mm after each switch): neither polarity is certain there",
+    "boundaries": "the map's domain boundaries along the beads, and where the realised switch landed "
+                  "(max and mean distance); missing: a boundary with no such switch",
+    "domains too short to resolve": "domains shorter along the bead than the coil can switch in "
+                                    "(transition_mm + speed x switch time): they come out smeared",
+    "domains reached": "map domains (region and stripe) the part's beads pass through; missing: ones "
+                       "never laid with their polarity",
+    "toggles": "coil state changes; duty: the share of time the coil is on (worst window too)",
+    "peak / steady": "the coil's hottest simulated temperature, and where it would settle at the "
+                     "worst duty",
+}
+
+
 @dataclass(frozen=True, slots=True)
 class LimitResult:
     name: str
@@ -72,31 +110,37 @@ class CheckReport:
             "warnings": self.warnings,
         }
 
-    def text(self) -> str:
-        """The terminal summary."""
+    def text(self, *, explain: bool = False) -> str:
+        """The terminal summary; ``explain`` adds a line saying what each figure means."""
+        body = self._text()
+        if not explain:
+            return body
+        return body + "\n\nwhat the figures mean:\n" + "\n".join(f"  {k}: {v}" for k, v in FIGURES.items())
+
+    def _text(self) -> str:
         s = self.summary
         src = {"header": ", from the file's header", "option": "", "default": ", the default"}
-        out = [f"{self.file}: {s['lines']} lines, {s['moves']} moves, profile {s['profile']} "
+        out = [f"{self.file}: {s['lines']:,} lines, {s['moves']:,} moves, profile {s['profile']} "
                f"(sync {s['sync']}{src[self.profile_source]})"]
         if s.get("frame_offset_mm") is not None:
             from ..frame import Placement
             out.append("frame part: map " + Placement(tuple(s["frame_offset_mm"]),
                                                       s["frame_offset_source"]).text())
         out.append(f"estimated time {format_time(s['total_time_s'])}"
-                   + (f" (coil stops {s['stops']}, adding {_no_neg_zero(s['stops_time_added_s']):.1f} s)"
+                   + (f" (coil stops {s['stops']:,}, adding {_no_neg_zero(s['stops_time_added_s']):,.1f} s)"
                       if s["sync"] == "stop" else ""))
         if s.get("fidelity_r") is not None:
             b = s["boundaries"]
-            out.append(f"placement: fidelity {s['fidelity_r']:.5f} by E, misplaced {s['misplaced_mm']:.1f} "
-                       f"mm ({s['misplaced_mm3']:.2f} mm3), undefined after switches "
-                       f"{s['undefined_mm']:.1f} mm")
-            out.append(f"boundaries: {b['count']}, landed {b['landed']} (max {b['max_mm']:.2f} mm, mean "
-                       f"{b['mean_mm']:.3f} mm), missing {b['missing']}; domains too short to resolve: "
-                       f"{s['short_domains']['count']}")
+            out.append(f"placement: fidelity {s['fidelity_r']:.5f} by E, misplaced {s['misplaced_mm']:,.1f} "
+                       f"mm ({s['misplaced_mm3']:,.2f} mm3), undefined after switches "
+                       f"{s['undefined_mm']:,.1f} mm")
+            out.append(f"boundaries: {b['count']:,}, landed {b['landed']:,} (max {b['max_mm']:.2f} mm, mean "
+                       f"{b['mean_mm']:.3f} mm), missing {b['missing']:,}; domains too short to resolve: "
+                       f"{s['short_domains']['count']:,}")
             doms = s.get("domains") or []
             if doms:
                 worst = min(doms, key=lambda d: d["fidelity_r"])
-                out.append(f"domains: {len(doms)} reached, worst fidelity {worst['fidelity_r']:.5f} "
+                out.append(f"domains: {len(doms):,} reached, worst fidelity {worst['fidelity_r']:.5f} "
                            f"({worst['domain']}), missing {s['missing_domains']['count']}")
             for m in s["missing_domains"]["listed"]:
                 out.append(f"  missing domain: {_missing_text(m)}, never {m['polarity']}")
@@ -112,7 +156,7 @@ class CheckReport:
                            f"{w['mismatch_mm']:.2f} mm wrong")
         else:
             out.append("placement: no pole map given")
-        out.append(f"coil: {s['toggles']} toggles, duty {s['duty_r']:.3f} overall, worst "
+        out.append(f"coil: {s['toggles']:,} toggles, duty {s['duty_r']:.3f} overall, worst "
                    f"{s['duty_window_s']:.0f} s window {s['duty_worst_r']:.3f}; peak {s['coil_peak_c']:.1f} "
                    f"C, above limit {s['coil_above_limit_s']:.0f} s, steady at worst duty "
                    f"{s['coil_steady_worst_c']:.1f} C")
@@ -122,9 +166,11 @@ class CheckReport:
                        f"{s['dropped_switches']} dropped")
         for lim in self.limits:
             out.append(f"  [{'PASS' if lim.ok else 'FAIL'}] {lim.text}")
+            if not lim.ok and lim.name in LIMIT_ADVICE:
+                out.append(f"         -> {LIMIT_ADVICE[lim.name]}")
         for w in self.warnings:
             out.append(f"warning: {w}")
-        out.append("all limits pass" if self.ok else "LIMITS FAILED")
+        out.append("all limits pass" if self.ok else "LIMITS FAILED (--explain says what each figure means)")
         return "\n".join(out)
 
 
@@ -178,10 +224,10 @@ def evaluate_limits(summary: dict, profile: Profile, *, min_fidelity: float | No
                     summary["toggle_gaps"]["count"])
         ok = close == 0
         out.append(LimitResult("min_toggle_interval_s", close, gap, ok,
-                               f"{close} toggles closer than {gap:g} s (0 allowed)"))
+                               f"{close:,} toggles closer than {gap:g} s (0 allowed)"))
     tog = summary["toggles"]
     tmax = int(lim["max_toggles"])
-    out.append(LimitResult("max_toggles", tog, tmax, tog <= tmax, f"{tog} toggles <= {tmax}"))
+    out.append(LimitResult("max_toggles", tog, tmax, tog <= tmax, f"{tog:,} toggles <= {tmax:,}"))
     f_min = float(lim["min_fidelity_r"]) if min_fidelity is None else float(min_fidelity)
     f = summary.get("fidelity_r")
     if f is not None:

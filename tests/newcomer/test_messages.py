@@ -155,3 +155,22 @@ def test_a_port_without_permission_names_the_dialout_group():
     err = PermissionError(13, "Permission denied", "/dev/ttyUSB0")
     assert "dialout" in _port_hint("/dev/ttyUSB0", err)
     assert _port_hint("socket://localhost:9", ConnectionRefusedError(111, "refused")) == ""
+
+
+def test_a_failed_check_says_what_to_do_and_explain_says_what_figures_mean(tmp_path):
+    """'[FAIL] 55802 toggles <= 20000' gave no advice: each failed limit now has a line of what to
+    do, large numbers have separators, and --explain gives each figure's meaning."""
+    prof = tmp_path / "few-toggles.toml"
+    prof.write_text('[profile]\nname = "few-toggles"\nextends = "sandraw-s180"\n[limits]\nmax_toggles = 10\n')
+    out = tmp_path / "bar.mag.gcode"
+    assert CliRunner().invoke(main, ["process", BAR, "--pole-map", str(SAMPLES / "bar-snns.toml"), "-o", str(out),
+                                     "--profile", str(prof)]).exit_code == 0
+    r = CliRunner().invoke(main, ["check", str(out), "--pole-map", str(SAMPLES / "bar-snns.toml"), "--explain"])
+    assert r.exit_code == 1, r.output
+    lines = r.output.splitlines()
+    k = next(i for i, ln in enumerate(lines) if "[FAIL]" in ln and "toggles <= 10" in ln)
+    assert "fewer, larger domains" in lines[k + 1]
+    assert "LIMITS FAILED (--explain" in r.output
+    for figure in ("undefined after switches:", "domains too short to resolve:", "fidelity:"):
+        assert figure in r.output
+    assert "1,848 lines" in r.output   # thousands separators
