@@ -8,7 +8,7 @@ between processes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,14 +19,14 @@ from .gcode.features import PAUSE_CODES
 from .gcode.reader import GcodeReader, Kind
 from .polemap.model import PoleMap
 from .profiles import Profile
-from .split import arc_pieces, line_pieces
+from .split import arc_pieces, joined, line_pieces
 
 if TYPE_CHECKING:
     from .process_options import ProcessOptions
     from .process_summary import ProcessSummary
     from .toolchange.painting import ToolPainter
 
-__all__ = ["ChunkAnalysis", "ChunkAnalyser", "merge_same_polarity", "joined", "move_lengths"]
+__all__ = ["ChunkAnalysis", "ChunkAnalyser", "merge_same_polarity", "move_lengths"]
 
 
 @dataclass(slots=True)
@@ -161,17 +161,6 @@ def merge_same_polarity(doms: np.ndarray, splits: dict[int, list], pol_of: list[
             splits[r] = merged
             summary.split_moves += 1
             summary.pieces_added += len(merged) - 1
-
-
-def joined(pieces: list, same: Callable[[int, int], bool]) -> list:
-    """Neighbouring pieces whose domains are ``same`` joined into one (keeping the first's domain)."""
-    merged = [pieces[0]]
-    for t0, t1, dom in pieces[1:]:
-        if same(merged[-1][2], dom):
-            merged[-1] = (merged[-1][0], t1, merged[-1][2])
-        else:
-            merged.append((t0, t1, dom))
-    return merged
 
 
 def move_lengths(rows) -> np.ndarray:

@@ -15,6 +15,7 @@ falls on it, and a move starting near a plane never inherits its neighbour's dom
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
@@ -22,7 +23,7 @@ from .gcode.arcs import arc_geometry, arc_point
 from .polemap.model import PoleMap
 from .polemap.shapes import TOL_MM, Cylinder, MeshShape
 
-__all__ = ["line_pieces", "arc_pieces", "arc_geometry", "arc_point"]
+__all__ = ["line_pieces", "arc_pieces", "arc_geometry", "arc_point", "joined"]
 
 #: A move starting this close to a plane never inherits its domain (well above the shapes' own
 #: on-boundary tolerance, so every point a lookup could flip at is covered).
@@ -464,3 +465,14 @@ def _arc_sampled_changes(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np
         same = pmap.domain_ids(_arc_points(rows[j], geo[j], tm)) == a_id
         lo, hi = np.where(same, tm, lo), np.where(same, hi, tm)
     return np.column_stack([j, (lo + hi) * 0.5])
+
+
+def joined(pieces: list, same: Callable[[int, int], bool]) -> list:
+    """Neighbouring pieces whose domains are ``same`` joined into one (keeping the first's domain)."""
+    merged = [pieces[0]]
+    for t0, t1, dom in pieces[1:]:
+        if same(merged[-1][2], dom):
+            merged[-1] = (merged[-1][0], t1, merged[-1][2])
+        else:
+            merged.append((t0, t1, dom))
+    return merged

@@ -43,6 +43,8 @@ def input_progress(label: str, stream=None) -> Iterator[None]:
 
     from ..io import reading_progress
     delay_s = float(os.environ.get("GCODEMAG_PROGRESS_DELAY_S", "2"))
+    # Polled a few times a second; more often when the bar is due at once (a short delay).
+    poll_s = min(_POLL_S, max(delay_s / 10.0, 0.02))
     stop = threading.Event()
 
     def watch() -> None:
@@ -50,7 +52,7 @@ def input_progress(label: str, stream=None) -> Iterator[None]:
         current = None
         shown: dict[str, int] = {}   # input -> passes over it the user has seen a bar for
         try:
-            while not stop.wait(_POLL_S):
+            while not stop.wait(poll_s):
                 now = reading_progress()
                 if now is None:
                     continue

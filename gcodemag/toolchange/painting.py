@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import InputError
 from ..gcode.features import NON_OBJECT_FEATURES
 from ..gcode.reader import marks_features
-from ..process_analysis import joined
+from ..split import joined
 
 __all__ = ["parse_tool_poles", "ToolPainter"]
 
