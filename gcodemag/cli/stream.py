@@ -122,11 +122,7 @@ def _add_stream(group, resolve, process_input, estimate_time, describe_placement
         from gcodemag.io import Outputs, readable_path
         from gcodemag.stream.config import StreamConfig
         from gcodemag.stream.link import ProtocolConfig
-        from gcodemag.stream.progress import ProgressPrinter
         from gcodemag.stream.source import scan
-        from gcodemag.stream.streamer import Streamer
-
-        from .terminal import job_controls
         from_header = profile is None and pole_map is None and input != "-"
         prof = None if from_header else resolve(profile)
         # the log is written as the job runs: it may not be an input, and its folder must exist
@@ -216,7 +212,7 @@ def _run_job(config, prof, lines, remaining, total_bytes, log_path, no_keys, inp
         f", layer {result.last_acked_layer}" if result.last_acked_layer is not None else "")
     if result.cancelled:
         click.echo(f"gcodemag: cancelled; last acknowledged: {where}", err=True)
-        sys.exit(130)
+        sys.exit(INTERRUPTED)
     raise StreamError(f"{result.aborted}; last acknowledged: {where}", file=input)
 
 

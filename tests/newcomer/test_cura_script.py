@@ -11,7 +11,6 @@ real Cura output, cut into layers as Cura hands it over, and the script runs the
 from __future__ import annotations
 
 import importlib.util
-import json
 import subprocess
 import sys
 import textwrap

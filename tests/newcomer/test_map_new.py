@@ -10,8 +10,6 @@ from click.testing import CliRunner
 from hypothesis import given, settings, strategies as st
 
 from gcodemag.cli import main
-from gcodemag.errors import GcodemagError
-from gcodemag.newmap import new_map
 from gcodemag.polemap import parse_pole_map
 from gcodemag.polemap.design import Design, map_text, snap_faces_mm
 from tests.conftest import SAMPLES
