@@ -22,7 +22,7 @@ from .gcode.header import HEADER_SCAN_LINES, Header, find_header, round_offset
 from .gcode.reader import GcodeReader, Kind
 from .polemap.model import PoleMap
 
-__all__ = ["part_offset", "arc_bounds", "Placement", "place_map", "map_name", "describe_placement",
+__all__ = ["part_offset", "arc_bounds", "move_bounds", "Placement", "place_map", "map_name", "describe_placement",
            "FROM_HEADER", "COMPUTED"]
 
 FROM_HEADER = "header"
@@ -70,7 +70,7 @@ def arc_bounds(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def _move_bounds(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def move_bounds(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(lo (2,), hi (2,)) over straight moves' end points and arcs' true extent."""
     arc = m["arc"] != 0
     xs = np.concatenate([m["x0"][~arc], m["x1"][~arc]])
@@ -101,7 +101,7 @@ def part_offset(lines: Iterable[str], pole_map: PoleMap, *, file: str = "<input>
 
     def grow(key, m):
         if len(m):
-            lo, hi = _move_bounds(m)
+            lo, hi = move_bounds(m)
             box[key] = [np.minimum(box[key][0], lo), np.maximum(box[key][1], hi)]
 
     it = iter(lines)

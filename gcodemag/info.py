@@ -20,8 +20,8 @@ from typing import Iterable
 import numpy as np
 
 from .errors import InputError
-from .frame import arc_bounds
-from .gcode.features import NO_EXTRUSION_WHY, is_object_feature
+from .frame import move_bounds
+from .gcode.features import NO_EXTRUSION_WHY, object_feature_mask
 from .gcode.reader import FLAG_INCH, FLAG_REL_E, GcodeReader, Kind
 
 __all__ = ["FileInfo", "ObjectInfo", "info", "scan"]
@@ -183,16 +183,11 @@ class _Boxes:
     def grow(self, key, m: np.ndarray) -> None:
         if not len(m):
             return
-        pts_lo = np.column_stack([np.minimum(m["x0"], m["x1"]), np.minimum(m["y0"], m["y1"]),
-                                  np.minimum(m["z0"], m["z1"])])
-        pts_hi = np.column_stack([np.maximum(m["x0"], m["x1"]), np.maximum(m["y0"], m["y1"]),
-                                  np.maximum(m["z0"], m["z1"])])
-        lo, hi = pts_lo.min(axis=0), pts_hi.max(axis=0)
-        arc = m["arc"] != 0
-        if arc.any():  # an arc reaches past its end points: the same extent frame.part_offset uses
-            alo, ahi = arc_bounds(m[arc])
-            lo[:2] = np.minimum(lo[:2], alo.min(axis=0))
-            hi[:2] = np.maximum(hi[:2], ahi.max(axis=0))
+        # XY as frame.part_offset measures it (arcs over their whole sweep), so the centre shown
+        # is the one process uses; Z from the end points.
+        xy_lo, xy_hi = move_bounds(m)
+        lo = np.array([xy_lo[0], xy_lo[1], min(m["z0"].min(), m["z1"].min())])
+        hi = np.array([xy_hi[0], xy_hi[1], max(m["z0"].max(), m["z1"].max())])
         self.lo[key] = np.minimum(self.lo.get(key, lo), lo)
         self.hi[key] = np.maximum(self.hi.get(key, hi), hi)
         self.e_mm[key] = self.e_mm.get(key, 0.0) + float(m["e_mm"].sum())
@@ -297,10 +292,7 @@ def _sum_by(keys: np.ndarray, values: np.ndarray):
 def _object_moves(ext: np.ndarray, features: list[str]) -> np.ndarray:
     """The extrusions that are the object: those with an object feature; in a file that marks no
     features, all of them (what frame.part_offset does)."""
-    if not features:
-        return ext
-    table = np.array([is_object_feature(f) for f in features] + [False], dtype=bool)
-    return ext[table[np.where(ext["feature"] >= 0, ext["feature"], len(features))]]
+    return ext[object_feature_mask(features, ext["feature"])] if features else ext
 
 
 def _layers(zs: np.ndarray) -> list[float]:

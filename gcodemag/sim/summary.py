@@ -202,6 +202,16 @@ def _thermal(core, total: float):
             segs.extend(map(Segment, c0, c1, cd, cf))
         c0.clear(), c1.clear(), cd.clear(), cf.clear()
 
+    def cut(tc: float) -> None:
+        """End the current (duty, fan) stretch at ``tc``, if that gives it a length."""
+        nonlocal t_prev, any_seg, off_on
+        if tc > t_prev:
+            c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
+            any_seg = True
+            if duty > 0 and not fan:
+                off_on = True
+            t_prev = tc
+
     jf = 0
     nf = len(fan_t)
     last_sw_t = None
@@ -210,22 +220,10 @@ def _thermal(core, total: float):
         b = min(a + 65536, n_sw)
         for t, d in zip(core.switch_t_s.view[a:b].tolist(), _duty_now(core, a, b).tolist()):
             while jf < nf and fan_t[jf] < t:
-                tc = min(max(fan_t[jf], 0.0), total)   # a cut at the fan change
-                if tc > t_prev:
-                    c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
-                    any_seg = True
-                    if duty > 0 and not fan:
-                        off_on = True
-                    t_prev = tc
+                cut(min(max(fan_t[jf], 0.0), total))    # a cut at the fan change
                 fan = bool(fan_on[jf])
                 jf += 1
-            tc = min(max(t, 0.0), total)                # a cut at the switch
-            if tc > t_prev:
-                c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
-                any_seg = True
-                if duty > 0 and not fan:
-                    off_on = True
-                t_prev = tc
+            cut(min(max(t, 0.0), total))                # a cut at the switch
             if t == last_sw_t:
                 duty = max(duty, d)   # same time: the larger is sorted last
             else:
@@ -233,13 +231,7 @@ def _thermal(core, total: float):
             last_sw_t = t
         flush()
     while jf < nf:
-        tc = min(max(fan_t[jf], 0.0), total)
-        if tc > t_prev:
-            c0.append(t_prev), c1.append(tc), cd.append(duty), cf.append(fan)
-            any_seg = True
-            if duty > 0 and not fan:
-                off_on = True
-            t_prev = tc
+        cut(min(max(fan_t[jf], 0.0), total))
         fan = bool(fan_on[jf])
         jf += 1
     if total > t_prev or not any_seg:
