@@ -104,10 +104,15 @@ class TargetPlacer:
                 for cy in range(c0[j, 1], c1[j, 1] + 1):
                     lists[cx * g + cy].append(j)
         width = max(1, max(len(v) for v in lists))
-        table = np.full((g * g, width), -1, dtype=np.int64)
+        # padded with nb, a region that meets nothing (its box is empty: lo +inf, hi -inf), so the
+        # padding fails the bounds test by itself
+        table = np.full((g * g, width), nb, dtype=np.int64)
         for c, v in enumerate(lists):
             table[c, :len(v)] = v
-        self.grid = (g, glo, ghi, cell, table)
+        # each cell's regions' bounds, per axis, so a bead's cell gathers whole rows
+        lo = [np.append(col, np.inf)[table] for col in self.lo_cols]
+        hi = [np.append(col, -np.inf)[table] for col in self.hi_cols]
+        self.grid = (g, glo, ghi, cell, table, lo, hi)
 
     def _pairs(self, blo: np.ndarray, bhi: np.ndarray, pad_mm: float = 0.0
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -135,14 +140,18 @@ class TargetPlacer:
         return b, self.bounded[j], exact
 
     def _grid_pairs(self, blo, bhi):
-        g, glo, ghi, cell, table = self.grid
+        g, glo, ghi, cell, table, cell_lo, cell_hi = self.grid
         # (column by column: numpy reduces short trailing axes slowly, and this runs on every bead)
         c0 = np.clip(np.floor((blo[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
         c1 = np.clip(np.floor((bhi[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
         meets_grid = (bhi[:, 0] >= glo[0]) & (blo[:, 0] <= ghi[0]) & (bhi[:, 1] >= glo[1]) & \
             (blo[:, 1] <= ghi[1])
-        beads = np.nonzero(meets_grid)[0]
-        a0, a1 = c0[beads], c1[beads]
+        every = bool(meets_grid.all())      # (then no gathers of the beads' boxes below)
+        if every:
+            beads, a0, a1 = np.arange(len(blo)), c0, c1
+        else:
+            beads = np.nonzero(meets_grid)[0]
+            a0, a1 = c0[beads], c1[beads]
         ny = a1[:, 1] - a0[:, 1] + 1
         ncell = (a1[:, 0] - a0[:, 0] + 1) * ny
         if (ncell == 1).all():   # every bead within one cell
@@ -154,14 +163,15 @@ class TargetPlacer:
             k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
             cells = (a0[rep, 0] + k // ny[rep]) * g + a0[rep, 1] + k % ny[rep]
             cell_bead = beads[rep]
-        cand = table[cells]                  # (cells, regions listed per cell), -1 padded
-        jj = np.maximum(cand, 0)
-        ok = cand >= 0
+            every = False
+        ok = None
         for k in range(3):
-            ok &= (bhi[cell_bead, k][:, None] >= self.lo_cols[k][jj]) & \
-                (blo[cell_bead, k][:, None] <= self.hi_cols[k][jj])
+            b_lo = blo[:, k] if every else blo[cell_bead, k]
+            b_hi = bhi[:, k] if every else bhi[cell_bead, k]
+            hit = (b_hi[:, None] >= cell_lo[k][cells]) & (b_lo[:, None] <= cell_hi[k][cells])
+            ok = hit if ok is None else ok & hit
         r, c = np.nonzero(ok)                # row-major: in bead order
-        return cell_bead[r], cand[r, c]
+        return cell_bead[r], table[cells[r], c]
 
     # -- the domain at the first point of straight beads -----------------------------------------
     def _domains_at(self, pts, pb, pr) -> np.ndarray:
@@ -204,6 +214,31 @@ class TargetPlacer:
             return np.where(inside, self.first_id[k], -1)
         idx = r.stripes.index(r.stripes.coordinate(pts))
         return np.where(inside & (idx >= 0), self.first_id[k] + idx, -1)
+
+    def _constant_over_box(self, pb, pr, hlo, hhi, m) -> np.ndarray:
+        """Per bead (m,): True where no region's membership or stripe can change over the box [hlo,
+        hhi] holding the rest of the bead: every pair (pb, pr: the regions that may matter, all of
+        them) is a box whose closed set (Box.contains's faces) holds the whole of [hlo, hhi] or none
+        of it, and a striped box holding it has no stripe edge predicate changing over it (the test of
+        :func:`_stripe_bound`'s hull). Unbounded regions, or any other shape, leave the bead to the
+        tracer."""
+        if len(self.unbounded):
+            return np.zeros(m, dtype=bool)
+        inside = np.ones(len(pb), dtype=bool)
+        apart = np.zeros(len(pb), dtype=bool)
+        for k in range(3):
+            lo_on, hi_on = self.box_lo_on[:, k][pr], self.box_hi_on[:, k][pr]
+            h0, h1 = hlo[:, k][pb], hhi[:, k][pb]
+            inside &= (h0 >= lo_on) & (h1 <= hi_on)
+            apart |= (h1 < lo_on) | (h0 > hi_on)
+        for k in self.striped:
+            sel = np.flatnonzero(inside & (pr == k))
+            if len(sel):
+                inside[sel] = _stripes_constant(self.pmap.regions[k].stripes, hlo[pb[sel]], hhi[pb[sel]])
+        ok = self.is_box[pr] & (inside | apart)
+        moving = np.zeros(m, dtype=bool)
+        moving[pb[~ok]] = True
+        return ~moving
 
     # -- the bound at a set of points ----------------------------------------------------------------
     def _bound(self, pb, pr, pts, direction, hull_lo, hull_hi, n_beads, first, bead_pts,
@@ -281,7 +316,7 @@ class TargetPlacer:
             a = point(rows, s)
             return np.minimum(a, p1[rows]), np.maximum(a, p1[rows])
 
-        return self._trace(length, point, hull, u, tol_mm)
+        return self._trace(length, point, hull, u, tol_mm, (np.minimum(p0, p1), np.maximum(p0, p1)), p1)
 
     def arcs(self, recs: np.ndarray, tol_mm: float = 0.0) -> tuple[np.ndarray, dict[int, Pieces]]:
         """G2/G3 beads (the reader's move records with ``arc`` != 0, helical in Z too); same answer
@@ -310,7 +345,9 @@ class TargetPlacer:
         finally:
             self._arc_centres = None
 
-    def _trace(self, length, point, hull, u, tol_mm):
+    def _trace(self, length, point, hull, u, tol_mm, start_box=None, end=None):
+        """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand; ``end``:
+        straight beads' end points."""
         m = len(length)
         domain_ids = self.pmap.domain_ids
         allr = np.arange(m)
@@ -321,18 +358,24 @@ class TargetPlacer:
         out: dict[int, Pieces] = {}
         if m == 0 or not self.n_regions:
             return domain_ids(point(allr, s0)).astype(np.int32), out
-        blo, bhi = hull(allr, zero)
+        blo, bhi = hull(allr, zero) if start_box is None else start_box
+        q0 = point(allr, s0)
+        traced = length > 2 * STEP_PAST_MM
         if u is not None:
             # A straight bead's first point lies in its box: the pairs of the box, grown, list every
             # region that may hold it.
             pb, pr, exact = self._pairs(blo, bhi, _START_PAD_MM)
-            dom = self._domains_at(point(allr, s0), pb, pr)
+            dom = self._domains_at(q0, pb, pr)
             pb, pr = pb[exact], pr[exact]
+            # Most beads lie, from where tracing starts to their end, wholly inside or wholly outside
+            # each box they meet: their domain cannot change there, and they need no bound (it
+            # would reach past their end).
+            traced &= ~self._constant_over_box(pb, pr, np.minimum(q0, end), np.maximum(q0, end), m)
         else:
-            dom = domain_ids(point(allr, s0)).astype(np.int64)
+            dom = domain_ids(q0).astype(np.int64)
             pb, pr, _ = self._pairs(blo, bhi)
         # active beads: rows, their position s, current domain, stall counter
-        rows = allr[length > 2 * STEP_PAST_MM]
+        rows = allr[traced]
         s = s0[rows]
         cur = dom[rows].copy()
         stall = np.zeros(len(rows), dtype=np.int64)
@@ -345,7 +388,8 @@ class TargetPlacer:
             sel = np.nonzero(local >= 0)[0]
             spb, spr, local = pb[sel], pr[sel], local[sel]
             first = np.searchsorted(local, np.arange(len(rows)))
-            pts = point(rows, s)
+            pts = q0[rows] if q0 is not None else point(rows, s)
+            q0 = None
             hlo, hhi = hull(rows, s) if self.needs_hull or u is None else (None, None)
             ur = None if u is None else u[rows]
             rho = self._bound(spb, spr, pts[local], _rows(ur, local), _rows(hlo, local),
@@ -503,6 +547,24 @@ def _stripe_bound(st, pts, direction, hull_lo, hull_hi) -> np.ndarray:
         gmax = np.concatenate([cmax - e[None, :-1], e[-1] - cmin], axis=1)
         b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
     return b.min(axis=1)
+
+
+def _stripes_constant(st, hull_lo, hull_hi) -> np.ndarray:
+    """Per box row: True where no edge predicate of :func:`_stripe_bound` changes value over the box
+    (the same padded range of the stripe coordinate as there).
+
+    Predicate c >= e_i keeps its value over [cmin, cmax] unless cmin < e_i <= cmax: as many edges lie
+    at or below cmin as at or below cmax. The last, top >= c, keeps it unless cmin <= top < cmax."""
+    e = st.edges
+    top = e[-1] + 2.0 * _ON_MM
+    a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
+    cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
+    cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
+    pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
+    cmin, cmax = cmin - pad, cmax + pad
+    lower = e[:-1]
+    same = np.searchsorted(lower, cmin, side="right") == np.searchsorted(lower, cmax, side="right")
+    return same & ~((cmin <= top) & (top < cmax))
 
 
 def _arc_boxes(cx, cy, r, a0, sweep, z0, z1):
