@@ -204,7 +204,14 @@ class TargetPlacer:
         hit = dom >= 0
         # the latest region holding the point: the largest (region, domain) code per bead
         code = np.full(m, -1, dtype=np.int64)
-        np.maximum.at(code, bead[hit], reg[hit] * self.n_ids + dom[hit])
+        if len(bead) == len(pb):
+            # (pairs only, sorted by bead: the largest code of each bead's run of hits at once)
+            hb = bead[hit]
+            if len(hb):
+                start = np.flatnonzero(np.concatenate([[True], hb[1:] != hb[:-1]]))
+                code[hb[start]] = np.maximum.reduceat(reg[hit] * self.n_ids + dom[hit], start)
+        else:
+            np.maximum.at(code, bead[hit], reg[hit] * self.n_ids + dom[hit])
         return np.where(code >= 0, code % self.n_ids, 0)
 
     def _region_domains(self, r, k, pts) -> np.ndarray:
@@ -316,7 +323,7 @@ class TargetPlacer:
             a = point(rows, s)
             return np.minimum(a, p1[rows]), np.maximum(a, p1[rows])
 
-        return self._trace(length, point, hull, u, tol_mm, (np.minimum(p0, p1), np.maximum(p0, p1)), p1)
+        return self._trace(length, point, hull, u, tol_mm, (np.minimum(p0, p1), np.maximum(p0, p1)))
 
     def arcs(self, recs: np.ndarray, tol_mm: float = 0.0) -> tuple[np.ndarray, dict[int, Pieces]]:
         """G2/G3 beads (the reader's move records with ``arc`` != 0, helical in Z too); same answer
@@ -345,9 +352,8 @@ class TargetPlacer:
         finally:
             self._arc_centres = None
 
-    def _trace(self, length, point, hull, u, tol_mm, start_box=None, end=None):
-        """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand; ``end``:
-        straight beads' end points."""
+    def _trace(self, length, point, hull, u, tol_mm, start_box=None):
+        """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand."""
         m = len(length)
         domain_ids = self.pmap.domain_ids
         allr = np.arange(m)
@@ -358,8 +364,9 @@ class TargetPlacer:
         out: dict[int, Pieces] = {}
         if m == 0 or not self.n_regions:
             return domain_ids(point(allr, s0)).astype(np.int32), out
-        blo, bhi = hull(allr, zero) if start_box is None else start_box
-        q0 = point(allr, s0)
+        every = slice(None)      # all rows, as a view: no copies of the beads' arrays
+        blo, bhi = hull(every, zero) if start_box is None else start_box
+        q0 = point(every, s0)
         traced = length > 2 * STEP_PAST_MM
         if u is not None:
             # A straight bead's first point lies in its box: the pairs of the box, grown, list every
@@ -367,10 +374,11 @@ class TargetPlacer:
             pb, pr, exact = self._pairs(blo, bhi, _START_PAD_MM)
             dom = self._domains_at(q0, pb, pr)
             pb, pr = pb[exact], pr[exact]
-            # Most beads lie, from where tracing starts to their end, wholly inside or wholly outside
-            # each box they meet: their domain cannot change there, and they need no bound (it
-            # would reach past their end).
-            traced &= ~self._constant_over_box(pb, pr, np.minimum(q0, end), np.maximum(q0, end), m)
+            # Most beads lie, over the stretch the tracer looks at (s0 to length - s0), wholly inside
+            # or wholly outside each box they meet: their domain cannot change there, and they need
+            # no bound (it would reach past that stretch).
+            q1 = point(every, length - s0)
+            traced &= ~self._constant_over_box(pb, pr, np.minimum(q0, q1), np.maximum(q0, q1), m)
         else:
             dom = domain_ids(q0).astype(np.int64)
             pb, pr, _ = self._pairs(blo, bhi)
