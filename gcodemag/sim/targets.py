@@ -43,9 +43,9 @@ STEP_PAST_MM = 4e-9
 _BISECT = math.ceil(math.log2(FLOOR_MM / STEP_PAST_MM))
 #: Bounds below the floor this many times running switch a bead to floor steps.
 _STALL = 2
-#: A straight bead's box is grown by this to list the regions that may hold its first point: more
-#: than any shape's closed set reaches past its bounds (_ON_MM, and rounding for curved shapes).
-_START_PAD_MM = 1e-5
+#: A bead's box is grown by this to list the regions that may hold any of its points: more than any
+#: shape's closed set reaches past its bounds (_ON_MM, and rounding for curved shapes).
+_REACH_MM = 1e-5
 
 Pieces = list[tuple[float, float, int]]
 
@@ -114,30 +114,25 @@ class TargetPlacer:
         hi = [np.append(col, -np.inf)[table] for col in self.hi_cols]
         self.grid = (g, glo, ghi, cell, table, lo, hi)
 
-    def _pairs(self, blo: np.ndarray, bhi: np.ndarray, pad_mm: float = 0.0
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _pairs(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(bead, region) pairs, sorted by bead, of every bounded region whose bounds meet the bead's
-        box grown by ``pad_mm`` (a pair may repeat: that costs time, never correctness), and which
-        of them meet the box itself. Unbounded regions meet every bead and are not listed.
+        box grown by ``_REACH_MM`` (a pair may repeat, or name a region that holds none of the bead:
+        that costs time, never correctness). Unbounded regions meet every bead and are not listed.
 
-        A region whose bounds miss a bead's box holds none of the bead: its membership is constant
-        (false) along it, so it cannot change the domain there."""
+        A region whose bounds miss the grown box holds none of the bead (its closed set reaches less
+        than _REACH_MM past its bounds): its membership is constant (false) along it, so it cannot
+        change the domain there. The bounds alone would not do: a bead lying in a face's
+        on-boundary band, just outside the nominal face, is held by the region."""
         if not len(self.bounded):
             z = np.zeros(0, dtype=np.int64)
-            return z, z, np.zeros(0, dtype=bool)
-        plo, phi = (blo - pad_mm, bhi + pad_mm) if pad_mm else (blo, bhi)
+            return z, z
+        plo, phi = blo - _REACH_MM, bhi + _REACH_MM
         if self.grid is None:
             hit = np.all((phi[:, None, :] >= self.lo[None]) & (plo[:, None, :] <= self.hi[None]), axis=2)
             b, j = np.nonzero(hit)
         else:
             b, j = self._grid_pairs(plo, phi)
-        if pad_mm:
-            exact = (bhi[b, 0] >= self.lo_cols[0][j]) & (blo[b, 0] <= self.hi_cols[0][j])
-            for k in (1, 2):
-                exact &= (bhi[b, k] >= self.lo_cols[k][j]) & (blo[b, k] <= self.hi_cols[k][j])
-        else:
-            exact = np.ones(len(b), dtype=bool)
-        return b, self.bounded[j], exact
+        return b, self.bounded[j]
 
     def _grid_pairs(self, blo, bhi):
         g, glo, ghi, cell, table, cell_lo, cell_hi = self.grid
@@ -368,12 +363,11 @@ class TargetPlacer:
         blo, bhi = hull(every, zero) if start_box is None else start_box
         q0 = point(every, s0)
         traced = length > 2 * STEP_PAST_MM
+        pb, pr = self._pairs(blo, bhi)
         if u is not None:
-            # A straight bead's first point lies in its box: the pairs of the box, grown, list every
-            # region that may hold it.
-            pb, pr, exact = self._pairs(blo, bhi, _START_PAD_MM)
+            # a straight bead's first point lies in its box: its pairs list every region that may
+            # hold it
             dom = self._domains_at(q0, pb, pr)
-            pb, pr = pb[exact], pr[exact]
             # Most beads lie, over the stretch the tracer looks at (s0 to length - s0), wholly inside
             # or wholly outside each box they meet: their domain cannot change there, and they need
             # no bound (it would reach past that stretch).
@@ -381,7 +375,6 @@ class TargetPlacer:
             traced &= ~self._constant_over_box(pb, pr, np.minimum(q0, q1), np.maximum(q0, q1), m)
         else:
             dom = domain_ids(q0).astype(np.int64)
-            pb, pr, _ = self._pairs(blo, bhi)
         # active beads: rows, their position s, current domain, stall counter
         rows = allr[traced]
         s = s0[rows]
