@@ -27,7 +27,8 @@ import numpy as np
 
 from ..polemap.shapes import _ON_MM, Box, Cylinder, Everywhere, Halfspace, MeshShape, Prism
 
-__all__ = ["membership_bound", "boundary_distance", "box_membership_bound", "halfspace_ray_mm"]
+__all__ = ["membership_bound", "boundary_distance", "box_membership_bound", "halfspace_ray_mm",
+           "stripe_bound", "stripes_constant"]
 
 
 def membership_bound(shape, pts, direction=None, hull_lo=None, hull_hi=None, **extra):
@@ -264,3 +265,47 @@ def _everywhere(shape, pts, direction=None, hull_lo=None, hull_hi=None):
 
 _BOUNDS = {Box: _box, Halfspace: _halfspace, Cylinder: _cylinder, Prism: _prism, MeshShape: _mesh,
            Everywhere: _everywhere}
+
+
+def stripe_bound(st, pts, direction, hull_lo, hull_hi) -> np.ndarray:
+    """Bound for a region's stripe index and its [from, to] range at points inside its shape: the
+    closed predicates c >= e for every edge but the last, and c <= to."""
+    c = pts @ st.axis + _ON_MM  # as Stripes.index: an edge counts _ON_MM early
+    e = st.edges
+    e = np.concatenate([e[:-1], [e[-1] + 2.0 * _ON_MM]])
+    g = np.concatenate([c[:, None] - e[None, :-1], (e[-1] - c)[:, None]], axis=1)
+    if direction is not None:
+        rate = direction @ st.axis
+        return halfspace_ray_mm(g, np.concatenate(
+            [np.repeat(rate[:, None], len(e) - 1, axis=1), -rate[:, None]], axis=1)).min(axis=1)
+    b = np.abs(g)
+    if hull_lo is not None:
+        # the hull's range of c, shifted as c is (exact for an axis-aligned stripe axis), widened by
+        # rounding's worth so that no point of the bead falls outside it
+        a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
+        cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
+        cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
+        pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
+        cmin, cmax = (cmin - pad)[:, None], (cmax + pad)[:, None]
+        gmin = np.concatenate([cmin - e[None, :-1], e[-1] - cmax], axis=1)
+        gmax = np.concatenate([cmax - e[None, :-1], e[-1] - cmin], axis=1)
+        b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
+    return b.min(axis=1)
+
+
+def stripes_constant(st, hull_lo, hull_hi) -> np.ndarray:
+    """Per box row: True where no edge predicate of :func:`stripe_bound` changes value over the box
+    (the same padded range of the stripe coordinate as there).
+
+    Predicate c >= e_i keeps its value over [cmin, cmax] unless cmin < e_i <= cmax: as many edges lie
+    at or below cmin as at or below cmax. The last, top >= c, keeps it unless cmin <= top < cmax."""
+    e = st.edges
+    top = e[-1] + 2.0 * _ON_MM
+    a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
+    cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
+    cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
+    pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
+    cmin, cmax = cmin - pad, cmax + pad
+    lower = e[:-1]
+    same = np.searchsorted(lower, cmin, side="right") == np.searchsorted(lower, cmax, side="right")
+    return same & ~((cmin <= top) & (top < cmax))

@@ -27,8 +27,9 @@ import math
 import numpy as np
 
 from ..gcode.arcs import arc_geometry, arc_point
-from ..polemap.shapes import _ON_MM, Box, Cylinder, MeshShape, Prism
-from .bounds import box_membership_bound, halfspace_ray_mm, membership_bound
+from .membership import RegionMembership, take_rows
+from .pieces import pieces_from_changes
+from .region_pairs import RegionPairs
 
 __all__ = ["TargetPlacer", "FLOOR_MM", "STEP_PAST_MM"]
 
@@ -43,10 +44,6 @@ STEP_PAST_MM = 4e-9
 _BISECT = math.ceil(math.log2(FLOOR_MM / STEP_PAST_MM))
 #: Bounds below the floor this many times running switch a bead to floor steps.
 _STALL = 2
-#: A bead's box is grown by this to list the regions that may hold any of its points: more than any
-#: shape's closed set reaches past its bounds (_ON_MM, and rounding for curved shapes).
-_REACH_MM = 1e-5
-
 Pieces = list[tuple[float, float, int]]
 
 
@@ -55,251 +52,9 @@ class TargetPlacer:
 
     def __init__(self, pmap) -> None:
         self.pmap = pmap
-        regs = pmap.regions
-        self.n_regions = len(regs)
-        self._arc_centres = None   # (cx, cy) per bead while arcs are traced
-        # straight beads need hulls only for shapes whose ray bound is not exact
-        self.needs_hull = any(isinstance(r.shape, (Prism, MeshShape)) for r in regs)
-        self.is_box = np.array([isinstance(r.shape, Box) for r in regs], dtype=bool)
-        self.box_lo = np.array([r.shape.lo if isinstance(r.shape, Box) else np.zeros(3) for r in regs]
-                               ).reshape(-1, 3)
-        self.box_hi = np.array([r.shape.hi if isinstance(r.shape, Box) else np.zeros(3) for r in regs]
-                               ).reshape(-1, 3)
-        bounds = [r.shape.bounds() for r in regs]
-        self.striped = [k for k, r in enumerate(regs) if r.stripes is not None and bounds[k] is not None]
-        self.unbounded = np.array([k for k, b in enumerate(bounds) if b is None], dtype=np.int64)
-        self.bounded = np.array([k for k, b in enumerate(bounds) if b is not None], dtype=np.int64)
-        #: every region a pair can name is a box (pairs list bounded regions only)
-        self.all_boxes = bool(len(self.bounded)) and bool(self.is_box[self.bounded].all())
-        self.lo = np.array([bounds[k][0] for k in self.bounded]).reshape(-1, 3)
-        self.hi = np.array([bounds[k][1] for k in self.bounded]).reshape(-1, 3)
-        self.lo_cols = [self.lo[:, k].copy() for k in range(3)]
-        self.hi_cols = [self.hi[:, k].copy() for k in range(3)]
-        # Domain ids as the map numbers them: 0 the default, then each region's own in map order.
-        self.first_id = 1 + np.concatenate([[0], np.cumsum([r.n_domains for r in regs])[:-1]]
-                                           ).astype(np.int64)
-        self.n_ids = 1 + sum(r.n_domains for r in regs)
-        # Box.contains's own faces
-        self.box_lo_on = self.box_lo - _ON_MM
-        self.box_hi_on = self.box_hi + _ON_MM
-        self.plain_box = self.is_box & np.array([r.stripes is None for r in regs], dtype=bool)
-        self._grid()
-
-    # -- which regions can matter to which bead ------------------------------------------------------
-    def _grid(self) -> None:
-        """A grid over the bounded regions' XY extent, each cell listing the regions meeting it."""
-        nb = len(self.bounded)
-        self.grid = None
-        if nb < 8:
-            return
-        g = int(min(64, max(4, round(math.sqrt(nb)))))
-        glo = self.lo[:, :2].min(axis=0)
-        ghi = self.hi[:, :2].max(axis=0)
-        cell = np.maximum((ghi - glo) / g, 1e-9)
-        c0 = np.clip(np.floor((self.lo[:, :2] - glo) / cell).astype(int), 0, g - 1)
-        c1 = np.clip(np.floor((self.hi[:, :2] - glo) / cell).astype(int), 0, g - 1)
-        lists: list[list[int]] = [[] for _ in range(g * g)]
-        for j in range(nb):
-            for cx in range(c0[j, 0], c1[j, 0] + 1):
-                for cy in range(c0[j, 1], c1[j, 1] + 1):
-                    lists[cx * g + cy].append(j)
-        width = max(1, max(len(v) for v in lists))
-        # padded with nb, a region that meets nothing (its box is empty: lo +inf, hi -inf), so the
-        # padding fails the bounds test by itself
-        table = np.full((g * g, width), nb, dtype=np.int64)
-        for c, v in enumerate(lists):
-            table[c, :len(v)] = v
-        # each cell's regions' bounds, per axis, so a bead's cell gathers whole rows
-        lo = [np.append(col, np.inf)[table] for col in self.lo_cols]
-        hi = [np.append(col, -np.inf)[table] for col in self.hi_cols]
-        self.grid = (g, glo, ghi, cell, table, lo, hi)
-
-    def _pairs(self, blo: np.ndarray, bhi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(bead, region) pairs, sorted by bead, of every bounded region whose bounds meet the bead's
-        box grown by ``_REACH_MM`` (a pair may repeat, or name a region that holds none of the bead:
-        that costs time, never correctness). Unbounded regions meet every bead and are not listed.
-
-        A region whose bounds miss the grown box holds none of the bead (its closed set reaches less
-        than _REACH_MM past its bounds): its membership is constant (false) along it, so it cannot
-        change the domain there. The bounds alone would not do: a bead lying in a face's
-        on-boundary band, just outside the nominal face, is held by the region."""
-        if not len(self.bounded):
-            z = np.zeros(0, dtype=np.int64)
-            return z, z
-        plo, phi = blo - _REACH_MM, bhi + _REACH_MM
-        if self.grid is None:
-            hit = np.all((phi[:, None, :] >= self.lo[None]) & (plo[:, None, :] <= self.hi[None]), axis=2)
-            b, j = np.nonzero(hit)
-        else:
-            b, j = self._grid_pairs(plo, phi)
-        return b, self.bounded[j]
-
-    def _grid_pairs(self, blo, bhi):
-        g, glo, ghi, cell, table, cell_lo, cell_hi = self.grid
-        # (column by column: numpy reduces short trailing axes slowly, and this runs on every bead)
-        c0 = np.clip(np.floor((blo[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
-        c1 = np.clip(np.floor((bhi[:, :2] - glo) / cell).astype(np.int64), 0, g - 1)
-        meets_grid = (bhi[:, 0] >= glo[0]) & (blo[:, 0] <= ghi[0]) & (bhi[:, 1] >= glo[1]) & \
-            (blo[:, 1] <= ghi[1])
-        every = bool(meets_grid.all())      # (then no gathers of the beads' boxes below)
-        if every:
-            beads, a0, a1 = np.arange(len(blo)), c0, c1
-        else:
-            beads = np.nonzero(meets_grid)[0]
-            a0, a1 = c0[beads], c1[beads]
-        ny = a1[:, 1] - a0[:, 1] + 1
-        ncell = (a1[:, 0] - a0[:, 0] + 1) * ny
-        if (ncell == 1).all():   # every bead within one cell
-            cells = a0[:, 0] * g + a0[:, 1]
-            cell_bead = beads
-        else:
-            # every cell of each bead's box, bead after bead (a region may come twice)
-            rep = np.repeat(np.arange(len(beads)), ncell)
-            k = np.arange(len(rep)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-            cells = (a0[rep, 0] + k // ny[rep]) * g + a0[rep, 1] + k % ny[rep]
-            cell_bead = beads[rep]
-            every = False
-        ok = None
-        for k in range(3):
-            b_lo = blo[:, k] if every else blo[cell_bead, k]
-            b_hi = bhi[:, k] if every else bhi[cell_bead, k]
-            hit = (b_hi[:, None] >= cell_lo[k][cells]) & (b_lo[:, None] <= cell_hi[k][cells])
-            ok = hit if ok is None else ok & hit
-        r, c = np.nonzero(ok)                # row-major: in bead order
-        return cell_bead[r], table[cells[r], c]
-
-    # -- the domain at the first point of straight beads -----------------------------------------
-    def _domains_at(self, pts, pb, pr) -> np.ndarray:
-        """Domain id at each bead's point (pts (m, 3)), as :meth:`PoleMap.domain_ids` defines it
-        (of the regions holding the point, the last in the map wins; a striped region's stripe by
-        :meth:`Stripes.index`), from the candidate pairs (pb, pr) of a box around each point and the
-        unbounded regions. Box membership is Box.contains's comparison, on the pairs at once."""
-        regions = self.pmap.regions
-        bead = [pb]
-        reg = [pr]
-        dom = [np.where(self.plain_box[pr], self.first_id[pr], -1)]
-        q = pts[pb]
-        if len(pb):
-            lo, hi = self.box_lo_on[pr], self.box_hi_on[pr]
-            ok = (q[:, 0] >= lo[:, 0]) & (q[:, 0] <= hi[:, 0])
-            for k in (1, 2):
-                ok &= (q[:, k] >= lo[:, k]) & (q[:, k] <= hi[:, k])
-            dom[0] = np.where(ok, dom[0], -1)
-            ask = np.flatnonzero(~self.plain_box[pr])
-            if len(ask):
-                for k in np.unique(pr[ask]).tolist():
-                    sel = ask[pr[ask] == k]
-                    dom[0][sel] = self._region_domains(regions[k], k, q[sel])
-        m = len(pts)
-        for k in self.unbounded.tolist():
-            bead.append(np.arange(m))
-            reg.append(np.full(m, k, dtype=np.int64))
-            dom.append(self._region_domains(regions[k], k, pts))
-        bead, reg, dom = np.concatenate(bead), np.concatenate(reg), np.concatenate(dom)
-        hit = dom >= 0
-        # the latest region holding the point: the largest (region, domain) code per bead
-        code = np.full(m, -1, dtype=np.int64)
-        if len(bead) == len(pb):
-            # (pairs only, sorted by bead: the largest code of each bead's run of hits at once)
-            hb = bead[hit]
-            if len(hb):
-                start = np.flatnonzero(np.concatenate([[True], hb[1:] != hb[:-1]]))
-                code[hb[start]] = np.maximum.reduceat(reg[hit] * self.n_ids + dom[hit], start)
-        else:
-            np.maximum.at(code, bead[hit], reg[hit] * self.n_ids + dom[hit])
-        return np.where(code >= 0, code % self.n_ids, 0)
-
-    def _region_domains(self, r, k, pts) -> np.ndarray:
-        """Domain id of region ``r`` (index k) at each point, -1 where it does not hold it."""
-        inside = r.shape.contains(pts)
-        if r.stripes is None:
-            return np.where(inside, self.first_id[k], -1)
-        idx = r.stripes.index(r.stripes.coordinate(pts))
-        return np.where(inside & (idx >= 0), self.first_id[k] + idx, -1)
-
-    def _constant_over_box(self, pb, pr, hlo, hhi, m) -> np.ndarray:
-        """Per bead (m,): True where no region's membership or stripe can change over the box [hlo,
-        hhi] holding the rest of the bead: every pair (pb, pr: the regions that may matter, all of
-        them) is a box whose closed set (Box.contains's faces) holds the whole of [hlo, hhi] or none
-        of it, and a striped box holding it has no stripe edge predicate changing over it (the test of
-        :func:`_stripe_bound`'s hull). Unbounded regions, or any other shape, leave the bead to the
-        tracer."""
-        if len(self.unbounded):
-            return np.zeros(m, dtype=bool)
-        inside = np.ones(len(pb), dtype=bool)
-        apart = np.zeros(len(pb), dtype=bool)
-        for k in range(3):
-            lo_on, hi_on = self.box_lo_on[:, k][pr], self.box_hi_on[:, k][pr]
-            h0, h1 = hlo[:, k][pb], hhi[:, k][pb]
-            inside &= (h0 >= lo_on) & (h1 <= hi_on)
-            apart |= (h1 < lo_on) | (h0 > hi_on)
-        for k in self.striped:
-            sel = np.flatnonzero(inside & (pr == k))
-            if len(sel):
-                inside[sel] = _stripes_constant(self.pmap.regions[k].stripes, hlo[pb[sel]], hhi[pb[sel]])
-        ok = self.is_box[pr] & (inside | apart)
-        moving = np.zeros(m, dtype=bool)
-        moving[pb[~ok]] = True
-        return ~moving
-
-    # -- the bound at a set of points ----------------------------------------------------------------
-    def _bound(self, pb, pr, pts, direction, hull_lo, hull_hi, n_beads, first, bead_pts,
-               bead_dir, bead_hlo, bead_hhi) -> np.ndarray:
-        """Per bead, the least bound over its pairs (pb, pr: bead and region of each pair, sorted by
-        bead; pts, direction, hulls: one row per pair; first: index of each bead's first pair) and
-        over the unbounded regions (bead_*: one row per bead)."""
-        out = np.full(n_beads, np.inf)
-        for k in self.unbounded.tolist():
-            out = np.minimum(out, self._region_bound(k, bead_pts, bead_dir, bead_hlo, bead_hhi))
-        if not len(pb):
-            return out
-        box = self.is_box[pr]
-        if self.all_boxes:          # (a map of boxes: no copies of the pair rows)
-            inside, b = box_membership_bound(self.box_lo[pr], self.box_hi[pr], pts, direction,
-                                             hull_lo, hull_hi)
-        else:
-            inside = np.ones(len(pb), dtype=bool)
-            b = np.full(len(pb), np.inf)
-            sel = np.nonzero(box)[0]
-            if len(sel):
-                r = pr[sel]
-                inside[sel], b[sel] = box_membership_bound(
-                    self.box_lo[r], self.box_hi[r], pts[sel], _rows(direction, sel),
-                    _rows(hull_lo, sel), _rows(hull_hi, sel))
-        regions = self.pmap.regions
-        other = np.zeros(0, dtype=np.int64) if self.all_boxes else np.nonzero(~box)[0]
-        if len(other):
-            for k in np.unique(pr[other]).tolist():
-                sel = other[pr[other] == k]
-                shape = regions[k].shape
-                extra = {}
-                if isinstance(shape, Cylinder) and self._arc_centres is not None \
-                        and abs(abs(shape.axis[2]) - 1.0) < 1e-12:
-                    # an arc about a vertical cylinder's axis runs at a fixed distance from it
-                    cx, cy = self._arc_centres
-                    beads = pb[sel]
-                    extra["coaxial"] = (np.abs(cx[beads] - shape.base[0]) <= 1e-9) & \
-                        (np.abs(cy[beads] - shape.base[1]) <= 1e-9)
-                inside[sel], b[sel] = membership_bound(
-                    shape, pts[sel], _rows(direction, sel), _rows(hull_lo, sel), _rows(hull_hi, sel), **extra)
-        for k in self.striped:
-            sel = np.nonzero((pr == k) & inside)[0]
-            if len(sel):
-                sb = _stripe_bound(regions[k].stripes, pts[sel], _rows(direction, sel),
-                                   _rows(hull_lo, sel), _rows(hull_hi, sel))
-                b[sel] = np.minimum(b[sel], sb)
-        has = np.nonzero(np.diff(np.append(first, len(pb))) > 0)[0]
-        out[has] = np.minimum(out[has], np.minimum.reduceat(b, first[has]))
-        return out
-
-    def _region_bound(self, k, pts, direction, hull_lo, hull_hi) -> np.ndarray:
-        r = self.pmap.regions[k]
-        inside, b = membership_bound(r.shape, pts, direction, hull_lo, hull_hi)
-        if r.stripes is not None and inside.any():
-            sel = np.nonzero(inside)[0]
-            b[sel] = np.minimum(b[sel], _stripe_bound(r.stripes, pts[sel], _rows(direction, sel),
-                                                      _rows(hull_lo, sel), _rows(hull_hi, sel)))
-        return b
+        self.regions = RegionMembership(pmap)
+        self.region_pairs = RegionPairs(self.regions.bounded, self.regions.bounded_lo,
+                                        self.regions.bounded_hi)
 
     # -- beads ---------------------------------------------------------------------------------------
     def lines(self, p0: np.ndarray, p1: np.ndarray, tol_mm: float = 0.0
@@ -341,14 +96,11 @@ class TargetPlacer:
         def hull(rows, s):
             return blo[rows], bhi[rows]
 
-        self._arc_centres = (cx, cy)
-        try:
-            return self._trace(length, point, hull, None, tol_mm)
-        finally:
-            self._arc_centres = None
+        return self._trace(length, point, hull, None, tol_mm, arc_centres=(cx, cy))
 
-    def _trace(self, length, point, hull, u, tol_mm, start_box=None):
-        """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand."""
+    def _trace(self, length, point, hull, u, tol_mm, start_box=None, arc_centres=None):
+        """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand;
+        ``arc_centres``: (cx, cy) per bead for arcs."""
         m = len(length)
         domain_ids = self.pmap.domain_ids
         allr = np.arange(m)
@@ -357,22 +109,23 @@ class TargetPlacer:
         # boundary (every piece of a processed file does) is not given a piece of no length there.
         s0 = np.where(length > 2 * STEP_PAST_MM, STEP_PAST_MM, length * 0.5)
         out: dict[int, Pieces] = {}
-        if m == 0 or not self.n_regions:
+        regions = self.regions
+        if m == 0 or not regions.n_regions:
             return domain_ids(point(allr, s0)).astype(np.int32), out
         every = slice(None)      # all rows, as a view: no copies of the beads' arrays
         blo, bhi = hull(every, zero) if start_box is None else start_box
         q0 = point(every, s0)
         traced = length > 2 * STEP_PAST_MM
-        pb, pr = self._pairs(blo, bhi)
+        pb, pr = self.region_pairs.pairs(blo, bhi)
         if u is not None:
             # a straight bead's first point lies in its box: its pairs list every region that may
             # hold it
-            dom = self._domains_at(q0, pb, pr)
+            dom = regions.domains_at(q0, pb, pr)
             # Most beads lie, over the stretch the tracer looks at (s0 to length - s0), wholly inside
             # or wholly outside each box they meet: their domain cannot change there, and they need
             # no bound (it would reach past that stretch).
             q1 = point(every, length - s0)
-            traced &= ~self._constant_over_box(pb, pr, np.minimum(q0, q1), np.maximum(q0, q1), m)
+            traced &= ~regions.constant_over_box(pb, pr, np.minimum(q0, q1), np.maximum(q0, q1), m)
         else:
             dom = domain_ids(q0).astype(np.int64)
         # active beads: rows, their position s, current domain, stall counter
@@ -391,10 +144,10 @@ class TargetPlacer:
             first = np.searchsorted(local, np.arange(len(rows)))
             pts = q0[rows] if q0 is not None else point(rows, s)
             q0 = None
-            hlo, hhi = hull(rows, s) if self.needs_hull or u is None else (None, None)
+            hlo, hhi = hull(rows, s) if regions.needs_hull or u is None else (None, None)
             ur = None if u is None else u[rows]
-            rho = self._bound(spb, spr, pts[local], _rows(ur, local), _rows(hlo, local),
-                              _rows(hhi, local), len(rows), first, pts, ur, hlo, hhi)
+            rho = regions.bound(spb, spr, pts[local], take_rows(ur, local), take_rows(hlo, local),
+                                take_rows(hhi, local), len(rows), first, pts, ur, hlo, hhi, arc_centres)
             L = length[rows]
             go = s + rho < L - STEP_PAST_MM
             rows, s, cur, stall, rho, L = rows[go], s[go], cur[go], stall[go], rho[go], L[go]
@@ -431,142 +184,10 @@ class TargetPlacer:
             keep = s < L
             rows, s, cur, stall = rows[keep], s[keep], cur[keep], stall[keep]
         if br_bead:
-            self._pieces(dom, out, length, np.concatenate(br_bead), np.concatenate(br_s),
-                         np.concatenate(br_dom), tol_mm)
+            # (pieces shorter than the tracer's own resolution are not targets either)
+            pieces_from_changes(dom, out, length, np.concatenate(br_bead), np.concatenate(br_s),
+                                np.concatenate(br_dom), max(tol_mm, 2 * STEP_PAST_MM))
         return dom.astype(np.int32), out
-
-    @staticmethod
-    def _pieces(dom, out, length, bead, s, new, tol_mm) -> None:
-        """Turn the changes (bead, s, new domain) into pieces; pieces shorter than ``tol_mm`` (or than
-        the tracer's own resolution) join their longer neighbour."""
-        tol = max(tol_mm, 2 * STEP_PAST_MM)
-        order = np.lexsort((s, bead))
-        bead, s, new = bead[order], s[order], new[order]
-        first = np.concatenate([[True], bead[1:] != bead[:-1]])
-        last = np.concatenate([bead[1:] != bead[:-1], [True]])
-        L = length[bead]
-        # piece k ends at break k; the bead's last piece starts at its last break and ends at L
-        start = np.where(first, 0.0, np.concatenate([[0.0], s[:-1]]))
-        short_b = np.zeros(len(length), dtype=bool)
-        short_b[bead[(s - start < tol) | (last & (L - s < tol))]] = True
-        prev_dom = np.where(first, dom[bead], np.concatenate([[0], new[:-1]]))
-        keep = ~short_b[bead]
-        two = first & last & keep                  # one change: two pieces, the common case
-        t2 = (s[two] / L[two]).tolist()
-        out.update({b: [(0.0, t, d0), (t, 1.0, d1)] for b, t, d0, d1 in zip(
-            bead[two].tolist(), t2, prev_dom[two].tolist(), new[two].tolist())})
-        heads = np.nonzero(first & keep & ~two)[0].tolist()
-        # fractions: every bead's pieces are [start_k, s_k] with the previous domain, then [s_last, L]
-        t_s = (s / L).tolist()
-        t_start = (start / L).tolist()
-        pd = prev_dom.tolist()
-        nd = new.tolist()
-        lastl = last.tolist()
-        for h in heads:
-            b = int(bead[h])
-            pieces = []
-            j = h
-            while True:
-                pieces.append((t_start[j], t_s[j], pd[j]))
-                if lastl[j]:
-                    pieces.append((t_s[j], 1.0, nd[j]))
-                    break
-                j += 1
-            out[b] = pieces
-        for b in np.nonzero(short_b)[0].tolist():
-            sel = bead == b
-            Lb = float(length[b])
-            cuts = [0.0] + s[sel].tolist() + [Lb]
-            doms = [int(dom[b])] + new[sel].tolist()
-            pieces = _absorb_short([[cuts[i], cuts[i + 1], doms[i]] for i in range(len(doms))], tol)
-            if len(pieces) == 1:
-                dom[b] = pieces[0][2]
-            else:
-                out[b] = [(a / Lb, c / Lb, d) for a, c, d in pieces[:-1]] + \
-                    [(pieces[-1][0] / Lb, 1.0, pieces[-1][2])]
-
-
-def _absorb_short(pieces: list[list], tol: float) -> list[list]:
-    """Join equal neighbours; then, shortest first, give each piece shorter than tol to its longer
-    neighbour (a domain the file's precision cannot express is not a target)."""
-    pieces = _join(pieces)
-    while len(pieces) > 1:
-        i = min(range(len(pieces)), key=lambda q: pieces[q][1] - pieces[q][0])
-        if pieces[i][1] - pieces[i][0] >= tol:
-            break
-        if i == 0:
-            j = 1
-        elif i == len(pieces) - 1:
-            j = i - 1
-        else:
-            left, right = pieces[i - 1], pieces[i + 1]
-            j = i - 1 if left[1] - left[0] >= right[1] - right[0] else i + 1
-        if j < i:
-            pieces[j][1] = pieces[i][1]
-        else:
-            pieces[j][0] = pieces[i][0]
-        del pieces[i]
-        pieces = _join(pieces)
-    return pieces
-
-
-def _join(pieces: list[list]) -> list[list]:
-    out = [pieces[0]]
-    for p in pieces[1:]:
-        if p[2] == out[-1][2]:
-            out[-1][1] = p[1]
-        else:
-            out.append(p)
-    return out
-
-
-def _rows(a, sel):
-    return None if a is None else a[sel]
-
-
-def _stripe_bound(st, pts, direction, hull_lo, hull_hi) -> np.ndarray:
-    """Bound for a region's stripe index and its [from, to] range at points inside its shape: the
-    closed predicates c >= e for every edge but the last, and c <= to."""
-    c = pts @ st.axis + _ON_MM  # as Stripes.index: an edge counts _ON_MM early
-    e = st.edges
-    e = np.concatenate([e[:-1], [e[-1] + 2.0 * _ON_MM]])
-    g = np.concatenate([c[:, None] - e[None, :-1], (e[-1] - c)[:, None]], axis=1)
-    if direction is not None:
-        rate = direction @ st.axis
-        return halfspace_ray_mm(g, np.concatenate(
-            [np.repeat(rate[:, None], len(e) - 1, axis=1), -rate[:, None]], axis=1)).min(axis=1)
-    b = np.abs(g)
-    if hull_lo is not None:
-        # the hull's range of c, shifted as c is (exact for an axis-aligned stripe axis), widened by
-        # rounding's worth so that no point of the bead falls outside it
-        a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
-        cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
-        cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
-        pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
-        cmin, cmax = (cmin - pad)[:, None], (cmax + pad)[:, None]
-        gmin = np.concatenate([cmin - e[None, :-1], e[-1] - cmax], axis=1)
-        gmax = np.concatenate([cmax - e[None, :-1], e[-1] - cmin], axis=1)
-        b = np.where((gmin >= 0) | (gmax < 0), np.inf, b)
-    return b.min(axis=1)
-
-
-def _stripes_constant(st, hull_lo, hull_hi) -> np.ndarray:
-    """Per box row: True where no edge predicate of :func:`_stripe_bound` changes value over the box
-    (the same padded range of the stripe coordinate as there).
-
-    Predicate c >= e_i keeps its value over [cmin, cmax] unless cmin < e_i <= cmax: as many edges lie
-    at or below cmin as at or below cmax. The last, top >= c, keeps it unless cmin <= top < cmax."""
-    e = st.edges
-    top = e[-1] + 2.0 * _ON_MM
-    a_lo, a_hi = hull_lo * st.axis, hull_hi * st.axis
-    cmin = np.minimum(a_lo, a_hi).sum(axis=1) + _ON_MM
-    cmax = np.maximum(a_lo, a_hi).sum(axis=1) + _ON_MM
-    pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(cmin), np.abs(cmax)))
-    cmin, cmax = cmin - pad, cmax + pad
-    lower = e[:-1]
-    same = np.searchsorted(lower, cmin, side="right") == np.searchsorted(lower, cmax, side="right")
-    return same & ~((cmin <= top) & (top < cmax))
-
 
 def _arc_boxes(cx, cy, r, a0, sweep, z0, z1):
     """Axis-aligned boxes holding each arc: its ends and every axis extreme of the circle it sweeps.

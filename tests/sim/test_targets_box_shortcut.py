@@ -1,4 +1,4 @@
-"""The tracer's shortcut for box maps (TargetPlacer._constant_over_box): beads lying wholly inside or
+"""The tracer's shortcut for box maps (RegionMembership.constant_over_box): beads lying wholly inside or
 wholly outside every box they meet skip the bounds. It must change no answer: checked against the
 full tracer (the shortcut switched off) and against dense point sampling with ``PoleMap.domain_ids``
 (the spec), on random checkerboards of touching boxes with striped boxes over them, and beads snapped
@@ -83,7 +83,7 @@ def test_box_shortcut_changes_no_answer(case):
     placer = TargetPlacer(pmap)
     dom, pieces = placer.lines(p0, p1)
     full = TargetPlacer(pmap)
-    full._constant_over_box = lambda pb, pr, hlo, hhi, m: np.zeros(m, dtype=bool)
+    full.regions.constant_over_box = lambda pb, pr, hlo, hhi, m: np.zeros(m, dtype=bool)
     dom_full, pieces_full = full.lines(p0, p1)
     assert np.array_equal(dom, dom_full)
     assert pieces == pieces_full
@@ -105,13 +105,13 @@ def test_the_shortcut_takes_most_beads_of_a_processed_layer():
     p1 = np.column_stack([x[1:], np.full(3, 5.0), np.full(3, 0.2)])
     placer = TargetPlacer(pmap)
     seen = {}
-    real = placer._constant_over_box
+    real = placer.regions.constant_over_box
 
     def spy(pb, pr, hlo, hhi, m):
         seen["const"] = real(pb, pr, hlo, hhi, m)
         return seen["const"]
 
-    placer._constant_over_box = spy
+    placer.regions.constant_over_box = spy
     dom, pieces = placer.lines(p0, p1)
     assert seen["const"].all()
     assert pieces == {}
