@@ -125,3 +125,32 @@ def test_crlf_file_gives_the_same_answer(bar_processed):
     b = simulate([raw.replace("\n", "\r\n") for raw in bar_processed], prof, pmap).summary
     for key in ("total_time_s", "fidelity_r", "toggles", "stops", "coil_peak_c", "misplaced_mm"):
         assert a[key] == b[key]
+
+
+#: A box whose face sits half its on-boundary band (1e-9 mm) inside a G-code coordinate: the bead at
+#: X10 lies in the band, so the box (and its stripes) holds it, as Box.contains says.
+_BAND_MAP = """version = 1
+frame = "bed"
+default = "off"
+[[region]]
+name = "b"
+box = { min = [0, 0, 0], max = [9.9999999995, 10, 2] }
+stripes = { axis = "y", from = 0, to = 10, pattern = "SN" }
+"""
+
+
+def test_a_bead_in_a_faces_band_is_traced_across_its_stripes():
+    """Found by the box-shortcut property test: the check listed a bead's regions by their nominal
+    bounds, so this bead (outside them by 5e-10 mm, inside the closed box) met no region and kept its
+    first point's domain: a file printing all of it S scored fidelity 1.00000."""
+    from gcodemag.polemap import parse_pole_map
+    pmap = parse_pole_map(_BAND_MAP)
+    prof = load_profile("sandraw-s180")
+    head = ["G21", "G90", "M83", "M5", "G1 Z1 F600", "G1 X10 Y2 F1200"]
+    wrong = head + ["M4 S255", "G1 X10 Y8 E1", "M5"]
+    s = simulate(wrong, prof, pmap).summary
+    # by hand: y 2..5 is stripe S (correct), y 5..8 stripe N printed S: 3 of 6 mm wrong
+    assert s["fidelity_r"] == pytest.approx(0.5, abs=1e-6)
+    assert s["misplaced_mm"] == pytest.approx(3.0, abs=1e-6)
+    right = head + ["M4 S255", "G1 X10 Y5 E0.5", "M3 S255", "G1 X10 Y8 E0.5", "M5"]
+    assert simulate(right, prof, pmap).summary["misplaced_mm"] == pytest.approx(0.0, abs=1e-6)
