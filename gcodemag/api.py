@@ -91,16 +91,56 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None,
     InputError
         Bad paths, an output that names an input, an unwritable output; nothing is written then.
     """
-    from .toolchange.cleaner import ToolChangeCleaner
     from .toolchange.painting import parse_tool_poles
     job = ProcessJob(**fields) if job is None else replace(job, **fields)
-    output, in_place, report, reprocess = job.output, job.in_place, job.report, job.reprocess
     check_input(input, "G-code file")
     prof = resolve_profile(job.profile)
     tool_polarity = parse_tool_poles(job.poles_from_tools) if job.poles_from_tools is not None else None
     if pole_map is None and tool_polarity is None:
         raise InputError("give a pole map (--pole-map) or painted poles (--poles-from-tools)")
     pmap = resolve_map(pole_map) if pole_map is not None else PoleMap([], source="<tools>")
+    output, in_place = _output_of(input, job.output, job.in_place)
+    inputs = input_files(input, pole_map, prof)
+    with Outputs(inputs, in_place=input if in_place else None) as outs, \
+            contextlib.ExitStack() as stack:
+        # every output is staged (its folder proven writable) before the input is read
+        out_file = outs.add(output, "output")
+        report_file = outs.add(job.report, "report") if job.report else None
+        input_path = stack.enter_context(spooled(input))
+        name = "<stdin>" if input == "-" else input
+        offset, warnings = None, []
+        if pmap.frame == "part" and pole_map is not None:
+            offset, warnings = _placed_offset(input_path, pmap, prof, name, job.reprocess, tool_polarity)
+            pmap = pmap.translated(offset)
+        warnings += _file_warnings(input, in_place, out_file, report_file)
+        header = header_text(__version__, map_name(pmap), profile_ref(prof), offset_mm=offset,
+                             note="coil lines end in '; gcodemag'; run with --reprocess to redo")
+        options = job.pipeline_options(header=header, tool_polarity=tool_polarity,
+                                       features_marked=_features_marked(input_path, tool_polarity))
+        proc = Processor(pmap, prof, options, file=name)
+        guard, cleaner = _write_processed(proc, out_file, input_path, name, prof, pmap, job, tool_polarity)
+        summary = proc.summary
+        if not job.allow_unmagnetised:
+            _check_map_reached(pmap, summary, input_path, name, prof)
+        if guard is not None:
+            summary.thermal_guard = _guard_record(guard)
+            if not guard.ok_after:
+                warnings.append("thermal guard: the coil still exceeds its limits after the guard: "
+                                + "; ".join(guard.messages))
+        if cleaner is not None:
+            warnings += cleaner.report.warnings + [cleaner.report.summary()]
+        summary.warnings[:0] = warnings
+        if report_file is not None:
+            data = {"gcodemag": __version__, "input": input, "output": output,
+                    "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
+            if cleaner is not None:
+                data["tool_cleanup"] = cleaner.report.to_dict()
+            report_file.write([json_text(data)])
+    return summary
+
+
+def _output_of(input: str, output: str | None, in_place: bool) -> tuple[str, bool]:
+    """(where to write, whether that is editing the input in place), from the job's options."""
     if in_place:
         if input == "-":
             raise InputError("--in-place needs a file, not stdin")
@@ -115,81 +155,65 @@ def process(input: str, pole_map: str | os.PathLike | PoleMap | None = None,
     if in_place and not os.path.isfile(input):
         raise InputError("in-place editing needs a regular file (this is a pipe or a device)",
                          file=input)
-    inputs = input_files(input, pole_map, prof)
-    cleaner = None
-    with Outputs(inputs, in_place=input if in_place else None) as outs, \
-            contextlib.ExitStack() as stack:
-        # every output is staged (its folder proven writable) before the input is read
-        out_file = outs.add(output, "output")
-        report_file = outs.add(report, "report") if report else None
-        input_path = stack.enter_context(spooled(input))
-        warnings: list[str] = []
-        name = "<stdin>" if input == "-" else input
-        offset = None
-        if pmap.frame == "part" and pole_map is not None:
-            with open_gcode_lines(input_path) as lines:
-                if reprocess:
-                    lines = _slicer_lines(lines)
-                if tool_polarity is not None:  # the part's place without what the cleaner removes
-                    lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
-                offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
-            offset = round_offset(offset)  # what the header says, so readers place it identically
-            pmap = pmap.translated(offset)
-        warnings += _file_warnings(input, in_place, out_file, report_file)
-        header = header_text(__version__, map_name(pmap), profile_ref(prof), offset_mm=offset,
-                             note="coil lines end in '; gcodemag'; run with --reprocess to redo")
-        options = job.pipeline_options(header=header, tool_polarity=tool_polarity,
-                                       features_marked=_features_marked(input_path, tool_polarity))
-        proc = Processor(pmap, prof, options, file=name)
-        guard = None
+    return output, in_place
 
-        def cleaned(lines):
-            if tool_polarity is None:
-                return lines, None
-            # one nozzle: drop what a second extruder would need
-            cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
-                                        firmware=prof.firmware)
-            return cleaner.run(lines), cleaner
 
-        def reopen():  # the same lines again (the input is a regular file or its spool)
-            with open_gcode_lines(input_path) as again:
-                yield from cleaned(again)[0]
+def _placed_offset(input_path: str, pmap: PoleMap, prof: Profile, name: str, reprocess: bool,
+                   tool_polarity) -> tuple[tuple[float, float, float], list[str]]:
+    """The offset of a part-frame map, rounded as the header writes it (so readers place it
+    identically), and the warnings of finding it."""
+    from .toolchange.cleaner import ToolChangeCleaner
+    with open_gcode_lines(input_path) as lines:
+        if reprocess:
+            lines = _slicer_lines(lines)
+        if tool_polarity is not None:  # the part's place without what the cleaner removes
+            lines = ToolChangeCleaner(file=name, firmware=prof.firmware).run(lines)
+        offset, warnings = part_offset(lines, pmap, file=name, firmware=prof.firmware)
+    return round_offset(offset), warnings
 
-        if job.jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES:
-            reopen = None  # a small file: a second process would cost more than it saves
-        with open_gcode_lines(input_path) as lines:
-            lines, cleaner = cleaned(lines)
-            if job.thermal_guard:
-                # The guard simulates the whole processed file, then inserts cool-down dwells (or
-                # lowers the duty): the file is held in memory for that, and written once at the end.
-                from .sim.guard import apply_thermal_guard
-                processed = "".join(proc.run(lines, reopen=reopen)).splitlines(keepends=True)
-                guarded, guard = apply_thermal_guard(processed, prof, pmap)
-                out_file.write(guarded)
-            else:
-                out_file.write(proc.run(lines, reopen=reopen))
-        summary = proc.summary
-        if not job.allow_unmagnetised:
-            _check_map_reached(pmap, summary, input_path, name, prof)
-        if guard is not None:
-            summary.thermal_guard = {
-                "changed": guard.changed, "dwells": [list(d) for d in guard.dwells],
-                "time_added_s": guard.time_added_s, "duty_scale_r": guard.duty_scale_r,
-                "peak_before_c": guard.peak_before_c, "peak_after_c": guard.peak_after_c,
-                "ok_after": guard.ok_after, "messages": list(guard.messages)}
-            if not guard.ok_after:
-                warnings.append("thermal guard: the coil still exceeds its limits after the guard: "
-                                + "; ".join(guard.messages))
-        if cleaner is not None:
-            warnings += cleaner.report.warnings + [cleaner.report.summary()]
-        summary.warnings[:0] = warnings
-        if report_file is not None:
-            data = {"gcodemag": __version__, "input": input, "output": output,
-                    "pole_map": str(pmap.source), "profile": prof.name, **summary.to_dict()}
-            if cleaner is not None:
-                data["tool_cleanup"] = cleaner.report.to_dict()
-            report_file.write([json_text(data)])
-    return summary
+
+def _write_processed(proc, out_file, input_path: str, name: str, prof: Profile, pmap: PoleMap,
+                     job: ProcessJob, tool_polarity):
+    """Run the processor over the input into ``out_file`` (through the tool-change cleaner and the
+    thermal guard when asked); returns (the guard's result or None, the cleaner or None)."""
+    from .toolchange.cleaner import ToolChangeCleaner
+
+    def cleaned(lines):
+        if tool_polarity is None:
+            return lines, None
+        # one nozzle: drop what a second extruder would need
+        cleaner = ToolChangeCleaner(file=name, tools={t for t, _ in tool_polarity},
+                                    firmware=prof.firmware)
+        return cleaner.run(lines), cleaner
+
+    def reopen():  # the same lines again (the input is a regular file or its spool)
+        with open_gcode_lines(input_path) as again:
+            yield from cleaned(again)[0]
+
+    # a small file: a second process would cost more than it saves
+    small = job.jobs is None and os.path.getsize(input_path) < AUTO_JOBS_MIN_BYTES
+    again = None if small else reopen
+    guard = None
+    with open_gcode_lines(input_path) as lines:
+        lines, cleaner = cleaned(lines)
+        if job.thermal_guard:
+            # The guard simulates the whole processed file, then inserts cool-down dwells (or
+            # lowers the duty): the file is held in memory for that, and written once at the end.
+            from .sim.guard import apply_thermal_guard
+            processed = "".join(proc.run(lines, reopen=again)).splitlines(keepends=True)
+            guarded, guard = apply_thermal_guard(processed, prof, pmap)
+            out_file.write(guarded)
+        else:
+            out_file.write(proc.run(lines, reopen=again))
+    return guard, cleaner
+
+
+def _guard_record(guard) -> dict:
+    """The thermal guard's result as the summary (and --report) records it."""
+    return {"changed": guard.changed, "dwells": [list(d) for d in guard.dwells],
+            "time_added_s": guard.time_added_s, "duty_scale_r": guard.duty_scale_r,
+            "peak_before_c": guard.peak_before_c, "peak_after_c": guard.peak_after_c,
+            "ok_after": guard.ok_after, "messages": list(guard.messages)}
 
 
 def profile_ref(prof: Profile) -> str:
