@@ -61,6 +61,7 @@ class Toolpath:
 
     seg : (n,) SEG_DTYPE, extrusions and travels in file order (bed mm)
     layers_z_mm : (k,) float, the Z of each layer's bead tops, increasing
+        (``seg["layer"]`` indexes it from 0; the pictures and the CLI call index i layer i + 1)
     layer_height_mm : (k,) float
     """
 
@@ -80,6 +81,8 @@ class Toolpath:
     notes: list[str] = field(default_factory=list)
     #: where a frame = "part" map was placed (gcodemag.frame.Placement), None for a bed map
     placement: object | None = None
+    #: the check's limits on the simulated file (gcodemag.sim.LimitResult, as ``check`` prints them)
+    limits: list = field(default_factory=list)
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -95,7 +98,9 @@ class Toolpath:
         return np.sqrt((s["x1"] - s["x0"]) ** 2 + (s["y1"] - s["y0"]) ** 2 + (s["z1"] - s["z0"]) ** 2)
 
     def layer_index(self, layer: int | None = None, z_mm: float | None = None) -> int:
-        """Layer index from a 0-based layer number or a Z (nearest layer top); the first by default."""
+        """0-based index into ``layers_z_mm`` of a layer number (1-based, bottom up, as the slicers'
+        layer sliders count; negative from the top) or of a Z (nearest layer top); the first by
+        default."""
         from ..errors import InputError
         k = len(self.layers_z_mm)
         if k == 0:
@@ -104,9 +109,10 @@ class Toolpath:
             return int(np.argmin(np.abs(self.layers_z_mm - z_mm)))
         if layer is None:
             return 0
-        if not -k <= layer < k:
-            raise InputError(f"--layer {layer}: the file has layers 0..{k - 1}", file=self.file)
-        return layer % k
+        if layer == 0 or not -k <= layer <= k:
+            raise InputError(f"--layer {layer}: the file has layers 1..{k} (numbered from 1 as in the "
+                             "slicer's layer slider; -1 is the top)", file=self.file)
+        return layer - 1 if layer > 0 else k + layer
 
     def bounds_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """(min (3,), max (3,)) of the part's extrusions (all extrusions if none is marked part)."""

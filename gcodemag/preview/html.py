@@ -142,16 +142,16 @@ def _fmt_time(s: float | None) -> str:
     return f"{h} h {m:02d} min {sec:02d} s" if h else f"{m} min {sec:02d} s"
 
 
-def _side_data(tp: Toolpath, axis: str) -> dict:
+def _side_data(tp: Toolpath, sec) -> dict:
     """The side view for the page's canvas: bead rectangles and the map's target grid (RLE rows)."""
-    from .section import side_section, target_grid
-    sec = side_section(tp, axis)
+    from .section import target_grid
     h0, h1, z0, z1 = sec.view_mm
     q = lambda v: np.round(np.asarray(v) / QUANTUM_MM).astype(np.int64)  # noqa: E731
     code = sec.realised.astype(np.int64) * 2 + sec.mismatch.astype(np.int64)
     rects = np.column_stack([q(sec.left_mm - h0), q(sec.right_mm - h0), q(sec.bottom_mm - z0),
                              q(sec.top_mm - z0), code]).ravel().tolist()
     out = {"axis": sec.axis, "other": sec.other, "at": round(sec.at_mm, 3), "half": round(sec.half_mm, 3),
+           "moved": round(sec.moved_mm, 3),
            "view": [round(v, 4) for v in sec.view_mm], "rects": rects, "grid": None}
     grid = target_grid(tp, sec, nh=300, nz=200)
     if grid is not None:
@@ -171,8 +171,11 @@ def _side_data(tp: Toolpath, axis: str) -> dict:
 
 
 def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, side_axis: str = "x",
-                travel: bool = False, max_segments: int = MAX_HTML_SEGMENTS) -> tuple[str, list[str]]:
-    """The report as one HTML string (``travel``: the travel check box starts ticked).
+                travel: bool = False, max_segments: int = MAX_HTML_SEGMENTS, section=None
+                ) -> tuple[str, list[str]]:
+    """The report as one HTML string (``travel``: the travel check box starts ticked; ``layer`` the
+    0-based index of the layer the slider starts at; ``section`` the side view's
+    :class:`.section.Section`, default through the centre along ``side_axis``).
 
     Returns (text, notes on what was thinned).
     """
@@ -218,11 +221,14 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         "h": [round(float(h), 4) for h in tp.layer_height_mm],
         "ext": ext_layers, "travel": travel_layers, "travelOn": bool(travel),
         "sw": _switch_points(tp, origin, n),
-        "maps": sections, "mapIndex": map_index, "layer": int(layer), "hasMap": tp.pole_map is not None,
+        "maps": sections, "mapIndex": map_index, "layer": int(layer) + 1, "hasMap": tp.pole_map is not None,
         "pal": [pal["off"], pal["N"], pal["S"]], "mismatch": pal["mismatch"],
         "boundary": pal["boundary"], "travelColour": pal["travel"],
     }
-    data["side"] = _side_data(tp, side_axis)
+    if section is None:
+        from .section import side_section
+        section = side_section(tp, side_axis)
+    data["side"] = _side_data(tp, section)
     temp_svg = _temp_svg(tp, pal)
-    all_notes = list(tp.notes) + notes
-    return page(data, summary, temp_svg, all_notes, pal), notes
+    all_notes = list(tp.notes) + notes + section.notes
+    return page(data, summary, temp_svg, all_notes, pal, tp.limits), notes

@@ -14,10 +14,23 @@ __all__ = ["page", "CSP"]
 CSP = "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; img-src data:"
 
 
-def page(data: dict, summary: dict, temp_svg: str, notes: list[str], pal: dict) -> str:
-    """The whole page: ``data`` the toolpath JSON, ``summary`` the table's rows, ``pal`` the palette."""
+def page(data: dict, summary: dict, temp_svg: str, notes: list[str], pal: dict,
+         limits: list | None = None) -> str:
+    """The whole page: ``data`` the toolpath JSON, ``summary`` the table's rows, ``pal`` the palette,
+    ``limits`` the check's :class:`gcodemag.sim.LimitResult` list (its own texts, as ``check``
+    prints them)."""
     esc = html_mod.escape
     rows = "".join(f"<tr><th>{esc(k)}</th><td>{esc(v)}</td></tr>" for k, v in summary.items())
+    if limits:
+        verdict = ("all limits pass" if all(x.ok for x in limits)
+                   else "LIMITS FAILED (gcodemag check --explain says what each figure means)")
+        lim_html = ("<table id=\"limits\">" + "".join(
+            f'<tr class="{"pass" if x.ok else "fail"}"><th>[{"PASS" if x.ok else "FAIL"}]</th>'
+            f"<td>{esc(x.text)}</td></tr>" for x in limits)
+            + f'</table><p id="verdict">{esc(verdict)}</p>')
+    else:
+        lim_html = '<p class="muted" id="verdict">No check limits: the toolpath was not simulated.</p>'
+
     note_html = "".join(f"<li>{esc(n)}</li>" for n in notes) or "<li>none: every segment is shown</li>"
     temp = temp_svg or "<p class=\"muted\">No coil temperature: the simulation has too few samples.</p>"
     payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
@@ -31,7 +44,7 @@ def page(data: dict, summary: dict, temp_svg: str, notes: list[str], pal: dict) 
     side_h = int(min(max(620 * (sz1 - sz0) / max(sh1 - sh0, 1e-9), 200), 700)) + 40
     return (_TEMPLATE.replace("%CSP%", CSP).replace("%MAPH%", str(map_h))
             .replace("%TITLE%", esc(data["file"]))
-            .replace("%ROWS%", rows).replace("%NOTES%", note_html).replace("%TEMP%", temp)
+            .replace("%ROWS%", rows).replace("%LIMITS%", lim_html).replace("%NOTES%", note_html).replace("%TEMP%", temp)
             .replace("%SIDEH%", str(side_h)).replace("%LEGEND%", legend).replace("%DATA%", payload)
             .replace("%JS%", _JS))
 
@@ -49,14 +62,15 @@ td{padding:2px 0} .muted{color:#666} .sw{display:inline-block;width:22px;height:
 vertical-align:middle} .dot{display:inline-block;width:7px;height:7px;border-radius:50%;background:#000;
 margin:0 4px 0 10px} .row{display:flex;flex-wrap:wrap;gap:24px;align-items:flex-start}
 canvas{border:1px solid #bbb;background:#fff;touch-action:none} #c3d{cursor:grab}
-.ctl{margin:6px 0} input[type=range]{width:420px;vertical-align:middle} img{max-width:100%}
+tr.fail th{color:#b00} tr.pass th{color:#070} .ctl{margin:6px 0} input[type=range]{width:420px;vertical-align:middle} img{max-width:100%}
 </style></head><body>
 <h1>gcodemag preview: %TITLE%</h1>
 <div class="row"><div><h2>Check summary</h2><table id="summary">%ROWS%</table>
+<h2>Check limits</h2>%LIMITS%
 <h2>Shown as</h2><ul id="notes">%NOTES%</ul></div>
 <div><h2>Coil temperature</h2>%TEMP%</div></div>
 <h2>Layer map</h2>
-<div class="ctl"><label>layer <input id="slider" type="range" min="0" max="0" value="0"></label>
+<div class="ctl"><label>layer <input id="slider" type="range" min="1" max="1" value="1"></label>
 <span id="layerinfo"></span> <label><input id="showTravel" type="checkbox"> travel</label>
 <label><input id="showMap" type="checkbox" checked> pole map</label></div>
 <div class="ctl">%LEGEND%</div>
@@ -113,8 +127,9 @@ _JS = r"""
     ctx.moveTo(sx(pts[0]), sy(pts[1]));
     for (let k = 2; k < pts.length; k += 2) ctx.lineTo(sx(pts[k]), sy(pts[k + 1]));
   }
+  // k: the layer's index into D.z (from 0); the page shows and takes layer numbers (from 1).
   function drawLayer(k) {
-    api.layer = k;
+    api.layer = k + 1;
     ctx.clearRect(0, 0, cv.width, cv.height);
     ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, cv.width, cv.height);
     const showMap = document.getElementById("showMap").checked;
@@ -172,7 +187,7 @@ _JS = r"""
     ctx.fillStyle = "#000"; ctx.font = "12px sans-serif";
     ctx.fillText(bar + " mm", 14, cv.height - 20);
     document.getElementById("layerinfo").textContent =
-      "layer " + k + " of " + nL + ", Z " + D.z[k].toFixed(2) + " mm (height " + D.h[k].toFixed(2) + " mm)";
+      "layer " + (k + 1) + " of " + nL + ", Z " + D.z[k].toFixed(2) + " mm (height " + D.h[k].toFixed(2) + " mm)";
   }
   // ---- side view ----------------------------------------------------------------------------
   const S = D.side, sc = document.getElementById("side"), sg = sc.getContext("2d");
@@ -242,7 +257,9 @@ _JS = r"""
                 sc.height - 6);
   }
   document.getElementById("sideinfo").textContent = "section at " + S.other.toUpperCase() + " = " +
-    S.at.toFixed(2) + " mm (slab " + (2 * S.half).toFixed(2) + " mm); shading: the map's target; " +
+    S.at.toFixed(2) + " mm (slab " + (2 * S.half).toFixed(2) + " mm" +
+    (S.moved ? ", " + S.moved.toFixed(2) + " mm off the centre, which lies on a domain boundary" : "") +
+    "); shading: the map's target; " +
     "dashed: the layer shown above";
   api.sideToScreen = function (h, z) {
     const r = sc.getBoundingClientRect();
@@ -251,12 +268,13 @@ _JS = r"""
   };
   const slider = document.getElementById("slider");
   document.getElementById("showTravel").checked = D.travelOn;
-  slider.max = String(Math.max(nL - 1, 0));
-  slider.value = String(Math.min(D.layer, nL - 1));
-  slider.addEventListener("input", () => { drawLayer(+slider.value); drawSide(+slider.value); });
-  document.getElementById("showTravel").addEventListener("change", () => drawLayer(+slider.value));
-  document.getElementById("showMap").addEventListener("change", () => drawLayer(+slider.value));
-  api.setLayer = function (k) { slider.value = String(k); drawLayer(k); drawSide(k); };
+  slider.max = String(Math.max(nL, 1));
+  slider.value = String(Math.min(D.layer, nL));
+  const shown = () => +slider.value - 1;
+  slider.addEventListener("input", () => { drawLayer(shown()); drawSide(shown()); });
+  document.getElementById("showTravel").addEventListener("change", () => drawLayer(shown()));
+  document.getElementById("showMap").addEventListener("change", () => drawLayer(shown()));
+  api.setLayer = function (n) { slider.value = String(n); drawLayer(n - 1); drawSide(n - 1); };
   api.toScreen = function (x, y) {
     const r = cv.getBoundingClientRect();
     return [r.left + window.scrollX + sx(x) * r.width / cv.width,
@@ -309,7 +327,7 @@ _JS = r"""
   c3.addEventListener("wheel", (ev) => {
     ev.preventDefault(); zoom *= Math.exp(-ev.deltaY * 0.001); draw3d(80000);
   }, {passive: false});
-  if (nL > 0) { drawLayer(+slider.value); drawSide(+slider.value); draw3d(250000); }
+  if (nL > 0) { drawLayer(shown()); drawSide(shown()); draw3d(250000); }
   api.ready = true;
   document.body.setAttribute("data-ready", "1");
 })();

@@ -81,6 +81,8 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
         from ..frame import Placement
         tp.placement = Placement(tuple(s["frame_offset_mm"]), s["frame_offset_source"])
         tp.notes.extend(w for w in s.get("warnings", []) if w not in tp.notes)
+    from ..sim import evaluate_limits
+    tp.limits = evaluate_limits(s, profile)   # the limits check prints, from the same summary
     tp.time_s = float(res.total_time_s)
     tp.toggles = int(s.get("toggles", 0))
     if unprocessed:

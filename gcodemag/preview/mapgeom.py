@@ -6,7 +6,7 @@ import numpy as np
 
 from ..polemap.model import PoleMap
 
-__all__ = ["domain_sections", "rings"]
+__all__ = ["domain_sections", "domain_change_layers", "rings"]
 
 _BIG_MM = 1e4
 
@@ -32,10 +32,34 @@ def domain_sections(pmap: PoleMap, z_mm: float, view: tuple[float, float, float,
     Returns a list of (shapely geometry, polarity, label); later regions win where they overlap, as
     in :meth:`PoleMap.domain_ids`. The default domain is left out.
     """
+    return [(geom, pol, label) for geom, pol, label, _ in _sections(pmap, z_mm, view)]
+
+
+def domain_change_layers(pmap: PoleMap, layers_z_mm, view: tuple[float, float, float, float]
+                         ) -> list[int]:
+    """Layer numbers (1-based) whose target polarity pattern differs from the layer below's.
+
+    A layer's pattern is the set of (region, polarity) its cut at the layer's Z meets inside
+    ``view`` (the part's extent): a new region, a region left behind or a stripe of another polarity
+    starts a new pattern; stripes of one region with the same polarity (the two S of N-S-S-N) and a
+    region whose outline merely grows (a sphere) do not, since the layer map would look the same.
+    """
+    out: list[int] = []
+    below = None
+    for k, z in enumerate(np.asarray(layers_z_mm, dtype=float).tolist()):
+        pattern = frozenset((region, pol) for _, pol, _, region in _sections(pmap, z, view))
+        if below is not None and pattern != below:
+            out.append(k + 1)
+        below = pattern
+    return out
+
+
+def _sections(pmap: PoleMap, z_mm: float, view) -> list[tuple[object, str, str, str]]:
+    """:func:`domain_sections` with each piece's region name as well."""
     from shapely.geometry import box
     view_box = box(*view)
     covered = None
-    out: list[tuple[object, str, str]] = []
+    out: list[tuple[object, str, str, str]] = []
     for region in reversed(pmap.regions):
         sec = region.shape.section(z_mm)
         if sec is None or sec.is_empty:
@@ -48,7 +72,7 @@ def domain_sections(pmap: PoleMap, z_mm: float, view: tuple[float, float, float,
         covered = sec if covered is None else covered.union(sec)
         st = region.stripes
         if st is None:
-            out.append((sec, region.polarity, region.name))
+            out.append((sec, region.polarity, region.name, region.name))
             continue
         k = len(st.pattern)
         for i, pol in enumerate(st.pattern):
@@ -64,7 +88,7 @@ def domain_sections(pmap: PoleMap, z_mm: float, view: tuple[float, float, float,
             else:
                 piece = sec.intersection(slab)
             if not piece.is_empty:
-                out.append((piece, pol, f"{region.name} {i + 1}/{k}"))
+                out.append((piece, pol, f"{region.name} {i + 1}/{k}", region.name))
     return out
 
 

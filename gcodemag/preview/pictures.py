@@ -30,6 +30,7 @@ class PreviewResult:
     output: str
     format: str
     view: str                      # "layer-map", "side-view", "glb" or "html"
+    #: the layer numbers drawn (1-based, bottom up, as the slicers' layer sliders count)
     layers: list[int] = field(default_factory=list)
     panels: list = field(default_factory=list)
     bytes: int = 0
@@ -47,20 +48,42 @@ def _format_of(output: str) -> str:
 
 _RANGE = re.compile(r"^(-?\d+)?:(-?\d+)?(?::(\d+))?$")
 
+#: Layers are numbered from 1, bottom up, as in the layer sliders of PrusaSlicer and Cura; -1 is the
+#: top layer. Every message, title, option and the report's JSON use this numbering.
+FIRST_LAYER = 1
+MAX_GRID = 64
+AUTO_EVEN = 9
 
-def parse_layers(spec: str | list[int] | None, n_layers: int) -> list[int]:
-    """Layer numbers for a grid: "0,5,9", "0:10:2" (Python slice), "all", or "auto" (up to 9, even)."""
+
+def _number(v: int, n_layers: int, what: str) -> int:
+    """A layer number (1..n, or -1..-n from the top) -> the layer number 1..n."""
+    if v == 0 or not -n_layers <= v <= n_layers:
+        raise InputError(f"{what}: layer {v} does not exist (the file has layers 1..{n_layers}, "
+                         "numbered from 1 as in the slicer's layer slider; -1 is the top)")
+    return v if v > 0 else n_layers + 1 + v
+
+
+def parse_layers(spec: str | list[int] | None, n_layers: int, *,
+                 domain_changes: list[int] | tuple[int, ...] = ()) -> list[int]:
+    """Layer numbers (1-based, bottom up) for a grid, in the order given.
+
+    ``spec``: "1,5,10"; "1:95:12" (from 1 to 95 inclusive, every 12th; either end may be left out,
+    negative numbers count from the top: "-5:" is the top five); "all"; or "auto": up to 9 evenly
+    spaced layers and every layer in ``domain_changes`` (layer numbers where the map's domains
+    change, :func:`gcodemag.preview.mapgeom.domain_change_layers`).
+    """
     if spec is None:
         return []
     if isinstance(spec, (list, tuple)):
-        items = [int(v) for v in spec]
+        items = [_number(int(v), n_layers, "--layers") for v in spec]
     else:
         text = str(spec).strip().lower()
         if text == "all":
-            items = list(range(n_layers))
+            items = list(range(1, n_layers + 1))
         elif text == "auto":
-            k = min(9, n_layers)
-            items = sorted({round(i * (n_layers - 1) / max(k - 1, 1)) for i in range(k)})
+            k = min(AUTO_EVEN, n_layers)
+            even = {1 + round(i * (n_layers - 1) / max(k - 1, 1)) for i in range(k)}
+            items = sorted(even | set(domain_changes))
         else:
             items = []
             for part in text.split(","):
@@ -68,29 +91,43 @@ def parse_layers(spec: str | list[int] | None, n_layers: int) -> list[int]:
                 m = _RANGE.match(part)
                 if m:
                     a, b, step = (int(g) if g else None for g in m.groups())
-                    items.extend(range(n_layers)[slice(a, b, step)])
+                    a = 1 if a is None else _number(a, n_layers, "--layers")
+                    b = n_layers if b is None else _number(b, n_layers, "--layers")
+                    if step == 0:
+                        raise InputError(f"--layers {spec!r}: the step of {part!r} must be 1 or more")
+                    items.extend(range(a, b + 1, step or 1))
                 elif re.fullmatch(r"-?\d+", part):
-                    items.append(int(part))
+                    items.append(_number(int(part), n_layers, "--layers"))
                 else:
-                    raise InputError(f"--layers {spec!r}: give numbers and ranges like 0,4,8 or 0:20:5, "
-                                     "or 'all' or 'auto'")
-    out = []
-    for v in items:
-        if not -n_layers <= v < n_layers:
-            raise InputError(f"--layers: layer {v} does not exist (the file has layers 0..{n_layers - 1})")
-        out.append(v % n_layers)
-    if not out:
+                    raise InputError(f"--layers {spec!r}: give layer numbers (from 1) and ranges like "
+                                     "1,5,9 or 1:20:5, or 'all' or 'auto'")
+    if not items:
         raise InputError(f"--layers {spec!r} selects no layer")
-    if len(out) > 64:
-        raise InputError(f"--layers selects {len(out)} layers; a grid takes at most 64 (use the HTML "
-                         "report's slider for all of them)")
-    return out
+    if len(items) > MAX_GRID:
+        raise InputError(f"--layers selects {len(items)} layers; a grid takes at most {MAX_GRID} (use "
+                         "the HTML report's slider for all of them)")
+    return items
+
+
+def _domain_changes(tp: Toolpath, notes: list[str]) -> list[int]:
+    """Layer numbers where the map's domains change (for ``--layers auto``), thinned to fit a grid."""
+    if tp.pole_map is None:
+        return []
+    from .mapgeom import domain_change_layers
+    lo, hi = tp.bounds_mm()
+    changes = domain_change_layers(tp.pole_map, tp.layers_z_mm, (lo[0], lo[1], hi[0], hi[1]))
+    room = MAX_GRID - AUTO_EVEN
+    if len(changes) > room:
+        notes.append(f"--layers auto: the map's domains change at {len(changes)} layers; {room} of "
+                     "them, evenly spread, are shown")
+        changes = [changes[round(i * (len(changes) - 1) / (room - 1))] for i in range(room)]
+    return changes
 
 
 def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None = None,
             profile: str | Profile | None = None, *, layer: int | None = None, z_mm: float | None = None,
             layers: str | list[int] | None = None, side_axis: str | None = None,
-            palette: str | None = None, travel: bool = False,
+            section: str | None = None, palette: str | None = None, travel: bool = False,
             toolpath: Toolpath | None = None) -> PreviewResult:
     """Draw a (processed) G-code file's magnetisation.
 
@@ -106,12 +143,17 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
     profile : str or Profile, optional
         Printer profile (its coil commands are recognised in the file). Default ``sandraw-s180``.
     layer, z_mm : optional
-        One layer by 0-based number (negative counts from the top) or by Z (nearest layer top).
-        Default: the middle layer.
+        One layer by number (1-based, bottom up, as in the slicer's layer slider; -1 the top) or by
+        Z (nearest layer top). Default: the middle layer.
     layers : str or list of int, optional
-        A grid of layers instead: "0,5,9", "0:10:2", "all" or "auto".
+        A grid of layers instead (numbers from 1): "1,5,10", "1:10:2" (inclusive), "all" or
+        "auto" (up to 9 evenly spaced, and every layer where the map's domains change).
     side_axis : "x" or "y", optional
-        The side view's horizontal axis (its section is through the part's centre).
+        The side view's horizontal axis (its section is through the part's centre, moved off a
+        domain boundary of the map if the centre lies on one; the notes say so).
+    section : str, optional
+        Where the side view cuts: "y=100" (bed mm; the picture runs along X), "x=12.5" (along Y),
+        "part:y=2.5" (in a frame = "part" map's coordinates). PNG/SVG: implies the side view.
     palette : "default" or "colorblind"
     travel : bool
         Draw travel moves as thin dashed lines (layer maps; in the report, the check box starts on).
@@ -131,6 +173,8 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
         raise InputError("give --layers (a grid) or one --layer/--z, not both")
     if side_axis is not None and side_axis not in ("x", "y"):
         raise InputError(f"--side-axis must be x or y, not {side_axis!r}")
+    if section is not None and fmt == "glb":
+        raise InputError("--section places the side view (.png, .svg, .html); a .glb has none")
     out_dir = Path(output).parent
     if str(out_dir) and not out_dir.exists():
         raise InputError("the output's folder does not exist", file=output)
@@ -138,17 +182,32 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
     n = len(tp.layers_z_mm)
     if n == 0:
         raise InputError(f"nothing to draw: {NO_EXTRUSION_WHY}", file=path)
+    at_mm = None
+    if section is not None:
+        from .section import parse_section
+        axis, at_mm = parse_section(section, tp)
+        if side_axis is not None and side_axis != axis:
+            raise InputError(f"--section {section}: that cut's side view runs along {axis.upper()}, "
+                             f"not --side-axis {side_axis}")
+        side_axis = axis
+    notes = list(tp.notes)
     if layers is not None:
-        chosen = parse_layers(layers, n)
+        changes = _domain_changes(tp, notes) if str(layers).strip().lower() == "auto" else ()
+        chosen = [k - 1 for k in parse_layers(layers, n, domain_changes=changes)]
     elif layer is None and z_mm is None:
         chosen = [n // 2]
     else:
         chosen = [tp.layer_index(layer, z_mm)]
-    result = PreviewResult(output, fmt, "", chosen, notes=list(tp.notes), toolpath=tp)
+    result = PreviewResult(output, fmt, "", [k + 1 for k in chosen], notes=notes, toolpath=tp)
+    sec = None
+    if fmt in ("html",) or (fmt in ("png", "svg") and side_axis is not None):
+        from .section import side_section
+        sec = side_section(tp, side_axis or "x", at_mm)
+        result.notes.extend(sec.notes)
     if fmt in ("png", "svg"):
         from . import render
         if side_axis is not None:
-            fig, panels = render.side_view(tp, side_axis, palette=palette)
+            fig, panels = render.side_view(tp, side_axis, palette=palette, section=sec)
             result.view = "side-view"
             result.layers = []
         else:
@@ -166,7 +225,7 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
     else:
         from .html import report_html
         text, notes = report_html(tp, palette=palette, layer=chosen[0], side_axis=side_axis or "x",
-                                  travel=travel)
+                                  travel=travel, section=sec)
         result.notes.extend(notes)
         write_through_temporary(output, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
         result.view = "html"

@@ -24,6 +24,8 @@ _PANEL_IN = 5.0          # width of one panel's axes, inches
 _MAX_PANEL_H_IN = 6.0
 _DPI = 150
 _MARGIN_MM = 2.0  # around the part in the layer map
+_BAR_PAD_PT = 8.0  # the scale bar's distance from the left and bottom of the frame
+_BAR_LW_PT = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +86,18 @@ def _scale_bar_mm(span_mm: float) -> float:
     return 10 * p
 
 
+def _scale_bar(ax, x0_mm: float, y0_mm: float, bar_mm: float, pt_per_mm: float) -> None:
+    """The scale bar in the lower left corner, placed in points from the frame (not in shares of the
+    view, which put it on the frame in a flat panel), its label left-aligned above it (a label
+    centred on a short bar ran past the left spine)."""
+    pad_mm = _BAR_PAD_PT / pt_per_mm
+    bx, by = x0_mm + pad_mm, y0_mm + pad_mm
+    ax.plot([bx, bx + bar_mm], [by, by], color="black", lw=_BAR_LW_PT, zorder=6, solid_capstyle="butt",
+            gid="scale-bar")
+    ax.annotate(f"{bar_mm:g} mm", (bx, by), xytext=(0, _BAR_LW_PT / 2 + 2.0), textcoords="offset points",
+                ha="left", va="bottom", fontsize=7, zorder=6, gid="scale-bar-label")
+
+
 def _legend(fig, pal: dict, *, travel: bool, has_map: bool, mismatch: bool, y: float) -> None:
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
@@ -103,7 +117,8 @@ def _legend(fig, pal: dict, *, travel: bool, has_map: bool, mismatch: bool, y: f
 
 def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, travel: bool = False,
               title: str | None = None):
-    """Top view of the given layers (indices into ``tp.layers_z_mm``) as a matplotlib figure.
+    """Top view of the given layers (0-based indices into ``tp.layers_z_mm``; the titles number
+    them from 1) as a matplotlib figure.
 
     Returns (figure, panels) with one :class:`Panel` per layer, in the order given.
     """
@@ -170,13 +185,9 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
                                                  zorder=3.5))
                 ax.add_collection(LineCollection(lines[bad], colors=list(colours[bad]),
                                                  linewidths=widths[bad], capstyle="butt", zorder=3.6))
-        ptitle = f"layer {k} of {len(tp.layers_z_mm)}, Z {z:.2f} mm"
+        ptitle = f"layer {k + 1} of {len(tp.layers_z_mm)}, Z {z:.2f} mm"
         ax.set_title(ptitle, fontsize=9)
-        bar = _scale_bar_mm(dx)
-        bx, by = x0 + 0.04 * dx, y0 + 0.05 * dy
-        ax.plot([bx, bx + bar], [by, by], color="black", lw=2, zorder=6, solid_capstyle="butt")
-        ax.text(bx + bar / 2, by + 0.02 * dy, f"{bar:g} mm", ha="center", va="bottom", fontsize=7,
-                zorder=6)
+        _scale_bar(ax, x0, y0, _scale_bar_mm(dx), pt_per_mm)
         ax.set_xlabel("X (mm)", fontsize=7)
         if c == 0:
             ax.set_ylabel("Y (mm)", fontsize=7)
@@ -185,7 +196,7 @@ def layer_map(tp: Toolpath, layers: list[int], *, palette: str | None = None, tr
     head = title or name
     sub = f"polarity: {tp.source}"
     if n == 1:
-        head += f" - layer {layers[0]}, Z {float(tp.layers_z_mm[layers[0]]):.2f} mm"
+        head += f" - layer {layers[0] + 1}, Z {float(tp.layers_z_mm[layers[0]]):.2f} mm"
     fig.suptitle(head + "\n" + sub, fontsize=10, y=1 - 0.08 / fig_h)
     _legend(fig, pal, travel=travel, has_map=tp.pole_map is not None, mismatch=any_mismatch,
             y=0.02 / fig_h)
@@ -204,15 +215,16 @@ def _panels(fig, panels_ax) -> list[Panel]:
 
 
 def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_mm: float | None = None,
-              title: str | None = None):
+              title: str | None = None, section=None):
     """Section through the part: beads that cross a thin slab, polarity against height.
 
     ``axis`` is the horizontal axis of the picture ("x": the slab is at Y = ``at_mm``, default the
-    part's centre). The pole map's target is shaded behind, with its boundaries, so it is plain which
-    layers fall in which stripe. Returns (figure, [Panel]).
+    part's centre, see :func:`.section.side_section`), or ``section`` an already cut
+    :class:`.section.Section`. The pole map's target is shaded behind, with its boundaries, so it is
+    plain which layers fall in which stripe. Returns (figure, [Panel]).
     """
     from .section import side_section, target_grid
-    sec = side_section(tp, axis, at_mm)
+    sec = section if section is not None else side_section(tp, axis, at_mm)
     _, plt = _mpl()
     from matplotlib.collections import PolyCollection
     pal = get_palette(palette)
@@ -241,6 +253,8 @@ def side_view(tp: Toolpath, axis: str = "x", *, palette: str | None = None, at_m
     ax.set_ylabel("Z (mm)", fontsize=8)
     ptitle = (f"side view: section at {sec.other.upper()} = {sec.at_mm:.2f} mm "
               f"(slab {2 * sec.half_mm:.2f} mm)")
+    if sec.moved_mm:
+        ptitle += f",\n{sec.moved_mm:+.2f} mm off the centre, which lies on a domain boundary"
     ax.set_title(ptitle, fontsize=9)
     head = (title or Path(tp.file).name) + "\n" + f"polarity: {tp.source}" + (
         "; shading: pole-map target" if tp.pole_map is not None else "")

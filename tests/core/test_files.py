@@ -427,7 +427,8 @@ PATH_PARAMS = {
     ("field", "picture"): ("out", "-o"),
 }
 #: string parameters that are not paths
-NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("map new", "extent_mm"),
+NOT_PATHS = {("process", "poles_from_tools"), ("preview", "layers"), ("preview", "section"),
+             ("map new", "extent_mm"),
              ("map new", "stripes"), ("map new", "halves"), ("map new", "polarity"),
              ("slicer install-cura", "folder"),  # a folder, made if missing (as Cura does)
              ("field", "model"), ("field", "frame"), ("field", "lines"), ("field", "plane"),

@@ -25,7 +25,7 @@ def test_cli_writes_png_and_reports(cli, processed, tmp_path):
                                  str(out), "--layer", "2", "--palette", "colorblind", "--travel"])
     assert r.exit_code == 0, r.output
     assert out.stat().st_size > 10_000
-    assert "layer map" in r.output and "layers 2 (Z 0.60)" in r.output and "fidelity" in r.output
+    assert "layer map" in r.output and "layer 2 (Z 0.40) of 10" in r.output and "fidelity" in r.output
 
 
 @pytest.mark.parametrize("ext", ["svg", "glb", "html"])
@@ -38,7 +38,8 @@ def test_cli_other_formats(cli, processed, tmp_path, ext):
 
 @pytest.mark.parametrize("args, message", [
     (["-o", "{tmp}/x.txt"], "must end in .png, .svg, .html or .glb"),
-    (["-o", "{tmp}/x.png", "--layer", "40"], "layers 0..9"),
+    (["-o", "{tmp}/x.png", "--layer", "40"], "layers 1..10"),
+    (["-o", "{tmp}/x.png", "--layer", "0"], "numbered from 1"),
     (["-o", "{tmp}/x.png", "--layer", "1", "--z", "1"], "not both"),
     (["-o", "{tmp}/x.png", "--layers", "0,x"], "--layers"),
     (["-o", "{tmp}/nope/x.png"], "folder does not exist"),
@@ -77,25 +78,30 @@ def test_bad_palette_and_side_axis(processed, tmp_path):
         preview(str(processed["bar"]), str(tmp_path / "x.png"), side_axis="z")
 
 
-def test_parse_layers():
-    assert parse_layers("0,4,9", 10) == [0, 4, 9]
-    assert parse_layers("0:10:3", 10) == [0, 3, 6, 9]
-    assert parse_layers("-1", 10) == [9]
-    assert parse_layers("all", 3) == [0, 1, 2]
+def test_parse_layers_numbers_from_one_like_the_slicers():
+    assert parse_layers("1,5,10", 10) == [1, 5, 10]
+    assert parse_layers("1:10:3", 10) == [1, 4, 7, 10]       # inclusive, as a slider's range
+    assert parse_layers("5:5", 10) == [5]
+    assert parse_layers("-1", 10) == [10]
+    assert parse_layers("-3:", 10) == [8, 9, 10]
+    assert parse_layers(":3", 10) == [1, 2, 3]
+    assert parse_layers("all", 3) == [1, 2, 3]
     auto = parse_layers("auto", 95)
-    assert auto[0] == 0 and auto[-1] == 94 and len(auto) == 9
-    with pytest.raises(InputError):
-        parse_layers("12", 10)
-    with pytest.raises(InputError):
-        parse_layers("5:5", 10)
+    assert auto[0] == 1 and auto[-1] == 95 and len(auto) == 9
+    assert parse_layers("auto", 95, domain_changes=[12, 13]) == sorted(set(auto) | {12, 13})
+    for bad in ("11", "0", "0:5", "6:5", "1:5:0", "x"):
+        with pytest.raises(InputError):
+            parse_layers(bad, 10)
+    with pytest.raises(InputError, match="numbered from 1"):
+        parse_layers("0", 10)
 
 
 def test_command_is_a_click_command():
     from gcodemag.cli import main
     assert main.commands["preview"] is preview_command
     params = {p.name for p in preview_command.params}
-    assert {"file", "pole_map", "profile", "output", "layer", "z_mm", "layers", "side_axis", "palette",
-            "travel"} <= params
+    assert {"file", "pole_map", "profile", "output", "layer", "z_mm", "layers", "side_axis", "section",
+            "palette", "travel"} <= params
 
 
 def test_without_matplotlib_png_says_what_to_install_and_html_still_works(processed, tmp_path,

@@ -108,7 +108,7 @@ def test_html_3d_view_turns_when_dragged(processed, tmp_path):
 def test_html_report_in_headless_chromium(processed, tmp_path):
     pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
     out = tmp_path / "bar.html"
-    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=5, travel=True)
+    preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=6, travel=True)
     q = (BAR_X1 - BAR_X0) / 4
     xs = [float(x) for k in range(4)
           for x in np.linspace(BAR_X0 + k * q + 0.6, BAR_X0 + (k + 1) * q - 0.6, 21)]
@@ -123,8 +123,8 @@ def test_html_report_in_headless_chromium(processed, tmp_path):
     page_url = "file://" + str(out.resolve())
     foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
     assert foreign == [], foreign
-    assert run.values["ready"] is True and run.values["layer"] == 5 and run.values["canvases"] == 3
-    assert "fidelity" in run.values["summary"] and "Z 1.20 mm" in run.values["layerinfo"]
+    assert run.values["ready"] is True and run.values["layer"] == 6 and run.values["canvases"] == 3
+    assert "fidelity" in run.values["summary"] and "layer 6 of 10, Z 1.20 mm" in run.values["layerinfo"]
     assert run.values["travel"] is True
     img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
     pal = PALETTES["default"]
@@ -146,7 +146,7 @@ def test_html_slider_and_3d_in_chromium_capsule(processed, tmp_path):
     pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
     out = tmp_path / "caps.html"
     preview(str(processed["capsule"]), str(out), pole_map=str(CAPSULE_MAP), palette="colorblind")
-    # Layer 10 (Z 2.2, lower S stripe) then the top layer (N): the slider redraws the canvas.
+    # Layer 5 (Z 1.0, lower S stripe): the slider redraws the canvas.
     js_pt = "window.gcodemag.toScreen(106.25, 100)"
     stripe = 19.0 / 8
     side_pts = [(wall, (k + 0.5) * stripe) for wall in (93.75, 106.25) for k in range(8)]

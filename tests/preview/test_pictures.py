@@ -50,7 +50,7 @@ def assert_snns(votes: list[dict[str, int]], pal_name: str = "default") -> None:
 
 
 @pytest.mark.parametrize("palette", ["default", "colorblind"])
-@pytest.mark.parametrize("layer", [0, 5, -1])
+@pytest.mark.parametrize("layer", [1, 6, -1])
 def test_bar_layer_map_outer_quarters_s_middle_n(processed, tmp_path, palette, layer):
     out = tmp_path / "bar.png"
     res = preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layer=layer, palette=palette)
@@ -78,8 +78,10 @@ def test_bead_width_from_e(bar_toolpath):
 
 def test_grid_of_layers_has_one_panel_each(processed, tmp_path):
     out = tmp_path / "grid.png"
-    res = preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layers="0,4,9")
-    assert res.layers == [0, 4, 9] and len(res.panels) == 3
+    res = preview(str(processed["bar"]), str(out), pole_map=str(BAR_MAP), layers="1,5,10")
+    assert res.layers == [1, 5, 10] and len(res.panels) == 3
+    assert [p.title for p in res.panels] == ["layer 1 of 10, Z 0.20 mm", "layer 5 of 10, Z 1.00 mm",
+                                             "layer 10 of 10, Z 2.00 mm"]
     img = Image.open(out).convert("RGB")
     for panel in res.panels:
         assert_snns(quarter_votes(img, panel.to_px, PALETTES["default"]))

@@ -64,7 +64,7 @@ def test_late_switches_are_drawn_where_the_simulator_puts_them(tmp_path):
                                                   & (tp.extrusions["realised"] != tp.extrusions["target"])]
                             ).argmax())
     out = tmp_path / "late.png"
-    preview(str(src), str(out), layer=layer, toolpath=tp)
+    preview(str(src), str(out), layer=layer + 1, toolpath=tp)  # layers are numbered from 1
     img = np.asarray(Image.open(out).convert("RGB")).reshape(-1, 3).astype(int)
     yellow = np.array(hex_to_rgb(PALETTES["default"]["mismatch"]))
     assert np.count_nonzero(np.abs(img - yellow).sum(axis=1) < 30) > 300
@@ -94,7 +94,7 @@ def test_arcs_are_drawn_along_the_circle(tmp_path):
     assert set(lower["realised"][lower["y1"] < 99.9].tolist()) == {1}
     assert set(lower["realised"][lower["y1"] > 100.1].tolist()) == {2}
     out = tmp_path / "arcs.png"
-    res = preview(str(src), str(out), layer=0)
+    res = preview(str(src), str(out), layer=1)
     img = Image.open(out).convert("RGB")
     pal = PALETTES["default"]
     for ang, pol in ((-np.pi / 2, "N"), (np.pi / 2, "S")):
