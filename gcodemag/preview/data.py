@@ -87,11 +87,35 @@ class Toolpath:
 
     @property
     def extrusions(self) -> np.ndarray:
-        """The extrusion rows of ``seg`` (cached; ``seg`` is not changed after loading)."""
+        """The extrusion rows of ``seg`` (cached; ``seg`` is not changed after loading).
+
+        A copy of most of ``seg``: the pictures read single fields with :meth:`ext` instead, so
+        that a big file is not held twice.
+        """
         cached = self._cache.get("ext")
         if cached is None or cached[0] is not self.seg:
-            cached = self._cache["ext"] = (self.seg, self.seg[self.seg["kind"] == 1])
+            cached = self._cache["ext"] = (self.seg, self.seg[self.ext_mask])
         return cached[1]
+
+    @property
+    def ext_mask(self) -> np.ndarray:
+        """(n,) bool: which rows of ``seg`` are extrusions (cached)."""
+        cached = self._cache.get("mask")
+        if cached is None or cached[0] is not self.seg:
+            cached = self._cache["mask"] = (self.seg, self.seg["kind"] == 1)
+        return cached[1]
+
+    def ext(self, name: str) -> np.ndarray:
+        """One field of the extrusion rows (``extrusions[name]`` without copying every field)."""
+        return self.seg[name][self.ext_mask]
+
+    def rows(self, mask: np.ndarray, fields: tuple[str, ...]) -> np.ndarray:
+        """The rows of ``seg`` where ``mask`` (bool or indices), with only ``fields``, packed."""
+        out = np.empty(int(np.count_nonzero(mask)) if mask.dtype == bool else len(mask),
+                       dtype=[(f, SEG_DTYPE[f]) for f in fields])
+        for f in fields:
+            out[f] = self.seg[f][mask]
+        return out
 
     def lengths_mm(self, seg: np.ndarray | None = None) -> np.ndarray:
         s = self.seg if seg is None else seg
@@ -124,9 +148,9 @@ class Toolpath:
         return b
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        e = self.extrusions
-        if e["part"].any():
-            e = e[e["part"]]
+        part = self.ext("part")
+        sel = self.ext_mask & self.seg["part"] if part.any() else self.ext_mask
+        e = self.rows(sel, ("x0", "y0", "z0", "x1", "y1", "z1"))
         if not len(e):
             return np.zeros(3), np.ones(3)
         lo = np.array([min(e["x0"].min(), e["x1"].min()), min(e["y0"].min(), e["y1"].min()),
@@ -366,9 +390,9 @@ def _fidelity(tp: Toolpath) -> float | None:
     """Share of extruded length whose realised polarity is the map's target."""
     if tp.pole_map is None:
         return None
-    e = tp.extrusions
-    if not len(e):
+    length = tp.lengths_mm()[tp.ext_mask]
+    if not len(length):
         return None
-    length = tp.lengths_mm(e)
     total = float(length.sum())
-    return float(length[e["realised"] == e["target"]].sum() / total) if total > 0 else None
+    right = tp.ext("realised") == tp.ext("target")
+    return float(length[right].sum() / total) if total > 0 else None

@@ -55,17 +55,18 @@ def _encode_layers(pl, n_layers: int, origin: np.ndarray, with_width: bool) -> l
 
 def _switch_points(tp: Toolpath, origin: np.ndarray, n_layers: int) -> list[list[int]]:
     """Per layer, where the coil's polarity changes (the start of the first bead after a switch)."""
-    e = tp.extrusions
+    realised = tp.ext("realised")
     out: list[list[int]] = [[] for _ in range(n_layers)]
-    if len(e) < 2:
+    if len(realised) < 2:
         return out
-    ch = np.nonzero(e["realised"][1:] != e["realised"][:-1])[0] + 1
+    ch = np.nonzero(realised[1:] != realised[:-1])[0] + 1
     if len(ch) > 200_000:
         ch = ch[:: len(ch) // 200_000 + 1]
-    for i in ch.tolist():
-        r = e[i]
-        out[int(r["layer"])].extend([int(round((r["x0"] - origin[0]) / QUANTUM_MM)),
-                                     int(round((r["y0"] - origin[1]) / QUANTUM_MM))])
+    rows = np.nonzero(tp.ext_mask)[0][ch]
+    xs, ys, layers = tp.seg["x0"][rows], tp.seg["y0"][rows], tp.seg["layer"][rows]
+    for x, y, k in zip(xs.tolist(), ys.tolist(), layers.tolist()):
+        out[int(k)].extend([int(round((x - origin[0]) / QUANTUM_MM)),
+                            int(round((y - origin[1]) / QUANTUM_MM))])
     return out
 
 
@@ -196,8 +197,8 @@ def report_html(tp: Toolpath, *, palette: str | None = None, layer: int = 0, sid
         notes.append(f"{travel_count} travel moves are left out of the page (more than "
                      f"{MAX_HTML_TRAVEL_SEGMENTS})")
     sections, map_index = _map_layers(tp, view, origin)
-    length = tp.lengths_mm(tp.extrusions)
-    e = tp.extrusions
+    length = tp.lengths_mm()[tp.ext_mask]
+    e = tp.rows(tp.ext_mask, ("realised", "target"))
     by_pol = {name: float(length[e["realised"] == k].sum()) for k, name in enumerate(POLARITIES)}
     summary = {
         "polarity from": tp.source,

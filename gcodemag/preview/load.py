@@ -48,11 +48,13 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     ``pole_map`` as loaded (a frame="part" map is placed by the simulator, as ``process`` does).
     """
     from ..io import open_gcode_lines
-    from ..sim import simulate
-    with open_gcode_lines(path) as lines:
-        res = simulate(lines, profile, pole_map, file=path, with_stop_baseline=False)
+    from ..sim.timeline import run
+    # The file is opened again for a part-frame map's placement (simulate() would hold all its lines).
+    res = run(lambda: open_gcode_lines(path), profile, pole_map, file=path, keep=True,
+              with_stop_baseline=False)
     has_arcs = _has_arcs(path)
     pmap = res.pole_map
+    tol_mm = _tolerance_mm(res.moves)   # before seg exists: its temporaries are as big as the moves
     if has_arcs:
         from .data import collect
         with open_gcode_lines(path) as lines:
@@ -61,14 +63,14 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     else:
         seg = _segments_from_sim(res, pmap)
         tp = None
-    seg = _realise(seg, res)
+    seg = _realise(seg, res)   # frees res.moves: the rows are in seg now, a big file is not held twice
     unprocessed = pmap is not None and not res.summary.get("coil_commands")
     if unprocessed:
         # A slicer file seen with a map (before process): there is no coil to realise, so the
         # picture shows what process would program, the map's target on every bead.
         ext = seg["kind"] == 1
         seg["realised"][ext] = seg["target"][ext]
-    _tolerate(seg, res.moves)
+    _tolerate(seg, tol_mm)
     if tp is None:
         tp = _finish(seg, path, float(res.filament_diameter_mm or 1.75), pmap, "", [])
     else:
@@ -110,17 +112,21 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
     return tp
 
 
-def _tolerate(seg: np.ndarray, moves: np.ndarray) -> None:
+def _tolerance_mm(moves: np.ndarray) -> float:
+    """The file's coordinate precision (from its own coordinates, not the pieces'), as ``check``."""
+    from ..sim.targets import coordinate_decimals, tolerance_mm
+    return tolerance_mm(coordinate_decimals(moves))
+
+
+def _tolerate(seg: np.ndarray, tol_mm: float) -> None:
     """A piece shorter than the file's coordinate precision is not misplacement (as in ``check``):
     it takes the realised polarity as its target, so it is not drawn as a mismatch (the highlight is
     drawn at a minimum width, which made such slivers look like bands)."""
-    from ..sim.targets import coordinate_decimals, tolerance_mm
     ext = np.nonzero((seg["target"] >= 0) & (seg["realised"] != seg["target"]))[0]
     if not len(ext):
         return
-    tol = tolerance_mm(coordinate_decimals(moves))   # the file's own coordinates, not the pieces'
     d = np.column_stack([seg[a + "1"][ext] - seg[a + "0"][ext] for a in "xyz"])
-    short = ext[np.sqrt(np.einsum("ij,ij->i", d, d)) < tol]
+    short = ext[np.sqrt(np.einsum("ij,ij->i", d, d)) < tol_mm]
     seg["target"][short] = seg["realised"][short]
 
 
@@ -159,54 +165,92 @@ def _has_arcs(path: str) -> bool:
 
 
 def _segments_from_sim(res, pmap: PoleMap | None) -> np.ndarray:
-    """Segments from the simulator's moves; its exact domain pieces split the crossing moves."""
+    """Segments from the simulator's moves; its exact domain pieces split the crossing moves.
+
+    Built field by field straight into the final array (the pieces in their moves' places, in
+    (line, f0) order): a whole-row copy of a big file would cost several times its size.
+    """
     m = res.moves
     keep = (m["kind"] == Kind.EXTRUDE) | (m["kind"] == Kind.TRAVEL) | (m["kind"] == Kind.WIPE)
     keep_idx = np.nonzero(keep)[0]
-    seg = np.zeros(len(keep_idx), dtype=SEG_DTYPE)
-    # Field by field: copying the simulator's wide records first would cost more than all of this.
-    seg["line"] = m["line"][keep_idx]
+    del keep
     kind = m["kind"][keep_idx]
-    seg["kind"] = kind == Kind.EXTRUDE
-    for k in ("x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
-        seg[k] = m[k][keep_idx]
-    seg["f0"], seg["f1"] = 0.0, 1.0
-    if res.features:
-        from ..gcode.features import object_feature_mask
-        seg["part"] = object_feature_mask(res.features, m["feature"][keep_idx])
-    else:
-        seg["part"] = True
-    seg["target"] = -1
-    if pmap is None:
-        return seg
-    from ..polemap.model import polarity_codes
-    tcode = polarity_codes(pmap.polarity_of)
     ext = kind == Kind.EXTRUDE
-    dom = m["domain"][keep_idx]
-    seg["target"] = np.where(ext & (dom >= 0), tcode[np.maximum(dom, 0)], -1)
-    if not res.splits:
-        return seg
-    row_of = np.full(len(m), -1, dtype=np.int64)
-    row_of[keep_idx] = np.arange(len(keep_idx))
-    flat = [(row_of[k], t0, t1, d) for k, plist in res.splits.items() for t0, t1, d in plist]
-    if not flat:
-        return seg
-    arr = np.array(flat, dtype=np.float64)
-    arr = arr[arr[:, 0] >= 0]
+    tcode = target = None
+    if pmap is not None:
+        from ..polemap.model import polarity_codes
+        tcode = polarity_codes(pmap.polarity_of)
+        dom = m["domain"][keep_idx]
+        target = np.where(ext & (dom >= 0), tcode[np.maximum(dom, 0)], -1).astype(np.int8)
+        del dom
+    # The pieces: (row among the kept moves, t0, t1, domain), for moves the map's boundaries cut.
+    arr = np.zeros((0, 4))
+    if pmap is not None and res.splits:
+        row_of = np.full(len(m), -1, dtype=np.int64)
+        row_of[keep_idx] = np.arange(len(keep_idx))
+        flat = [(row_of[k], t0, t1, d) for k, plist in res.splits.items() for t0, t1, d in plist]
+        del row_of
+        if flat:
+            arr = np.array(flat, dtype=np.float64)
+            arr = arr[arr[:, 0] >= 0]
     rows = arr[:, 0].astype(np.int64)
     t0, t1 = arr[:, 1], arr[:, 2]
-    pieces = seg[rows].copy()
-    for a in ("x", "y", "z"):
-        p0, p1 = seg[a + "0"][rows], seg[a + "1"][rows]
-        pieces[a + "0"] = p0 + t0 * (p1 - p0)
-        pieces[a + "1"] = p0 + t1 * (p1 - p0)
-    pieces["e_mm"] = seg["e_mm"][rows] * (t1 - t0)
-    pieces["f0"], pieces["f1"] = t0, t1
-    pieces["target"] = tcode[arr[:, 3].astype(np.int64)]
-    drop = np.zeros(len(seg), dtype=bool)
+    drop = np.zeros(len(keep_idx), dtype=bool)
     drop[rows] = True
-    out = np.concatenate([seg[~drop], pieces])
-    return out[np.lexsort((out["f0"], out["line"]))]
+    kept = ~drop
+    order = None
+    if len(rows):
+        # keys as the float32 f0 field holds them, so ties fall as they always did
+        order = np.lexsort((np.concatenate([np.zeros(int(kept.sum()), np.float32), t0.astype(np.float32)]),
+                            np.concatenate([m["line"][keep_idx][kept], m["line"][keep_idx][rows]])))
+    n_out = int(kept.sum()) + len(rows)
+    seg = np.zeros(n_out, dtype=SEG_DTYPE)
+
+    def put(name: str, whole: np.ndarray, piece: np.ndarray) -> None:
+        # ``whole``: the field for every kept move; ``piece``: for every piece
+        seg[name] = whole if order is None else np.concatenate([whole[kept], piece])[order]
+
+    def moved(name: str) -> np.ndarray:
+        return m[name][keep_idx]
+
+    put("line", moved("line"), m["line"][keep_idx][rows])
+    put("kind", ext, ext[rows])
+    for a in ("x", "y", "z"):
+        p0, p1 = moved(a + "0"), moved(a + "1")
+        q0, q1 = p0[rows], p1[rows]
+        put(a + "0", p0, q0 + t0 * (q1 - q0))
+        put(a + "1", p1, q0 + t1 * (q1 - q0))
+        del p0, p1
+    e_mm = moved("e_mm")
+    put("e_mm", e_mm, e_mm[rows] * (t1 - t0))
+    del e_mm
+    put("f0", np.zeros(len(keep_idx), dtype=np.float32), t0)
+    put("f1", np.ones(len(keep_idx), dtype=np.float32), t1)
+    if res.features:
+        from ..gcode.features import object_feature_mask
+        part = object_feature_mask(res.features, m["feature"][keep_idx])
+    else:
+        part = np.ones(len(keep_idx), dtype=bool)
+    put("part", part, part[rows])
+    if target is None:
+        seg["target"] = -1
+    else:
+        put("target", target, tcode[arr[:, 3].astype(np.int64)])
+    return seg
+
+
+def _splice(seg: np.ndarray, drop: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+    """``seg`` without the ``drop`` rows, with ``pieces`` in their place, in (line, f0) order (ties:
+    kept rows first). Field by field: whole-row copies of a big file cost several times its size."""
+    kept = ~drop
+    key_line = np.concatenate([seg["line"][kept], pieces["line"]])
+    key_f0 = np.concatenate([seg["f0"][kept], pieces["f0"]])
+    order = np.lexsort((key_f0, key_line))
+    del key_line, key_f0
+    out = np.empty(len(order), dtype=seg.dtype)
+    for name in seg.dtype.names:
+        out[name] = np.concatenate([seg[name][kept], pieces[name]])[order]
+    return out
 
 
 def _realise(seg: np.ndarray, res) -> np.ndarray:
@@ -214,10 +258,11 @@ def _realise(seg: np.ndarray, res) -> np.ndarray:
 
     The polarity in effect at the start of each move, then every switch that the simulator places
     strictly inside a move (inline sync with a minimum interval, immediate sync, ...) at its distance
-    along the move (the planner's trapezoid).
+    along the move (the planner's trapezoid). Empties ``res.moves`` once they are read.
     """
     from ..sim.planner import distance_at
     m = res.moves
+    res.moves = np.zeros(0, dtype=m.dtype)   # not m[:0]: a view would keep every row alive
     ts, pol = res.switches.t_s, res.switches.pol
     k = np.clip(np.searchsorted(m["line"], seg["line"], side="left"), 0, max(len(m) - 1, 0))
     if not len(ts) or not len(m):
@@ -237,6 +282,7 @@ def _realise(seg: np.ndarray, res) -> np.ndarray:
         d = distance_at(float(ts[sw] - r["t0_s"]), length, float(r["accel_mm_s2"]), float(r["v_in_mm_s"]),
                         float(r["v_out_mm_s"]), float(r["v_nom_mm_s"]))
         inside.setdefault(int(mi[sw]), []).append((d / length if length > 0 else 0.0, int(pol[sw])))
+    del m, t0, r   # the moves' rows are not needed any more (a view keeps them all alive)
     rows = np.nonzero(np.isin(k, list(inside)))[0]
     drop = np.zeros(len(seg), dtype=bool)
     pieces = []
@@ -272,5 +318,4 @@ def _realise(seg: np.ndarray, res) -> np.ndarray:
             pieces.append(q)
     if not pieces:
         return seg
-    out = np.concatenate([seg[~drop], np.array(pieces, dtype=SEG_DTYPE)])
-    return out[np.lexsort((out["f0"], out["line"]))]
+    return _splice(seg, drop, np.array(pieces, dtype=SEG_DTYPE))

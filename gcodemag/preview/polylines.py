@@ -17,6 +17,8 @@ from .data import Toolpath
 __all__ = ["Polylines", "merged_polylines", "TOLERANCES_MM"]
 
 TOLERANCES_MM = (0.0, 0.01, 0.03, 0.06, 0.12, 0.25, 0.5)
+#: the fields of the toolpath's rows that polylines are made of (copied packed, not whole rows)
+_FIELDS = ("x0", "y0", "x1", "y1", "z1", "layer", "realised", "target", "width_mm", "height_mm")
 _JOIN_MM = 1e-4
 
 
@@ -115,9 +117,10 @@ def merged_polylines(tp: Toolpath, max_segments: int, *, kind: int = 1,
 
     ``layers`` keeps only those layer indices. Returns (polylines, notes on what was thinned).
     """
-    seg = tp.seg[tp.seg["kind"] == kind]
+    mask = tp.ext_mask if kind == 1 else tp.seg["kind"] == kind
     if layers is not None:
-        seg = seg[np.isin(seg["layer"], layers)]
+        mask = mask & np.isin(tp.seg["layer"], layers)
+    seg = tp.rows(mask, _FIELDS)
     base = _build(seg)
     notes: list[str] = []
     pl = base

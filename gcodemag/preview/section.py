@@ -83,8 +83,8 @@ def side_section(tp: Toolpath, axis: str = "x", at_mm: float | None = None) -> S
     lo, hi = tp.bounds_mm()
     h_ax, c_ax = ("x", "y") if axis == "x" else ("y", "x")
     hi_i, ci = (0, 1) if axis == "x" else (1, 0)
-    ext = tp.extrusions
-    w_typ = float(np.median(ext["width_mm"])) if len(ext) else 0.45
+    widths = tp.ext("width_mm")
+    w_typ = float(np.median(widths)) if len(widths) else 0.45
     half = max(0.5 * w_typ, 0.2)
     notes: list[str] = []
     moved = 0.0
@@ -108,9 +108,9 @@ def side_section(tp: Toolpath, axis: str = "x", at_mm: float | None = None) -> S
         if _on_boundary(tp, axis, at, half):
             notes.append(f"the section at {name} = {at:.2f} mm lies on a domain boundary of the map: "
                          "beads of both domains are in it")
-    a0, a1 = ext[c_ax + "0"], ext[c_ax + "1"]
+    a0, a1 = tp.ext(c_ax + "0"), tp.ext(c_ax + "1")
     hit = (np.maximum(a0, a1) >= at - half) & (np.minimum(a0, a1) <= at + half)
-    e = ext[hit]
+    e = tp.seg[np.nonzero(tp.ext_mask)[0][hit]]
     a0, a1 = a0[hit], a1[hit]
     b0, b1 = e[h_ax + "0"], e[h_ax + "1"]
     da = a1 - a0
