@@ -118,7 +118,11 @@ def test_html_report_in_headless_chromium(processed, tmp_path):
                       "pts": pts_js, "canvases": "document.querySelectorAll('canvas').length",
                       "summary": "document.getElementById('summary').innerText",
                       "layerinfo": "document.getElementById('layerinfo').textContent",
-                      "travel": "document.getElementById('showTravel').checked"})
+                      "travel": "document.getElementById('showTravel').checked",
+                      "slider": "[document.getElementById('slider').min, document.getElementById('slider').max,"
+                                " document.getElementById('slider').value]",
+                      "limits": "document.getElementById('limits').innerText",
+                      "verdict": "document.getElementById('verdict').textContent"})
     assert run.console_errors == [] and run.console_warnings == []
     page_url = "file://" + str(out.resolve())
     foreign = [u for u in run.requests if u != page_url and not u.startswith("data:")]
@@ -126,6 +130,10 @@ def test_html_report_in_headless_chromium(processed, tmp_path):
     assert run.values["ready"] is True and run.values["layer"] == 6 and run.values["canvases"] == 3
     assert "fidelity" in run.values["summary"] and "layer 6 of 10, Z 1.20 mm" in run.values["layerinfo"]
     assert run.values["travel"] is True
+    assert run.values["slider"] == ["1", "10", "6"]     # the slider counts layers from 1, as slicers do
+    shown = [" ".join(row.split()) for row in run.values["limits"].splitlines() if row.strip()]
+    assert shown == [" ".join(w.split()) for w in _check_limit_lines(processed["bar"], BAR_MAP)]
+    assert run.values["verdict"] == "all limits pass"
     img = Image.open(io.BytesIO(run.screenshot_png)).convert("RGB")
     pal = PALETTES["default"]
     votes = []
@@ -195,3 +203,29 @@ def test_html_says_on_the_page_what_was_thinned(capsule_toolpath):
     full, full_notes = report_html(capsule_toolpath)
     assert full_notes == [] and "every segment is shown" in full
     assert len(text) < len(full)
+
+
+def _check_limit_lines(path, pmap) -> list[str]:
+    """The [PASS]/[FAIL] lines that ``gcodemag check`` prints for the file (the oracle)."""
+    from click.testing import CliRunner
+    from gcodemag.cli import main
+    r = CliRunner().invoke(main, ["check", str(path), "--pole-map", str(pmap)])
+    assert r.exit_code in (0, 1), r.output
+    return [ln.strip() for ln in r.output.splitlines() if ln.strip().startswith(("[PASS]", "[FAIL]"))]
+
+
+@pytest.mark.parametrize("which", ["processed", "slicer file"])
+def test_html_lists_the_limits_check_prints(processed, tmp_path, which):
+    import html as html_mod
+    src = processed["bar"] if which == "processed" else SAMPLES / "prusaslicer_bar.gcode"
+    want = _check_limit_lines(src, BAR_MAP)
+    assert any(w.startswith("[FAIL]") for w in want) == (which == "slicer file")
+    out = tmp_path / "bar.html"
+    preview(str(src), str(out), pole_map=str(BAR_MAP))
+    text = out.read_text()
+    table = text[text.index('<table id="limits">'):text.index("</table>", text.index('<table id="limits">'))]
+    got = [html_mod.unescape(re.sub(r"<[^>]+>", " ", row)).split()
+           for row in re.findall(r"<tr[^>]*>(.*?)</tr>", table)]
+    assert [" ".join(g) for g in got] == [" ".join(w.split()) for w in want]
+    verdict = "all limits pass" if which == "processed" else "LIMITS FAILED"
+    assert verdict in text[text.index('id="verdict"'):]
