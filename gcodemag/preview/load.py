@@ -33,13 +33,24 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
 
     A frame="part" map is placed at the offset in the file's header (a file processed for that map),
     else on the part the way ``gcodemag process`` places it (the simulator places it, as ``check``).
+    Without ``profile``, the profile the file's header names (a file ``process`` wrote) is used, else
+    the default, as ``check`` and ``stream`` choose it, so that the report's limits are check's.
     """
     from ..api import resolve_map, resolve_profile
     if path == "-":
         raise InputError("preview reads a file, not stdin (it may read the file twice)")
-    prof = resolve_profile(profile)
+    prof = resolve_profile(profile if profile is not None else _header_profile(path))
     pmap = resolve_map(pole_map) if pole_map is not None else None
     return toolpath_from_sim(path, prof, pmap)
+
+
+def _header_profile(path: str) -> str | None:
+    """The profile named in the file's gcodemag header, if any."""
+    from ..gcode.header import find_header
+    from ..io import open_gcode_lines
+    with open_gcode_lines(path) as lines:
+        header = find_header(lines)
+    return None if header is None else header.profile
 
 
 def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> Toolpath:

@@ -121,6 +121,9 @@ def _domain_changes(tp: Toolpath, notes: list[str]) -> list[int]:
         notes.append(f"--layers auto: the map's domains change at {len(changes)} layers; {room} of "
                      "them, evenly spread, are shown")
         changes = [changes[round(i * (len(changes) - 1) / (room - 1))] for i in range(room)]
+    elif changes:
+        notes.append("--layers auto: the map's domains change at layer"
+                     f"{'s' if len(changes) > 1 else ''} {', '.join(map(str, changes))}")
     return changes
 
 
@@ -141,7 +144,8 @@ def preview(path: str, output: str, pole_map: str | os.PathLike | PoleMap | None
     pole_map : path or PoleMap, optional
         Draws the map's domains and highlights beads whose polarity is not the map's.
     profile : str or Profile, optional
-        Printer profile (its coil commands are recognised in the file). Default ``sandraw-s180``.
+        Printer profile (its coil commands are recognised in the file). Default: the one the file's
+        header names (a file ``process`` wrote), else ``sandraw-s180``, as ``check`` chooses.
     layer, z_mm : optional
         One layer by number (1-based, bottom up, as in the slicer's layer slider; -1 the top) or by
         Z (nearest layer top). Default: the middle layer.

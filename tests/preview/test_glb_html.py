@@ -229,3 +229,20 @@ def test_html_lists_the_limits_check_prints(processed, tmp_path, which):
     assert [" ".join(g) for g in got] == [" ".join(w.split()) for w in want]
     verdict = "all limits pass" if which == "processed" else "LIMITS FAILED"
     assert verdict in text[text.index('id="verdict"'):]
+
+
+def test_report_limits_use_the_profile_the_header_names_as_check_does(tmp_path):
+    """A file processed for another profile: without --profile, preview (like check) simulates it
+    with the profile its header names, so the report's limits are the ones check prints."""
+    import html as html_mod
+    from gcodemag.profiles import load_profile
+    src = tmp_path / "bar_klipper.gcode"
+    gcodemag.process(str(SAMPLES / "prusaslicer_bar.gcode"), str(BAR_MAP), profile="klipper", output=str(src))
+    out = tmp_path / "k.html"
+    res = preview(str(src), str(out), pole_map=str(BAR_MAP))
+    assert res.toolpath.source == f"simulator (sync model: {load_profile('klipper').sync})"
+    text = out.read_text()
+    table = text[text.index('<table id="limits">'):text.index("</table>", text.index('<table id="limits">'))]
+    got = [" ".join(html_mod.unescape(re.sub(r"<[^>]+>", " ", row)).split())
+           for row in re.findall(r"<tr[^>]*>(.*?)</tr>", table)]
+    assert got == [" ".join(w.split()) for w in _check_limit_lines(src, BAR_MAP)]
