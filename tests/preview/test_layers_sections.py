@@ -217,3 +217,21 @@ def test_scale_bar_label_sits_inside_the_frame_clear_of_the_bar(tmp_path, w_mm, 
             assert box.y0 > bar_box.y0 + (bar_box.y1 - bar_box.y0) / 2 + half_lw_px, (box, bar_box)
             assert label.get_text() == f"{render._scale_bar_mm(ax.get_xlim()[1] - ax.get_xlim()[0]):g} mm"
         render.save_figure(fig, str(tmp_path / "x.png"))
+
+
+def test_report_side_view_is_moved_off_the_boundary_too(checker, tmp_path):
+    pytest.importorskip("websocket", reason="needs websocket-client (pip install websocket-client)")
+    from .cdp import chromium_path
+    from .test_glb_html import _open
+    if chromium_path() is None:
+        pytest.skip("chromium is not installed (Debian: apt-get install chromium); CI installs it")
+    src, pmap, tp = checker
+    out = tmp_path / "c.html"
+    res = preview(str(src), str(out), pole_map=str(pmap), toolpath=tp)
+    (note,) = [n for n in res.notes if "domain boundary" in n]
+    run = _open(out, {"side": "document.getElementById('sideinfo').textContent",
+                      "notes": "document.getElementById('notes').innerText"})
+    assert run.console_errors == []
+    at = note.split("to Y = ")[1].split(" mm")[0]
+    assert f"section at Y = {at} mm" in run.values["side"] and "off the centre" in run.values["side"]
+    assert "moved by" in run.values["notes"]
