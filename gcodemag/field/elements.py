@@ -193,7 +193,7 @@ def _realised_pieces(rows, idx, switches):
     if not len(inside):
         z = np.zeros(n)
         return np.arange(n), z, z + 1.0, start
-    from ..sim.planner import distance_at   # the planner's trapezoid: where in the move it lands
+    from ..sim.trapezoid import distance_at   # the planner's trapezoid: where in the move it lands
     cuts: dict[int, list[tuple[float, int]]] = {}
     for s in inside.tolist():
         k = int(mi[s])

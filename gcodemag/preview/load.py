@@ -214,7 +214,7 @@ def _realise(seg: np.ndarray, res) -> np.ndarray:
     strictly inside a move (inline sync with a minimum interval, immediate sync, ...) at its distance
     along the move (the planner's trapezoid).
     """
-    from ..sim.planner import distance_at
+    from ..sim.trapezoid import distance_at
     m = res.moves
     ts, pol = res.switches.t_s, res.switches.pol
     k = np.clip(np.searchsorted(m["line"], seg["line"], side="left"), 0, max(len(m) - 1, 0))

@@ -30,10 +30,12 @@ from ..coil import CoilMatcher
 from ..gcode.reader import GcodeReader, Kind
 from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile
-from . import planner as pl
+from . import motion_limits as ml
+from .block_statics import block_statics, new_prev
+from .planner import StreamPlanner
 from .summary import DOMAIN_TOL_MM, summarise
 from .accumulate import Duties, GrowingArray, TopN, ValueCounts
-from .planner import distance_at
+from .trapezoid import distance_at
 from .placement import classify, flatten, overlay, sequence
 from .targets import TargetPlacer, coordinate_decimals, tolerance_mm
 
@@ -91,12 +93,12 @@ class Core:
         self.matcher = CoilMatcher(profile)
         self.single_line = all(len(profile["coil"][key]) == 1 for key in ("n", "s", "off"))
         self.feed_cache: dict[str, object] = {}
-        lim = pl.limits_from_profile(profile)
+        lim = ml.limits_from_profile(profile)
         self.lim = lim
         self.lim_index = {lim: 0}
         self.lim_list = [lim]
         self.cur_lim = 0
-        self.prev = pl.new_prev()
+        self.prev = new_prev()
         self.stop_sync = profile.sync == "stop"
         self.sync = profile.sync
         self.planner_blocks = lim.planner_blocks
@@ -125,8 +127,8 @@ class Core:
         self.any_coil_drain = False
         self._n_ext = 0
         # -- plan stage
-        self.planner = pl.StreamPlanner(self.planner_blocks, 0.0)
-        self.base_planner = (pl.StreamPlanner(self.planner_blocks, 0.0)
+        self.planner = StreamPlanner(self.planner_blocks, 0.0)
+        self.base_planner = (StreamPlanner(self.planner_blocks, 0.0)
                              if self.stop_sync and with_stop_baseline else None)
         self.base_time_s = 0.0
         self.untimed_rows = _EMPTY_ROWS                # read, not yet timed
@@ -244,8 +246,8 @@ class Core:
         for (i, code, words), k in zip(events, ev_k):
             if k != cur_k:
                 cur_k, cur_off = k, 0.0
-            if code in pl.LIMIT_CODES:
-                new = pl.apply_limit_command(self.lim, code, words, lines[i], profile.firmware)
+            if code in ml.LIMIT_CODES:
+                new = ml.apply_limit_command(self.lim, code, words, lines[i], profile.firmware)
                 self.n_limit_commands += 1
                 if new != self.lim:
                     self.lim = new
@@ -316,7 +318,7 @@ class Core:
         self.n_lines += len(buf)
         if not m:
             return
-        st = pl.block_statics(mv, lim_ids, self.lim_list, self.prev)
+        st = block_statics(mv, lim_ids, self.lim_list, self.prev)
         rows = np.zeros(m, dtype=SIM_DTYPE)
         for name in ("line", "kind", "feature", "x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
             rows[name] = mv[name]

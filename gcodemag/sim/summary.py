@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from . import planner as pl
+from .motion_limits import Limits
 from .sync import Switches
 from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
 
@@ -282,7 +282,7 @@ def _line_range_list(core, total: float):
     return out
 
 
-def _limits_dict(lim: pl.Limits) -> dict:
+def _limits_dict(lim: Limits) -> dict:
     return {"max_feed_mm_s": list(lim.max_feed_mm_s), "max_accel_mm_s2": list(lim.max_accel_mm_s2),
             "print_accel_mm_s2": lim.print_accel_mm_s2, "retract_accel_mm_s2": lim.retract_accel_mm_s2,
             "travel_accel_mm_s2": lim.travel_accel_mm_s2,

@@ -370,7 +370,7 @@ def test_m205_j_in_a_file_follows_marlin(tmp_path, j, taken):
     """A negative junction deviation reached check through M205 J as well: Marlin takes J only
     within 0.01..0.3 (M200-M205.cpp, "?J out of range"), otherwise the value in force stays."""
     from gcodemag.profiles import load_profile
-    from gcodemag.sim.planner import apply_limit_command, limits_from_profile
+    from gcodemag.sim.motion_limits import apply_limit_command, limits_from_profile
     prof = tmp_path / "jd.toml"
     prof.write_text('[profile]\nname = "jd"\nextends = "sandraw-s180"\n'
                     "[planner]\njunction_deviation_mm = 0.05\n")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gcodemag.sim import simulate
-from gcodemag.sim.planner import distance_at, trapezoid_times
+from gcodemag.sim.trapezoid import distance_at, trapezoid_times
 
 from .conftest import JD_PLANNER
 

@@ -12,6 +12,8 @@ from gcodemag.polemap import load_pole_map
 from gcodemag.profiles import load_profile
 from gcodemag.sim import check, simulate
 from gcodemag.sim import planner as pl
+from gcodemag.sim.block_statics import STATIC_DTYPE
+from gcodemag.sim.trapezoid import trapezoid_times
 from gcodemag.sim import timeline
 
 from .conftest import SAMPLES
@@ -106,7 +108,7 @@ def _whole_file_plan(st: np.ndarray, drain_before: np.ndarray, blocks: int, slow
 
 
 def _statics(rng, n):
-    st = np.zeros(n, dtype=pl.STATIC_DTYPE)
+    st = np.zeros(n, dtype=STATIC_DTYPE)
     st["length_mm"] = rng.choice([0.0, 0.001, 0.05, 0.5, 2.0, 20.0], n, p=[0.03, 0.05, 0.2, 0.3, 0.3, 0.12])
     st["v_nom_mm_s"] = rng.uniform(5, 150, n)
     st["accel_mm_s2"] = rng.choice([500.0, 1500.0, 3000.0], n)
@@ -125,7 +127,7 @@ def test_stream_planner_is_the_whole_file_plan(seed, slow):
     drain = rng.random(n) < 0.01
     blocks = 16
     v_in, v_out, v_nom = _whole_file_plan(st, drain, blocks, slow)
-    dur = pl.trapezoid_times(st["length_mm"], st["accel_mm_s2"], v_in, v_out, v_nom) + st["fixed_s"]
+    dur = trapezoid_times(st["length_mm"], st["accel_mm_s2"], v_in, v_out, v_nom) + st["fixed_s"]
     sp = pl.StreamPlanner(blocks, slow)
     got = [[], [], [], []]
     a = 0

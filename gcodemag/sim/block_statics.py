@@ -1,0 +1,189 @@
+"""Per-block planner quantities: path length, nominal speed, acceleration and the junction limits.
+
+For each chunk of moves: the feedrate clamped by the per-axis limits and the minimum feedrates, the
+acceleration by move type clamped per axis, the speed the block may start at from rest ("safe" speed,
+classic jerk) and the junction limit with the previous block (Marlin's classic jerk, junction
+deviation or Klipper's square corner velocity, :mod:`.junctions`).
+
+Units: ``_mm`` distance, ``_mm_s`` speed, ``_mm_s2`` acceleration, ``_s`` time.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..gcode.arcs import arc_geometry
+from ..gcode.reader import Kind
+from .junctions import jd_junction, jerk_junction, safe_speed
+from .motion_limits import Limits
+
+__all__ = ["STATIC_DTYPE", "PrevBlock", "new_prev", "block_statics"]
+
+_TINY = 1e-9
+# Marlin floors every block's step rate at MINIMAL_STEP_RATE (120 steps/s, module/planner.h): at
+# 10,000 steps/mm, more than any axis has, that is 0.012 mm/s. Below this floor no printer moves,
+# and a feed such as F0.000...1 cannot make a time infinite (a sum of 1e307 s moves overflows).
+MIN_BLOCK_FEED_MM_S = 0.01
+
+
+#: What the look-ahead needs of each block (one row per move record).
+STATIC_DTYPE = np.dtype([
+    ("length_mm", np.float64),     # path length (|E| for E-only moves)
+    ("v_nom_mm_s", np.float64),    # nominal (cruise) speed
+    ("accel_mm_s2", np.float64),
+    ("safe_mm_s", np.float64),     # speed the block may start at from rest / stop from
+    ("junction_mm_s", np.float64),  # limit of the speed at the junction with the previous block
+    ("fixed_s", np.float64),       # duration of a block with a fixed time (G28), else 0
+])
+
+
+@dataclass(slots=True)
+class PrevBlock:
+    """The previous block, carried between chunks for the junction computation."""
+
+    v_axis: np.ndarray      # (4,) signed axis speeds at its exit, mm/s
+    unit: np.ndarray        # (3,) exit direction (XYZ)
+    v_nom: float
+    safe: float
+    valid: bool
+
+
+def new_prev() -> PrevBlock:
+    return PrevBlock(np.zeros(4), np.zeros(3), 0.0, 0.0, False)
+
+
+def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
+                  prev: PrevBlock) -> np.ndarray:
+    """Per-move planner quantities for one chunk of MOVE_DTYPE rows.
+
+    Parameters
+    ----------
+    moves : (n,) MOVE_DTYPE
+    lim_ids : (n,) int, index into ``limits`` of the limits in force for each move
+    limits : list of Limits
+    prev : the block before ``moves[0]`` (updated in place to the last block of the chunk)
+    """
+    n = len(moves)
+    out = np.zeros(n, dtype=STATIC_DTYPE)
+    if n == 0:
+        return out
+    kind = moves["kind"]
+    d = np.empty((n, 4))
+    d[:, 0] = moves["x1"] - moves["x0"]
+    d[:, 1] = moves["y1"] - moves["y0"]
+    d[:, 2] = moves["z1"] - moves["z0"]
+    d[:, 3] = moves["e_mm"]
+    feed = moves["feed_mm_s"].copy()
+    # Per-move limits from the few distinct Limits objects in the chunk.
+    L = limits
+    k0 = int(lim_ids[0])
+    uniform = bool((lim_ids == k0).all())
+
+    def col(attr: str) -> np.ndarray:
+        # One Limits for the whole chunk (the usual case): a broadcast view, no per-move copy.
+        if uniform:
+            v = np.asarray(getattr(L[k0], attr), dtype=np.float64)
+            return np.broadcast_to(v, (n,) + v.shape)
+        return np.array([getattr(L[k], attr) for k in range(len(L))], dtype=np.float64)[lim_ids]
+
+    max_feed = col("max_feed_mm_s")
+    max_acc = col("max_accel_mm_s2")
+    acc_p = col("print_accel_mm_s2")
+    acc_r = col("retract_accel_mm_s2")
+    acc_t = col("travel_accel_mm_s2")
+    min_f = col("min_feed_mm_s")
+    min_tf = col("min_travel_feed_mm_s")
+    # Firmware retraction: an E-only move of the configured length and speed.
+    fw = (kind == Kind.FW_RETRACT) | (kind == Kind.FW_UNRETRACT)
+    if fw.any():
+        rl = col("retract_length_mm")
+        rs = col("retract_speed_mm_s")
+        d[fw, 3] = np.where(kind[fw] == Kind.FW_RETRACT, -rl[fw], rl[fw])
+        feed[fw] = rs[fw]
+    xyz = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
+    # Arcs: the path length is the arc's, its direction at each end the tangent there.
+    arcs = np.nonzero(moves["arc"] != 0)[0]
+    u_in = np.zeros((n, 3))
+    u_out = np.zeros((n, 3))
+    length = np.where(xyz > _TINY, xyz, np.abs(d[:, 3]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = d[:, :3] / np.where(xyz > _TINY, xyz, 1.0)[:, None]
+    u_in[:] = u
+    u_out[:] = u
+    for j in arcs.tolist():
+        r = moves[j]
+        rad, a0, sweep = arc_geometry(r["x0"], r["y0"], r["x1"], r["y1"], r["cx"], r["cy"],
+                                      r["arc"] == 2, int(r["turns"]))
+        dz = r["z1"] - r["z0"]
+        la = math.hypot(abs(sweep) * rad, dz)
+        length[j] = la
+        sgn = 1.0 if sweep > 0 else -1.0
+        for uu, ang in ((u_in, a0), (u_out, a0 + sweep)):
+            tx, ty = -math.sin(ang) * sgn * abs(sweep) * rad, math.cos(ang) * sgn * abs(sweep) * rad
+            uu[j] = (tx / la, ty / la, dz / la)
+        # Per-axis limits below use the chord components; for an arc use the full extents instead.
+        d[j, 0] = d[j, 1] = la
+    e_only = xyz <= _TINY
+    has_e = d[:, 3] != 0
+    feed = np.maximum(feed, np.where(has_e, min_f, min_tf))
+    feed = np.where(feed > 0, feed, 1.0)  # no F ever given: Marlin would use its default
+    feed = np.maximum(feed, MIN_BLOCK_FEED_MM_S)
+    inv = 1.0 / np.where(length > 0, length, 1.0)
+    frac = np.abs(d) * inv[:, None]   # axis share of the path speed
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap_f = np.where(frac > 0, max_feed / frac, np.inf).min(axis=1)
+    v_nom = np.minimum(feed, cap_f)
+    acc = np.where(e_only, acc_r, np.where(has_e, acc_p, acc_t))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap_a = np.where(frac > 0, max_acc / frac, np.inf).min(axis=1)
+    acc = np.minimum(acc, cap_a)
+    acc = np.where(acc > 0, acc, 1.0)
+    # G28 takes the profile's home_time_s; with home_time_s = 0 it is timed as a plain move to the
+    # origin at the current feedrate, which is what PrusaSlicer's estimator does.
+    home_t = col("home_time_s")
+    home = (kind == Kind.HOME) & (home_t > 0)
+    zero = (length <= _TINY) | home
+    out["length_mm"] = np.where(zero, 0.0, length)
+    out["v_nom_mm_s"] = v_nom
+    out["accel_mm_s2"] = acc
+    if home.any():
+        out["fixed_s"][home] = home_t[home]
+    # Signed axis speeds at entry and exit (E keeps its sign: retract vs extrude).
+    v_ax_in = np.empty((n, 4))
+    v_ax_out = np.empty((n, 4))
+    v_ax_in[:, :3] = u_in * v_nom[:, None]
+    v_ax_out[:, :3] = u_out * v_nom[:, None]
+    v_ax_in[:, 3] = v_ax_out[:, 3] = d[:, 3] * inv * v_nom
+    v_ax_in[e_only, :3] = v_ax_out[e_only, :3] = 0.0
+    mode = L[0].mode
+    if mode == "jerk":
+        jerk = col("jerk_mm_s")
+        safe = safe_speed(v_ax_in, v_nom, jerk)
+        junction = jerk_junction(v_ax_in, v_ax_out, v_nom, safe, jerk, prev)
+    else:
+        safe = np.zeros(n)
+        if mode == "jd":
+            jd = col("junction_deviation_mm")
+        else:
+            scv = col("square_corner_velocity_mm_s")
+            # Klipper: junction_deviation = scv^2 * (sqrt(2) - 1) / max_accel.
+            jd = scv ** 2 * (math.sqrt(2.0) - 1.0) / acc
+        junction = jd_junction(u_in, u_out, v_nom, acc, jd, e_only, prev)
+    junction[zero] = 0.0
+    safe[zero] = 0.0
+    out["safe_mm_s"] = np.minimum(safe, v_nom)
+    out["junction_mm_s"] = np.minimum(junction, v_nom)
+    # Carry the last real block to the next chunk.
+    real = np.nonzero(~zero)[0]
+    if len(real):
+        k = real[-1]
+        prev.v_axis = v_ax_out[k].copy()
+        prev.unit = u_out[k].copy()
+        prev.v_nom = float(v_nom[k])
+        prev.safe = float(out["safe_mm_s"][k])
+        prev.valid = True
+    return out
+
