@@ -53,6 +53,8 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
         "switch_time_s": (_NUM, 0.005, "driver switching time (relay or H-bridge), s"),
         "transition_mm": (_NUM, 0.2, "material after a switch whose orientation is undefined, mm"),
         "min_interval_s": (_NUM, 0.0, "firmware's minimum time between output changes, s"),
+        "pin_requests": (str, "replace", "replace | cumulative: a request made while one waits for "
+                         "min_interval_s replaces it (Klipper since 2024-08), or queues after it"),
     },
     "variables": {},  # free-form: values substituted into {name} fields of the coil commands
     "planner": {
@@ -71,6 +73,9 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
         "retract_length_mm": (_NUM, 0.8, "firmware retraction length for G10/G11, mm"),
         "retract_speed_mm_s": (_NUM, 35.0, "firmware retraction speed, mm/s"),
         "home_time_s": (_NUM, 15.0, "time assumed for a G28, s"),
+        "minimum_cruise_ratio_r": (_NUM, 0.5, "Klipper minimum_cruise_ratio (firmware = klipper)"),
+        "accel_to_decel": (bool, False, "Klipper before 2025-08: SET_VELOCITY_LIMIT ACCEL_TO_DECEL "
+                           "sets minimum_cruise_ratio"),
     },
     "thermal": {
         "r_th_fan_k_w": (_NUM, ..., "coil-to-ambient thermal resistance with the fan on, K/W"),
@@ -143,6 +148,8 @@ BOUNDS: dict[str, dict[str, dict[str, float]]] = {
         "retract_length_mm": {"minval": 0, "maxval": 1000},
         "retract_speed_mm_s": {"above": 0, "maxval": 1e5},
         "home_time_s": {"minval": 0, "maxval": 86_400},
+        # Klipper (toolhead.py): minimum_cruise_ratio minval=0., below=1.
+        "minimum_cruise_ratio_r": {"minval": 0, "below": 1},
     },
     "thermal": {
         "r_th_fan_k_w": {"above": 0, "maxval": 1e6},
@@ -415,6 +422,8 @@ def _check_semantics(d: dict, source: str) -> None:
     if (d["planner"]["jerk_mm_s"] is None and d["planner"]["junction_deviation_mm"] is None
             and d["planner"]["square_corner_velocity_mm_s"] is None):
         raise err("[planner] needs jerk_mm_s, junction_deviation_mm or square_corner_velocity_mm_s")
+    if d["coil"]["pin_requests"] not in ("replace", "cumulative"):
+        raise err("[coil] pin_requests must be \"replace\" or \"cumulative\"")
     if d["thermal"]["fan"] not in ("always", "file"):
         raise err("[thermal] fan must be \"always\" or \"file\"")
     # The longest values the fields take (duty 0-255, duty_r 0-1 with 3 decimals).

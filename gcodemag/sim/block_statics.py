@@ -17,7 +17,7 @@ import numpy as np
 
 from ..gcode.arcs import arc_geometry
 from ..gcode.reader import Kind
-from .junctions import jd_junction, jerk_junction, safe_speed
+from .junctions import jd_junction, jerk_junction, klipper_junction, safe_speed
 from .motion_limits import Limits
 
 __all__ = ["STATIC_DTYPE", "PrevBlock", "new_prev", "block_statics"]
@@ -37,6 +37,8 @@ STATIC_DTYPE = np.dtype([
     ("safe_mm_s", np.float64),     # speed the block may start at from rest / stop from
     ("junction_mm_s", np.float64),  # limit of the speed at the junction with the previous block
     ("fixed_s", np.float64),       # duration of a block with a fixed time (G28), else 0
+    ("mcr_accel_mm_s2", np.float64),  # Klipper: the minimum_cruise_ratio pseudo-acceleration
+    ("min_time_s", np.float64),    # Klipper: length / nominal speed (its look-ahead flush clock)
 ])
 
 
@@ -49,6 +51,10 @@ class PrevBlock:
     v_nom: float
     safe: float
     valid: bool
+    delta_v2: float = 0.0   # Klipper: 2 a L of the block (its centripetal limit)
+    jd_v2: float = 0.0      # Klipper: junction_deviation * accel of the block
+    e_r: float = 0.0        # Klipper: E per mm of path (the extruder's corner limit)
+    kinematic: bool = False  # Klipper: an XYZ move (not E-only)
 
 
 def new_prev() -> PrevBlock:
@@ -133,13 +139,19 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     feed = np.maximum(feed, MIN_BLOCK_FEED_MM_S)
     inv = 1.0 / np.where(length > 0, length, 1.0)
     frac = np.abs(d) * inv[:, None]   # axis share of the path speed
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cap_f = np.where(frac > 0, max_feed / frac, np.inf).min(axis=1)
-    v_nom = np.minimum(feed, cap_f)
-    acc = np.where(e_only, acc_r, np.where(has_e, acc_p, acc_t))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cap_a = np.where(frac > 0, max_acc / frac, np.inf).min(axis=1)
-    acc = np.minimum(acc, cap_a)
+    klipper = L[0].klipper
+    if klipper:
+        v_nom, acc = _klipper_speed_accel(feed, frac, d, e_only, max_feed, max_acc, acc_p)
+        mcr = col("min_cruise_ratio_r")
+        out["mcr_accel_mm_s2"] = np.minimum(acc_p * (1.0 - mcr), acc)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cap_f = np.where(frac > 0, max_feed / frac, np.inf).min(axis=1)
+        v_nom = np.minimum(feed, cap_f)
+        acc = np.where(e_only, acc_r, np.where(has_e, acc_p, acc_t))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cap_a = np.where(frac > 0, max_acc / frac, np.inf).min(axis=1)
+        acc = np.minimum(acc, cap_a)
     acc = np.where(acc > 0, acc, 1.0)
     # G28 takes the profile's home_time_s; with home_time_s = 0 it is timed as a plain move to the
     # origin at the current feedrate, which is what PrusaSlicer's estimator does.
@@ -159,7 +171,14 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
     v_ax_in[:, 3] = v_ax_out[:, 3] = d[:, 3] * inv * v_nom
     v_ax_in[e_only, :3] = v_ax_out[e_only, :3] = 0.0
     mode = L[0].mode
-    if mode == "jerk":
+    if klipper:
+        safe = np.zeros(n)
+        e_r = d[:, 3] * inv
+        out["min_time_s"] = np.where(zero, 0.0, length / v_nom)
+        # toolhead.py _calc_junction_deviation: scv^2 (sqrt 2 - 1) / max_accel, times each move's accel
+        jd_v2 = col("square_corner_velocity_mm_s") ** 2 * (math.sqrt(2.0) - 1.0) / acc_p * acc
+        junction = klipper_junction(u_in, u_out, v_nom, 2.0 * acc * length, jd_v2, e_r, e_only, prev)
+    elif mode == "jerk":
         jerk = col("jerk_mm_s")
         safe = safe_speed(v_ax_in, v_nom, jerk)
         junction = jerk_junction(v_ax_in, v_ax_out, v_nom, safe, jerk, prev)
@@ -185,5 +204,30 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
         prev.v_nom = float(v_nom[k])
         prev.safe = float(out["safe_mm_s"][k])
         prev.valid = True
+        if klipper:
+            prev.delta_v2 = float(2.0 * acc[k] * length[k])
+            prev.jd_v2 = float(jd_v2[k])
+            prev.e_r = 0.0 if e_only[k] else float(e_r[k])
+            prev.kinematic = not bool(e_only[k])
     return out
+
+
+def _klipper_speed_accel(feed, frac, d, e_only, max_feed, max_acc, accel):
+    """Klipper's speed and acceleration of each move: toolhead.py Move() (max_velocity along the
+    path, one max_accel), kinematics/cartesian.py check_move (Z: max_z_velocity and max_z_accel
+    scaled by the Z share), kinematics/extruder.py check_move (E-only moves and retractions:
+    max_extrude_only_velocity and max_extrude_only_accel over the E share)."""
+    max_feed = np.asarray(max_feed, dtype=np.float64)
+    max_acc = np.asarray(max_acc, dtype=np.float64)
+    v = np.where(e_only, feed, np.minimum(feed, np.minimum(max_feed[..., 0], max_feed[..., 1])))
+    a = np.where(e_only, np.inf, np.broadcast_to(accel, v.shape))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = (frac[:, 2] > 0) & ~e_only
+        v = np.where(z, np.minimum(v, max_feed[..., 2] / frac[:, 2]), v)
+        a = np.where(z, np.minimum(a, max_acc[..., 2] / frac[:, 2]), a)
+        ext = (e_only | (d[:, 3] < 0)) & (frac[:, 3] > 0)
+        v = np.where(ext, np.minimum(v, max_feed[..., 3] / frac[:, 3]), v)
+        a = np.where(ext, np.minimum(a, max_acc[..., 3] / frac[:, 3]), a)
+    # an E-only move of zero length keeps Klipper's 99999999.9
+    return v, np.where(np.isfinite(a), a, 99999999.9)
 

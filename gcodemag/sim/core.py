@@ -31,8 +31,9 @@ from ..gcode.reader import GcodeReader, Kind
 from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile
 from . import motion_limits as ml
+from .limit_excess import LimitExcess
 from .block_statics import block_statics, new_prev
-from .planner import StreamPlanner
+from .planner import make_planner
 from .summary import DOMAIN_TOL_MM, summarise
 from .accumulate import Duties, GrowingArray, TopN, ValueCounts
 from .trapezoid import distance_at
@@ -95,6 +96,7 @@ class Core:
         self.feed_cache: dict[str, object] = {}
         lim = ml.limits_from_profile(profile)
         self.lim = lim
+        self.excess = LimitExcess(lim, profile.firmware)
         self.lim_index = {lim: 0}
         self.lim_list = [lim]
         self.cur_lim = 0
@@ -107,6 +109,8 @@ class Core:
         self.switch_time_s = float(coil["switch_time_s"])
         self.transition_mm = float(coil["transition_mm"])
         self.gate = self.sync == "inline" and self.min_interval_s > 0
+        self.pin_cumulative = coil["pin_requests"] == "cumulative"
+        self.last_duty_r = None
         self.pol_code = (np.array([POL_CODE[p] for p in pmap.polarity_of], dtype=np.int8)
                          if pmap is not None else None)
         # -- read stage
@@ -127,8 +131,8 @@ class Core:
         self.any_coil_drain = False
         self._n_ext = 0
         # -- plan stage
-        self.planner = StreamPlanner(self.planner_blocks, 0.0)
-        self.base_planner = (StreamPlanner(self.planner_blocks, 0.0)
+        self.planner = make_planner(lim)
+        self.base_planner = (make_planner(lim)
                              if self.stop_sync and with_stop_baseline else None)
         self.base_time_s = 0.0
         self.untimed_rows = _EMPTY_ROWS                # read, not yet timed
@@ -248,6 +252,7 @@ class Core:
                 cur_k, cur_off = k, 0.0
             if code in ml.LIMIT_CODES:
                 new = ml.apply_limit_command(self.lim, code, words, lines[i], profile.firmware)
+                self.excess.note(first_line + i, code, words, lines[i], new)
                 self.n_limit_commands += 1
                 if new != self.lim:
                     self.lim = new
@@ -513,6 +518,20 @@ class Core:
             if self.prev_request_t_s is not None and tq - self.prev_request_t_s < gap:
                 self._close(self.prev_request_line, ln, tq - self.prev_request_t_s)
             self.prev_request_t_s, self.prev_request_line = tq, ln
+            if self.pin_cumulative:
+                # Klipper before 6ade82ed7 (output_pin.py, 2024-08-15): every change waits for
+                # last + PIN_MIN_TIME, none is dropped; a request for the value in force is ignored.
+                if p == self.prev_applied_pol and (p == 0 or d == self.last_duty_r):
+                    continue
+                t_s = max(tq, self.gate_last_t_s + gap)
+                self._applied(np.array([t_s]), np.array([p], np.int8), np.array([d]), np.array([ln]))
+                self.last_duty_r = d
+                if t_s > tq:
+                    self.n_delayed += 1
+                    if self.keep:
+                        self.delayed.append((ln, t_s - tq))
+                self.gate_last_t_s = t_s
+                continue
             pend = self.gate_pending
             if pend is not None and pend[0] <= tq:
                 self._emit_pending()

@@ -14,7 +14,7 @@ import numpy as np
 if TYPE_CHECKING:
     from .block_statics import PrevBlock
 
-__all__ = ["safe_speed", "jerk_junction", "jd_junction"]
+__all__ = ["safe_speed", "jerk_junction", "jd_junction", "klipper_junction"]
 
 
 def safe_speed(v_ax: np.ndarray, v_nom: np.ndarray, jerk: np.ndarray) -> np.ndarray:
@@ -96,3 +96,48 @@ def jd_junction(u_in, u_out, v_nom, acc, jd, e_only, prev: PrevBlock) -> np.ndar
     v = np.where(e_only | (np.linalg.norm(pu, axis=1) == 0), 0.0, v)
     return v
 
+
+
+#: Klipper's [extruder] instantaneous_corner_velocity default (kinematics/extruder.py), mm/s.
+KLIPPER_INSTANT_CORNER_MM_S = 1.0
+
+
+def klipper_junction(u_in, u_out, v_nom, delta_v2, jd_v2, e_r, e_only, prev: PrevBlock) -> np.ndarray:
+    """Klipper's junction speed (klippy/toolhead.py Move.calc_junction, without the forward term
+    ``prev.max_start_v2 + prev.delta_v2`` that the look-ahead adds): both moves' cruise speeds, the
+    extruder's instantaneous corner velocity over the change in E per mm, and where the moves are
+    not in line the junction deviation and the "approximated centripetal velocity" of both moves."""
+    n = len(v_nom)
+    pu = np.empty((n, 3))
+    pu[1:] = u_out[:-1]
+    pu[0] = prev.unit
+    p_nom = np.empty(n)
+    p_nom[1:] = v_nom[:-1]
+    p_nom[0] = prev.v_nom if prev.valid else 0.0
+    p_dv2 = np.empty(n)
+    p_dv2[1:] = delta_v2[:-1]
+    p_dv2[0] = prev.delta_v2
+    p_jd = np.empty(n)
+    p_jd[1:] = jd_v2[:-1]
+    p_jd[0] = prev.jd_v2
+    p_er = np.empty(n)
+    p_er[1:] = np.where(e_only[:-1], 0.0, e_r[:-1])
+    p_er[0] = prev.e_r
+    v2 = np.minimum(v_nom, p_nom) ** 2
+    diff_r = np.abs(np.where(e_only, 0.0, e_r) - p_er)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v2 = np.where(diff_r > 0, np.minimum(v2, (KLIPPER_INSTANT_CORNER_MM_S / diff_r) ** 2), v2)
+        cos_t = -np.einsum("ij,ij->i", pu, u_in)
+        sin_d2 = np.sqrt(np.maximum(0.5 * (1.0 - cos_t), 0.0))
+        cos_d2 = np.sqrt(np.maximum(0.5 * (1.0 + cos_t), 0.0))
+        bend = ((1.0 - sin_d2) > 0) & (cos_d2 > 0)
+        r_jd = sin_d2 / np.where(bend, 1.0 - sin_d2, 1.0)
+        q_tan = 0.25 * sin_d2 / np.where(bend, cos_d2, 1.0)
+        lim = np.minimum(np.minimum(r_jd * jd_v2, r_jd * p_jd), np.minimum(delta_v2, p_dv2) * q_tan)
+    v2 = np.where(bend, np.minimum(v2, lim), v2)
+    # E-only moves are not kinematic: no junction on either side (the head starts from rest).
+    p_kin = np.empty(n, dtype=bool)
+    p_kin[1:] = ~e_only[:-1]
+    p_kin[0] = prev.kinematic
+    v2 = np.where(e_only | ~p_kin, 0.0, v2)
+    return np.sqrt(np.maximum(v2, 0.0))

@@ -26,7 +26,7 @@ import numpy as np
 from .block_statics import STATIC_DTYPE
 from .trapezoid import trapezoid_times
 
-__all__ = ["plan", "StreamPlanner", "MIN_PLANNER_SPEED_MM_S"]
+__all__ = ["plan", "StreamPlanner", "make_planner", "MIN_PLANNER_SPEED_MM_S"]
 
 _TINY = 1e-9
 MIN_PLANNER_SPEED_MM_S = 0.05  # Marlin's MINIMUM_PLANNER_SPEED
@@ -235,3 +235,12 @@ class StreamPlanner:
             self._slow = self._slow[k:].copy()
         del n_seg
         return v_in, v_out, vn, dur
+
+
+def make_planner(lim):
+    """The look-ahead of the firmware ``lim`` belongs to: Klipper's own (time-bounded, with its
+    minimum cruise ratio), else Marlin's buffer of ``planner_blocks``."""
+    if lim.klipper:
+        from .klipper_lookahead import KlipperLookahead
+        return KlipperLookahead()
+    return StreamPlanner(lim.planner_blocks, 0.0)

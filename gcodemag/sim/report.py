@@ -15,6 +15,7 @@ import numpy as np
 from ..io import open_gcode_lines
 from ..polemap.model import PoleMap
 from ..profiles import Profile
+from .limit_excess import excess_warning
 from .timeline import SimResult, run
 
 __all__ = ["LimitResult", "CheckReport", "check", "evaluate_limits", "format_time"]
@@ -325,6 +326,9 @@ def check(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
     res = run(opener, prof, pmap, file=name, keep=False, line_range=line_range)
     limits = evaluate_limits(res.summary, prof, min_fidelity=min_fidelity)
     warnings = list(res.summary.get("warnings", []))
+    over = res.summary.get("planner", {}).get("over_profile")
+    if over:
+        warnings.append(excess_warning(over))
     if res.summary["coil_commands"] == 0 and pmap is not None:
         warnings.append("no coil commands of this profile found: the coil stays off (is the file "
                         "processed, and with this profile?)")

@@ -81,7 +81,8 @@ def summarise(core, total: float) -> dict:
         "dwell_s": core.dwell_total_s,
         "home_s": core.home_s,
         "planner": {"mode": lim_last.mode, "blocks": core.planner_blocks, "limit_commands": core.n_limit_commands,
-                    "final_limits": _limits_dict(lim_last)},
+                    "final_limits": _limits_dict(lim_last),
+                    **({"over_profile": core.excess.rows()} if core.excess.rows() else {})},
         "coil_commands": core.n_requests,
         "toggles": toggles,
         "stops": core.n_requests if core.stop_sync else 0,
@@ -290,4 +291,5 @@ def _limits_dict(lim: Limits) -> dict:
             "junction_deviation_mm": lim.junction_deviation_mm,
             "square_corner_velocity_mm_s": lim.square_corner_velocity_mm_s,
             "min_feed_mm_s": lim.min_feed_mm_s, "min_travel_feed_mm_s": lim.min_travel_feed_mm_s,
-            "min_segment_time_s": lim.min_segment_time_s}
+            "min_segment_time_s": lim.min_segment_time_s,
+            **({"minimum_cruise_ratio_r": lim.min_cruise_ratio_r} if lim.klipper else {})}

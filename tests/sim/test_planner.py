@@ -113,10 +113,12 @@ def test_reprapfirmware_and_klipper_limit_commands(make_profile):
     # 50 mm/s cap, jerk 10 mm/s: starts at 10 mm/s, cruises at 50, stops at the end.
     assert r.moves["v_in_mm_s"][0] == pytest.approx(10.0)
     assert r.total_time_s == pytest.approx(hand(100, 1000, 10, STOP, 50), rel=1e-9)
-    # Klipper: SET_VELOCITY_LIMIT ACCEL=500 halves the acceleration.
+    # Klipper: SET_VELOCITY_LIMIT ACCEL=500 halves the acceleration; its look-ahead plans to a full
+    # stop (toolhead.py LookAheadQueue.flush), and at minimum_cruise_ratio 0.5 the peak at a = 250,
+    # sqrt(250 * 100) = 158 mm/s, is above the feed: no effect here.
     kl = make_profile(JD_PLANNER.replace("junction_deviation_mm = 0.05", ""), extends="klipper")
     r = _run(["SET_VELOCITY_LIMIT ACCEL=500\n", "G1 X100 F6000\n"], kl)
-    assert r.total_time_s == pytest.approx(hand(100, 500, 0, STOP, 100), rel=1e-9)
+    assert r.total_time_s == pytest.approx(hand(100, 500, 0, 0, 100), rel=1e-9)
 
 
 def test_min_segment_time_slows_the_blocks_queued_after_a_drain(make_profile):
