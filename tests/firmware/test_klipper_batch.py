@@ -100,3 +100,31 @@ def _compare(tree, tmp_path, gcode: str, map_path: pathlib.Path):
 def test_straight_moves_with_retraction_and_the_gate(klipper_tree, tmp_path):
     res, _ = _compare(klipper_tree, tmp_path, SAMPLES / "prusaslicer_bar.gcode", SAMPLES / "bar-snns.toml")
     assert res.summary["delayed_switches"] > 0      # short domains met the 0.1 s output_pin gate
+
+
+def _racetrack_with_arcs(layers: int = 4) -> str:
+    """Loops around the bar's footprint (x 90..110, y 97.5..102.5): straight sides, G3 ends."""
+    out = ["G21", "G90", "M83", "G28", "G1 Z0.2 F600", "G1 X92 Y98 F6000"]
+    for k in range(layers):
+        z = 0.2 * (k + 1)
+        out += [f"G1 Z{z:.1f} F600", "G1 E0.8 F2100",
+                "G1 X108 Y98 E0.6 F1800", "G3 X108 Y102 I0 J2 E0.25",
+                "G1 X92 Y102 E0.6", "G3 X92 Y98 I0 J-2 E0.25",
+                "G1 X108 Y98.5 E0.6", "G2 X108 Y101.5 I0 J1.5 E0.2",
+                "G1 E-0.8 F2100", "G1 X92 Y98 F6000"]
+    return "\n".join(out) + "\n"
+
+
+@pytest.mark.xfail(strict=True, reason="check times an arc as one block; Klipper's [gcode_arcs] cuts it "
+                   "into 1 mm segments whose junctions (square corner velocity) slow a 2 mm radius to "
+                   "~18 mm/s: 0.65 % longer here. Not modelled yet (issue 13).")
+def test_arcs_through_gcode_arcs(klipper_tree, tmp_path):
+    src = tmp_path / "arcs.gcode"
+    src.write_text(_racetrack_with_arcs())
+    res, _ = _compare(klipper_tree, tmp_path, src, SAMPLES / "bar-snns.toml")
+    assert res.summary["toggles"] > 4
+
+
+def test_vase(klipper_tree, tmp_path):
+    _compare(klipper_tree, tmp_path, SAMPLES / "prusaslicer_capsule_vase.gcode",
+             SAMPLES / "capsule-nssn-snns.toml")
