@@ -119,6 +119,7 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
         u = d[:, :3] / np.where(xyz > _TINY, xyz, 1.0)[:, None]
     u_in[:] = u
     u_out[:] = u
+    arc_geo = []
     for j in arcs.tolist():
         r = moves[j]
         rad, a0, sweep = arc_geometry(r["x0"], r["y0"], r["x1"], r["y1"], r["cx"], r["cy"],
@@ -126,6 +127,7 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
         dz = r["z1"] - r["z0"]
         la = math.hypot(abs(sweep) * rad, dz)
         length[j] = la
+        arc_geo.append((j, rad, abs(sweep), dz, la))
         sgn = 1.0 if sweep > 0 else -1.0
         for uu, ang in ((u_in, a0), (u_out, a0 + sweep)):
             tx, ty = -math.sin(ang) * sgn * abs(sweep) * rad, math.cos(ang) * sgn * abs(sweep) * rad
@@ -144,6 +146,13 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
         v_nom, acc = _klipper_speed_accel(feed, frac, d, e_only, max_feed, max_acc, acc_p)
         mcr = col("min_cruise_ratio_r")
         out["mcr_accel_mm_s2"] = np.minimum(acc_p * (1.0 - mcr), acc)
+        if arc_geo:
+            scv = col("square_corner_velocity_mm_s")
+            for j, rad, sweep, dz, la in arc_geo:
+                v_nom[j] = _klipper_arc_speed(rad, sweep, dz, la, float(v_nom[j]), float(acc[j]),
+                                              float(out["mcr_accel_mm_s2"][j]),
+                                              float(scv[j]) ** 2 * (math.sqrt(2.0) - 1.0)
+                                              / float(acc_p[j]) * float(acc[j]))
     else:
         with np.errstate(divide="ignore", invalid="ignore"):
             cap_f = np.where(frac > 0, max_feed / frac, np.inf).min(axis=1)
@@ -231,3 +240,30 @@ def _klipper_speed_accel(feed, frac, d, e_only, max_feed, max_acc, accel):
     # an E-only move of zero length keeps Klipper's 99999999.9
     return v, np.where(np.isfinite(a), a, 99999999.9)
 
+
+
+#: Klipper's [gcode_arcs] resolution default (klippy/extras/gcode_arcs.py), mm per segment.
+KLIPPER_ARC_SEGMENT_MM = 1.0
+
+
+def _klipper_arc_speed(rad, sweep, dz, la, v_nom, accel, mcr_accel, jd_v2) -> float:
+    """The mean speed of an arc the way Klipper runs it: gcode_arcs.py planArc cuts it into
+    floor(length / 1 mm) chords, each junction between them limited like any other (toolhead.py
+    calc_junction: junction deviation and centripetal terms for the deflection sweep / segments),
+    each chord speeding up in between to the peak the accelerations allow. The arc stays one block
+    here; its nominal speed is the chords' length over their time."""
+    segments = max(1.0, math.floor(la / KLIPPER_ARC_SEGMENT_MM))
+    if segments < 2 or rad <= 0:
+        return v_nom
+    delta = sweep / segments
+    chord = math.hypot(2.0 * rad * math.sin(delta / 2.0), dz / segments)
+    sin_d2, cos_d2 = math.cos(delta / 2.0), math.sin(delta / 2.0)   # of the angle between chords
+    if not (1.0 - sin_d2 > 0.0 and cos_d2 > 0.0):
+        return v_nom
+    r_jd = sin_d2 / (1.0 - sin_d2)
+    v_j2 = min(v_nom ** 2, r_jd * jd_v2, 2.0 * chord * accel * 0.25 * sin_d2 / cos_d2)
+    v_c2 = min(v_nom ** 2, v_j2 + chord * mcr_accel, v_j2 + chord * accel)
+    vj, vc = math.sqrt(v_j2), math.sqrt(v_c2)
+    ramp = (v_c2 - v_j2) / (2.0 * accel)
+    t = 2.0 * ramp / ((vj + vc) * 0.5) + (chord - 2.0 * ramp) / vc
+    return min(v_nom, la / (segments * t))

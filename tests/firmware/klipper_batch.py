@@ -46,11 +46,14 @@ def build(tmp: pathlib.Path) -> pathlib.Path:
     shutil.copy(tree / "test" / "configs" / "linuxprocess.config", tree / ".config")
     for args in (["make", "olddefconfig"], ["make", "-j2"]):
         subprocess.run(args, cwd=tree, check=True, capture_output=True, timeout=600)
+    # klippy compiles its C helper (chelper) on first use: do it here, once, not in the first test
+    subprocess.run([sys.executable, "-c", "import chelper; chelper.get_ffi()"], cwd=tree / "klippy",
+                   check=True, capture_output=True, timeout=600)
     return tree
 
 
 def printer_cfg(max_velocity, max_accel, max_z_velocity, max_z_accel, e_velocity, e_accel,
-                scv=5.0, mcr=0.5, arcs_mm=1.0) -> str:
+                scv=5.0, mcr=0.5, arcs_mm=1.0, retract_mm=0.8, retract_mm_s=35.0) -> str:
     """A cartesian printer on the linux MCU whose limits are the given ones."""
     steppers = ""
     for i, (ax, rot) in enumerate((("x", 40), ("y", 40), ("z", 8))):
@@ -114,6 +117,9 @@ resolution: {arcs_mm}
 enable_force_move: True
 
 [firmware_retraction]
+retract_length: {retract_mm}
+retract_speed: {retract_mm_s}
+unretract_speed: {retract_mm_s}
 
 [display_status]
 """
@@ -177,7 +183,6 @@ def parse(dump: str) -> BatchRun:
     pin_of_oid, axis_of_oid = {}, {}
     step_pins = {0: "x", 3: "y", 6: "z", 9: "e"}
     pin_names = {v: k for k, v in PINS.items()}
-    clock_hi = {}      # oid -> last unwrapped clock (for the 32-bit wrap)
     last = [0]
 
     def unwrap(c32: int) -> int:
@@ -186,6 +191,8 @@ def parse(dump: str) -> BatchRun:
         c = base + c32
         if c < last[0] - (1 << 31):
             c += 1 << 32
+        elif c > last[0] + (1 << 31):
+            c -= 1 << 32
         return c
 
     step_t: dict[str, list] = {a: [] for a in "xyze"}

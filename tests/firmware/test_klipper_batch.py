@@ -35,7 +35,8 @@ def _cfg(profile) -> str:
     return kb.printer_cfg(max_velocity=min(f["x"], f["y"]), max_accel=p["print_accel_mm_s2"],
                           max_z_velocity=f["z"], max_z_accel=a["z"], e_velocity=f["e"],
                           e_accel=a["e"], scv=p["square_corner_velocity_mm_s"],
-                          mcr=p["minimum_cruise_ratio_r"])
+                          mcr=p["minimum_cruise_ratio_r"], retract_mm=p["retract_length_mm"],
+                          retract_mm_s=p["retract_speed_mm_s"])
 
 
 def _states(changes):
@@ -115,9 +116,6 @@ def _racetrack_with_arcs(layers: int = 4) -> str:
     return "\n".join(out) + "\n"
 
 
-@pytest.mark.xfail(strict=True, reason="check times an arc as one block; Klipper's [gcode_arcs] cuts it "
-                   "into 1 mm segments whose junctions (square corner velocity) slow a 2 mm radius to "
-                   "~18 mm/s: 0.65 % longer here. Not modelled yet (issue 13).")
 def test_arcs_through_gcode_arcs(klipper_tree, tmp_path):
     src = tmp_path / "arcs.gcode"
     src.write_text(_racetrack_with_arcs())
