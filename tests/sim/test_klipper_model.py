@@ -122,3 +122,17 @@ def test_file_limits_over_the_profile_are_reported(make_profile, tmp_path):
     kl = check(str(f), profile=make_profile(KLIPPER, extends="klipper"))
     row = {r["limit"]: r for r in kl.summary["planner"]["over_profile"]}["max_accel_mm_s2.x"]
     assert (row["file"], row["profile"], row["used"]) == (9000, 1000, 1000)
+
+
+def test_arc_runs_at_the_mean_speed_of_klippers_chords(make_profile):
+    # G3 half circle of radius 2 (6.283 mm) at F1800, a = 3000, scv 5, ratio 0.5. gcode_arcs: floor(6.283)
+    # = 6 chords of 2 * 2 * sin(pi / 12) = 1.03528 mm, 30 degrees apart. Junction between chords:
+    # sin(theta/2) = cos(15 deg) = 0.965926, R = 0.965926 / 0.034074 = 28.348, v^2 = R * 25 (sqrt 2 - 1)
+    # = 293.55 (the centripetal term, 5796, is larger). In between a chord reaches min(30^2,
+    # 293.55 + 1.03528 * 1500) = 900: 0.101075 mm up and down at 3000, 0.83313 mm at 30 mm/s.
+    # Chord time 2 * 0.101075 / 23.5667 + 0.83313 / 30 = 0.036349 s; mean 6.2832 / (6 * 0.036349).
+    p = make_profile(KLIPPER.replace("= 1000\n", "= 3000\n") + "minimum_cruise_ratio_r = 0.5\n",
+                     extends="klipper")
+    r = simulate(["G21\n", "G90\n", "M83\n", "G92 X0 Y0 E0\n", "G1 X10 Y10 F1800\n",
+                  "G3 X14 Y10 I2 J0 E0.3\n"], p)
+    assert float(r.moves["v_nom_mm_s"][1]) == pytest.approx(6.283185 / (6 * 0.036349), rel=2e-4)
