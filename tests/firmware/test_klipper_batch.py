@@ -126,3 +126,25 @@ def test_arcs_through_gcode_arcs(klipper_tree, tmp_path):
 def test_vase(klipper_tree, tmp_path):
     _compare(klipper_tree, tmp_path, SAMPLES / "prusaslicer_capsule_vase.gcode",
              SAMPLES / "capsule-nssn-snns.toml")
+
+
+FINE_STRIPES = """version = 1
+frame = "part"
+default = "off"
+extent = { min = [0, 0, 0], max = [20, 5, 2] }
+[[region]]
+name = "bar"
+box = { min = [0, 0, 0], max = [20, 5, 2] }
+stripes = { axis = "x", from = 0.0, to = 20.0, pattern = "NSNSNSNSNS" }
+"""
+
+
+@pytest.mark.xfail(strict=True, reason="2 mm domains: check drops 104 superseded requests, Klipper fewer (693 "
+                   "changes, not 679). GCodeRequestQueue (output_pin.py) drops a waiting request only if "
+                   "the newer one is already queued when the older falls due, which depends on "
+                   "motion_queuing's flush timing; not modelled yet")
+def test_domains_shorter_than_the_gate_drop_as_in_klipper(klipper_tree, tmp_path):
+    m = tmp_path / "fine.toml"
+    m.write_text(FINE_STRIPES)
+    res, _ = _compare(klipper_tree, tmp_path, SAMPLES / "cura_bar.gcode", m)
+    assert res.summary["dropped_switches"] > 0
