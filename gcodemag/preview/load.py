@@ -271,7 +271,7 @@ def _realise(seg: np.ndarray, res) -> np.ndarray:
     strictly inside a move (inline sync with a minimum interval, immediate sync, ...) at its distance
     along the move (the planner's trapezoid). Empties ``res.moves`` once they are read.
     """
-    from ..sim.planner import distance_at
+    from ..sim.trapezoid import distance_at
     m = res.moves
     res.moves = np.zeros(0, dtype=m.dtype)   # not m[:0]: a view would keep every row alive
     ts, pol = res.switches.t_s, res.switches.pol
