@@ -8,90 +8,89 @@ import math
 import numpy as np
 
 from . import planner as pl
+from .rows import POL_NAME
 from .sync import Switches
 from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
 
-__all__ = ["summarise", "DOMAIN_TOL_MM"]
+__all__ = ["summarise"]
 
-_NAMES = ("off", "N", "S")
-#: Along the bead, runs of one target polarity shorter than the output's coordinate precision are
-#: not domains (float slivers where a move touches a boundary).
-DOMAIN_TOL_MM = 1e-3
+_NAMES = POL_NAME
 
 
 def summarise(core, total: float) -> dict:
     """The summary and the whole-file results of a finished :class:`.core.Core` (``total``: the
     print's time, s)."""
     profile = core.profile
+    events, timer, switcher, placer = core.events, core.timer, core.switcher, core.placer
     have_map = core.pmap is not None
     stops_added = 0.0
-    if core.base_planner is not None and core.any_coil_drain:
-        stops_added = total - (core.base_time_s + core.dwell_total_s)
+    if timer.baseline_planner is not None and events.any_coil_drain:
+        stops_added = total - (timer.baseline_time_s + events.dwell_total_s)
         if abs(stops_added) < 1e-9:
             stops_added = 0.0
-    acc = core.totals
-    total_e = acc["extruded_e_mm"]
-    area = math.pi * core.filament_diameter_mm ** 2 / 4.0
+    acc = placer.totals
+    total_e = acc.extruded_e_mm
+    area = math.pi * events.filament_diameter_mm ** 2 / 4.0
     place = {
-        "extruded_mm": acc["extruded_mm"],
+        "extruded_mm": acc.extruded_mm,
         "extruded_e_mm": total_e,
-        "fidelity_r": (1.0 - acc["mis_e"] / total_e if total_e > 0 else 1.0) if have_map else None,
-        "misplaced_mm": acc["misplaced_mm"],
-        "misplaced_e_mm": acc["mis_e"],
-        "misplaced_mm3": acc["mis_e"] * area,
-        "target_e_mm": ({name: acc["tgt"][c] for c, name in enumerate(_NAMES)} if have_map else {}),
-        "realised_e_mm": {name: acc["real"][c] for c, name in enumerate(_NAMES)},
-        "worst_moves": list(core.worst.rows),
-        "undefined_mm": core.undefined_mm if core.switch_t_s.n and core.n_moves else 0.0,
-        "domains": _domain_list(core) if have_map else [],
-        "missing_domains": {"count": core.n_missing, "listed": list(core.missing)},
+        "fidelity_r": (1.0 - acc.misplaced_e_mm / total_e if total_e > 0 else 1.0) if have_map else None,
+        "misplaced_mm": acc.misplaced_mm,
+        "misplaced_e_mm": acc.misplaced_e_mm,
+        "misplaced_mm3": acc.misplaced_e_mm * area,
+        "target_e_mm": ({name: acc.target_e_mm[c] for c, name in enumerate(_NAMES)} if have_map else {}),
+        "realised_e_mm": {name: acc.realised_e_mm[c] for c, name in enumerate(_NAMES)},
+        "worst_moves": list(placer.worst.rows),
+        "undefined_mm": placer.undefined.undefined_mm if switcher.switch_t_s.n and events.n_moves else 0.0,
+        "domains": placer.domains.domain_list() if have_map else [],
+        "missing_domains": {"count": placer.domains.n_missing, "listed": list(placer.domains.missing)},
     }
-    if not have_map or not core.n_ext_seen():
+    bm = placer.boundaries
+    if not have_map or not events.n_extrusions:
         place["boundaries"] = {"count": 0, "landed": 0, "missing": 0, "max_mm": 0.0, "mean_mm": 0.0,
                                "worst": []}
         place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
     else:
-        worst = [{k: v for k, v in w.items() if not k.startswith("_")} for w in core.bnd_worst.rows
+        worst = [{k: v for k, v in w.items() if not k.startswith("_")} for w in bm.worst.rows
                  if not w["_landed"] or w["_d"] > 1e-6]
-        place["boundaries"] = {"count": core.bnd_count, "landed": core.bnd_landed,
-                               "missing": core.bnd_missing, "max_mm": core.bnd_max_mm,
-                               "mean_mm": core.bnd_sum_mm / core.bnd_landed if core.bnd_landed else 0.0,
+        place["boundaries"] = {"count": bm.count, "landed": bm.landed,
+                               "missing": bm.n_missing, "max_mm": bm.max_mm,
+                               "mean_mm": bm.sum_mm / bm.landed if bm.landed else 0.0,
                                "worst": worst}
-        if core.resolution_mm.n:
-            place["short_domains"] = {"count": core.short_count,
-                                      "resolution_mm": core.resolution_mm.median(),
-                                      "worst": list(core.short_worst.rows)}
+        if bm.resolution_mm.n:
+            place["short_domains"] = {"count": bm.short_count,
+                                      "resolution_mm": bm.resolution_mm.median(),
+                                      "worst": list(bm.short_worst.rows)}
         else:
             place["short_domains"] = {"count": 0, "resolution_mm": None, "worst": []}
     therm, duty, segs = _thermal(core, total)
-    toggles = core.n_toggles
-    gap_lim = core.gap_limit_s
-    toggle_gaps = {"limit_s": gap_lim, "count": core.gap_count, "shortest_s": core.gap_min_s,
-                   "worst": list(core.gap_worst.rows)}
-    lim_last = core.lim_list[-1]
+    toggle_gaps = {"limit_s": switcher.gap_limit_s, "count": switcher.gap_count,
+                   "shortest_s": switcher.gap_min_s, "worst": list(switcher.gap_worst.rows)}
+    limits_last = events.limits_seen[-1]
     summary = {
         "file": core.file,
         "profile": profile.name,
         "sync": profile.sync,
         "firmware": profile.firmware,
-        "lines": core.n_lines,
-        "moves": core.n_moves,
-        "extrusion_moves": core.n_ext_seen(),
+        "lines": events.n_lines,
+        "moves": events.n_moves,
+        "extrusion_moves": events.n_extrusions,
         "total_time_s": total,
-        "dwell_s": core.dwell_total_s,
-        "home_s": core.home_s,
-        "planner": {"mode": lim_last.mode, "blocks": core.planner_blocks, "limit_commands": core.n_limit_commands,
-                    "final_limits": _limits_dict(lim_last)},
-        "coil_commands": core.n_requests,
-        "toggles": toggles,
-        "stops": core.n_requests if core.stop_sync else 0,
+        "dwell_s": events.dwell_total_s,
+        "home_s": timer.home_time_s,
+        "planner": {"mode": limits_last.mode, "blocks": timer.planner_blocks,
+                    "limit_commands": events.n_limit_commands,
+                    "final_limits": _limits_dict(limits_last)},
+        "coil_commands": events.n_requests,
+        "toggles": switcher.n_toggles,
+        "stops": events.n_requests if profile.sync == "stop" else 0,
         "stops_time_added_s": stops_added,
-        "pauses": core.pauses,
-        "min_interval_s": core.min_interval_s,
-        "delayed_switches": core.n_delayed,
-        "dropped_switches": core.n_dropped,
-        "too_close": [{"line_a": a, "line_b": b, "dt_s": dt} for a, b, dt in core.too_close[:20]],
-        "too_close_count": core.too_close_count,
+        "pauses": events.pauses,
+        "min_interval_s": switcher.min_interval_s,
+        "delayed_switches": switcher.n_delayed,
+        "dropped_switches": switcher.n_dropped,
+        "too_close": [{"line_a": a, "line_b": b, "dt_s": dt} for a, b, dt in switcher.too_close[:20]],
+        "too_close_count": switcher.too_close_count,
         "toggle_gaps": toggle_gaps,
         "frame_offset_mm": None,
         "warnings": [],
@@ -100,39 +99,31 @@ def summarise(core, total: float) -> dict:
         **therm["summary"],
     }
     # The applied switches as arrays, made last (the only per-switch arrays of the result).
-    sw = Switches(core.switch_t_s.view, core.switch_pol.view, core.switch_duty_r.block(0, core.switch_t_s.n),
-                  core.switch_line.view, requested=core.n_requests)   # line: int32
-    sw.delayed, sw.dropped, sw.too_close = core.delayed, core.dropped, core.too_close
+    n_sw = switcher.switch_t_s.n
+    sw = Switches(switcher.switch_t_s.view, switcher.switch_pol.view, switcher.switch_duty_r.block(0, n_sw),
+                  switcher.switch_line.view, requested=events.n_requests)   # line: int32
+    sw.delayed, sw.dropped, sw.too_close = switcher.delayed, switcher.dropped, switcher.too_close
     coil_arrays = {"t_s": therm["t_s"], "temp_c": therm["temp_c"], "on": therm["on"],
                    "sw_t_s": sw.t_s, "sw_pol": sw.pol, "sw_duty_r": sw.duty_r}
     return {"summary": summary, "total": total, "switches": sw, "coil": coil_arrays,
-            "layers": _layer_list(core, total), "segments": segs,
-            "line_times": ({core.line_range: _line_range_list(core, total)} if core.line_range else {})}
+            "layers": _layer_list(events, timer, total), "segments": segs,
+            "line_times": ({timer.line_range: _line_range_list(events, timer, total)}
+                           if timer.line_range else {})}
 
-def _domain_list(core) -> list[dict]:
-    """Every map domain the part reaches: its bead length and fidelity (correct / target)."""
-    out = []
-    for d in np.nonzero(core.dom_target_mm > DOMAIN_TOL_MM)[0].tolist():
-        dm = core.pmap.domains[d]
-        target, good = float(core.dom_target_mm[d]), float(core.dom_correct_mm[d])
-        out.append({"domain": dm.label(), "polarity": dm.polarity, "region": dm.region,
-                    "stripe": None if dm.stripe is None else dm.stripe + 1,
-                    "target_mm": target, "correct_mm": good, "fidelity_r": good / target})
-    return out
 
-def _duty_now(core, a: int, b: int) -> np.ndarray:
+def _duty_now(switcher, a: int, b: int) -> np.ndarray:
     """Duty in effect after switches a..b (0 when the switch turns the coil off)."""
-    return np.where(core.switch_pol.view[a:b] > 0, core.switch_duty_r.block(a, b), 0.0)
+    return np.where(switcher.switch_pol.view[a:b] > 0, switcher.switch_duty_r.block(a, b), 0.0)
 
-def _duty_stats(core, total: float, window_s: float) -> tuple[float, float, float]:
+def _duty_stats(switcher, total: float, window_s: float) -> tuple[float, float, float]:
     """:func:`.thermal.duty_stats` block by block over the stored switches."""
-    n = core.switch_t_s.n
+    n = switcher.switch_t_s.n
     if total <= 0 or n == 0:
         return 0.0, 0.0, 0.0
     B = 65536
     tt = np.empty(n + 2)
     tt[0] = 0.0
-    tt[1:n + 1] = np.clip(core.switch_t_s.view, 0.0, total)
+    tt[1:n + 1] = np.clip(switcher.switch_t_s.view, 0.0, total)
     tt[-1] = total
     F = np.empty(n + 2)
     F[0] = 0.0
@@ -144,7 +135,7 @@ def _duty_stats(core, total: float, window_s: float) -> tuple[float, float, floa
         lo = max(a, 1)
         if a == 0:
             d[0] = 0.0
-        d[lo - a:] = _duty_now(core, lo - 1, b - 1)
+        d[lo - a:] = _duty_now(switcher, lo - 1, b - 1)
         x = d * (tt[a + 1:b + 1] - tt[a:b])
         F[a + 1:b + 1] = np.cumsum(np.concatenate([[carry], x]))[1:]
         carry = float(F[b])
@@ -176,14 +167,15 @@ def _thermal(core, total: float):
     limits = profile["limits"]
     limit_c = float(limits["max_coil_temp_c"])
     # Duty first: its two per-switch columns are freed before the thermal samples are made.
-    overall, worst, worst_t = _duty_stats(core, total, float(limits["duty_window_s"]))
+    switcher, timer = core.switcher, core.timer
+    overall, worst, worst_t = _duty_stats(switcher, total, float(limits["duty_window_s"]))
     # Switches and fan changes in the order of sorted((t, what, val)) (switches first at equal
     # times; at equal times the largest value is the last, so it is the state that follows), cut
     # into constant (duty, fan) segments and integrated one by one: nothing per event is kept.
     integ = ThermalIntegrator(p, limit_c, total)
     segs: list[Segment] = []
-    fan_t = core.fan_t_s.view.tolist()
-    fan_on = core.fan_on.view.tolist()
+    fan_t = timer.fan_t_s.view.tolist()
+    fan_on = timer.fan_on.view.tolist()
     if fan_t:
         order = sorted(range(len(fan_t)), key=lambda i: (fan_t[i], fan_on[i]))
         fan_t = [fan_t[i] for i in order]
@@ -215,10 +207,10 @@ def _thermal(core, total: float):
     jf = 0
     nf = len(fan_t)
     last_sw_t = None
-    n_sw = core.switch_t_s.n
+    n_sw = switcher.switch_t_s.n
     for a in range(0, n_sw, 65536):
         b = min(a + 65536, n_sw)
-        for t, d in zip(core.switch_t_s.view[a:b].tolist(), _duty_now(core, a, b).tolist()):
+        for t, d in zip(switcher.switch_t_s.view[a:b].tolist(), _duty_now(switcher, a, b).tolist()):
             while jf < nf and fan_t[jf] < t:
                 cut(min(max(fan_t[jf], 0.0), total))    # a cut at the fan change
                 fan = bool(fan_on[jf])
@@ -252,33 +244,34 @@ def _thermal(core, total: float):
             "duty_window_s": float(limits["duty_window_s"])}
     return {"t_s": res.t_s, "temp_c": res.temp_c, "on": res.on, "summary": summary}, duty, segs
 
-def _layer_list(core, total: float):
-    starts = core.layers_commented if core.layer_events else core.layers_fallback
+def _layer_list(events, timer, total: float):
+    starts = timer.layers_commented if events.layer_events else timer.layers_fallback
     # Layer events after the last move (k = n) were never timed.
-    if core.layer_events:
-        timed = {rec[0] for rec in core.layers_commented}
-        starts = list(core.layers_commented) + [[k, line, None, 0.0, total, -1]
-                                         for k, line in core.layer_events if k not in timed]
+    if events.layer_events:
+        timed = {rec[0] for rec in timer.layers_commented}
+        starts = list(timer.layers_commented) + [[k, line, None, 0.0, total, -1]
+                                                 for k, line in events.layer_events if k not in timed]
     out = []
     for j, rec in enumerate(starts):
         k, line, z_first, z1k, t_a = rec[:5]
         nxt = starts[j + 1] if j + 1 < len(starts) else None
-        z = z_first if z_first is not None else (z1k if k < core.n_moves else 0.0)
-        t_b = nxt[4] if nxt is not None and nxt[0] < core.n_moves else total
-        line_next = nxt[1] if nxt is not None else core.n_lines + 1
+        z = z_first if z_first is not None else (z1k if k < events.n_moves else 0.0)
+        t_b = nxt[4] if nxt is not None and nxt[0] < events.n_moves else total
+        line_next = nxt[1] if nxt is not None else events.n_lines + 1
         out.append((float(z), int(line), int(line_next - 1), float(t_a), float(t_b)))
     return out
 
-def _line_range_list(core, total: float):
-    n = core.line_range
+
+def _line_range_list(events, timer, total: float):
+    n = timer.line_range
     out = []
-    if not core.n_lines:
+    if not events.n_lines:
         return out
-    starts = list(range(1, core.n_lines + 1, n))
-    t = core.line_range_t0_s + [total] * (len(starts) - len(core.line_range_t0_s))
+    starts = list(range(1, events.n_lines + 1, n))
+    t = timer.line_range_t0_s + [total] * (len(starts) - len(timer.line_range_t0_s))
     t_end = t[1:] + [total]
     for a, t_a, t_b in zip(starts, t, t_end):
-        out.append((a, min(a + n - 1, core.n_lines), t_a, t_b))
+        out.append((a, min(a + n - 1, events.n_lines), t_a, t_b))
     return out
 
 

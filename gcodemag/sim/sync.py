@@ -1,5 +1,5 @@
 """When the coil really switches, given the profile's ``sync`` model (computed, request by request
-as the move times become known, by :class:`gcodemag.sim.core.Core`; here the result type).
+as the move times become known, by :class:`gcodemag.sim.switching.CoilSwitcher`; here the result type).
 
 - ``stop``: the firmware drains the planner first (Marlin M3/M4/M5, M400 + M42): the switch is at the
   end of the move before the command, and the head stops there (the planner sees a drain).

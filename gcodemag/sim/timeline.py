@@ -17,7 +17,8 @@ import numpy as np
 from ..polemap.model import PoleMap
 from ..profiles import Profile
 from ..frame import Placement, place_map
-from .core import POL_CODE, POL_NAME, SIM_DTYPE, Core
+from .core import Core
+from .rows import POL_CODE, POL_NAME, SIM_DTYPE
 from .sync import Switches
 from .thermal import Segment
 
@@ -125,13 +126,14 @@ def run(open_lines, profile: Profile, pole_map: PoleMap | None = None, *, file: 
     summary["frame_offset_source"] = placement.source if placement else None
     summary["warnings"] = list(placement.warnings) if placement else []
     if keep:
-        moves = _join(core.kept_rows, SIM_DTYPE)
-        splits = core.kept_splits
+        moves = _join(core.placer.kept_rows, SIM_DTYPE)
+        splits = core.placer.kept_splits
     else:
         moves = np.zeros(0, dtype=SIM_DTYPE)
         splits = {}
     return SimResult(moves, out["total"], out["layers"], out["coil"], summary, out["switches"],
-                     list(core.reader.features), core.n_lines, core.filament_diameter_mm, splits, pmap,
+                     list(core.events.reader.features), core.events.n_lines,
+                     core.events.filament_diameter_mm, splits, pmap,
                      out["segments"], out["line_times"])
 
 

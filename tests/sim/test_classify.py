@@ -7,7 +7,7 @@ import pytest
 
 from gcodemag.gcode.reader import Kind
 from gcodemag.polemap import load_pole_map, parse_pole_map
-from gcodemag.sim.core import SIM_DTYPE
+from gcodemag.sim.rows import SIM_DTYPE
 from gcodemag.sim.placement import classify
 from gcodemag.sim.targets import TargetPlacer
 

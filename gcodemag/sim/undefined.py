@@ -1,0 +1,63 @@
+"""Bead laid down while the coil's field is still changing: from each change of state until the
+switch time (plus the transition length) has passed, or the next change comes first."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["UndefinedTally"]
+
+
+class UndefinedTally:
+    def __init__(self, switch_time_s: float, transition_mm: float):
+        self.switch_time_s = switch_time_s
+        self.transition_mm = transition_mm
+        self.from_t_s: list[float] = []   # change times waiting for their bead position
+        self.to_t_s: list[float] = []     # the same + switch time
+        self.from_mm: list[float] = []    # bead positions of both, waiting to be paired
+        self.to_mm: list[float] = []
+        self.undefined_mm = 0.0
+
+    def add_changes(self, t_s: list[float]) -> None:
+        self.from_t_s.extend(t_s)
+        self.to_t_s.extend([x + self.switch_time_s for x in t_s])
+
+    def place(self, rows, s_start, is_ext, t_bound: float, final: bool) -> None:
+        """Bead positions of the change times that fall in these placed rows (all of them when
+        ``final``, else those before ``t_bound``)."""
+        t0 = rows["t0_s"]
+        t1 = rows["t1_s"]
+        L = rows["length_mm"]
+
+        def s_at(tt):
+            tt = np.asarray(tt, dtype=np.float64)
+            m = np.clip(np.searchsorted(t0, tt, side="right") - 1, 0, len(t0) - 1)
+            dur = t1[m] - t0[m]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.clip(np.where(dur > 0, (tt - t0[m]) / dur, 1.0), 0.0, 1.0)
+            return s_start[m] + np.where(is_ext[m], f * L[m], 0.0)
+
+        for q, r, plus in ((self.from_t_s, self.from_mm, 0.0), (self.to_t_s, self.to_mm, self.transition_mm)):
+            if not q:
+                continue
+            cnt = len(q) if final else int(np.searchsorted(q, t_bound, side="left"))
+            if cnt:
+                r.extend((s_at(q[:cnt]) + plus).tolist())
+                del q[:cnt]
+        self.pair()
+
+    def pair(self, s_end: float | None = None) -> None:
+        """Add the undefined stretches whose both ends are known (and, with ``s_end``, the last one
+        open at the end of the bead)."""
+        s0, s1 = self.from_mm, self.to_mm
+        m = min(len(s0) - 1, len(s1))
+        if m > 0:
+            a0 = np.asarray(s0[:m + 1])
+            a1 = np.asarray(s1[:m])
+            self.undefined_mm += float(np.clip(np.minimum(a1, a0[1:]) - a0[:-1], 0.0, None).sum())
+            del s0[:m]
+            del s1[:m]
+        if s_end is not None and s0 and s1:
+            self.undefined_mm += float(max(min(s1[0], s_end) - s0[0], 0.0))
+            s0.clear()
+            s1.clear()
