@@ -75,7 +75,11 @@ class CoilSwitcher:
             end_prev = np.where(k > 0, timer.end_s(k - 1), 0.0)
             t_req = end_prev + r[:, 1]
             if self.sync == "immediate":
-                j = k - 1 - self.planner_blocks
+                # Marlin's block ring keeps one slot empty (planner.h: moves_free() is
+                # BLOCK_BUFFER_SIZE - 1 - movesplanned()), so at most planner_blocks - 1 moves are
+                # queued when the parser reaches the command: k-(planner_blocks-1)..k-1, the one
+                # before them (k - planner_blocks) has just ended.
+                j = k - self.planner_blocks
                 d = r[:, 2].astype(np.int64)
                 full = j >= d
                 t_full = timer.end_s(j)
@@ -88,7 +92,7 @@ class CoilSwitcher:
                 self._emit_pending()
             return math.inf
         if self.sync == "immediate":
-            j = n - 1 - self.planner_blocks - 1
+            j = n - self.planner_blocks - 1    # a request not yet timed comes before move n + 1 or later
         else:
             j = n - 1
         low = float(timer.end_s([j])[0]) if j >= 0 and n else 0.0

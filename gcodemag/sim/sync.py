@@ -7,10 +7,11 @@ as the move times become known, by :class:`gcodemag.sim.switching.CoilSwitcher`;
   stopping (Klipper SET_PIN, RepRapFirmware M42). A firmware minimum interval (``min_interval_s``,
   Klipper output_pin: 0.1 s) delays a change to at least that long after the previous one, and a
   request arriving while one is still pending replaces it (the pending value is dropped).
-- ``immediate``: the command runs when it is parsed, while up to ``planner_blocks`` earlier moves are
-  still queued (Marlin M42 without M400): the switch lands at the end of the move ``planner_blocks``
-  moves before the command, i.e. that many moves early (less right after a drain, when the queue is
-  still filling).
+- ``immediate``: the command runs when it is parsed, while the earlier moves are still queued
+  (Marlin M42 without M400). Marlin's ring of ``planner_blocks`` (BLOCK_BUFFER_SIZE) blocks holds at
+  most ``planner_blocks - 1`` of them (``Marlin/src/module/planner.h``, ``moves_free()``), so the
+  switch lands at the end of the move ``planner_blocks`` moves before the command: 15 moves early
+  with the usual 16 (fewer right after a drain, when the queue is still filling).
 """
 
 from __future__ import annotations

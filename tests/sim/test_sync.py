@@ -27,15 +27,17 @@ def _file(moves, coil_at):
     return out
 
 
-def test_immediate_switches_sixteen_moves_early(make_profile):
+def test_immediate_switches_fifteen_moves_early(make_profile):
     prof = make_profile(IMMEDIATE + JD_PLANNER)
     moves = line_moves(40)
     lines = _file(moves, {0: ["M42 P5 S255\n", "M42 P4 S255\n"], 30: ["M42 P5 S0\n", "M42 P4 S255\n"]})
     r = simulate(lines, prof)
     real = r.moves["realised"].tolist()
-    # S was written before move 30; with 16 moves queued it lands at the end of move 13.
-    assert real[:14] == [1] * 14
-    assert real[14:] == [2] * 26
+    # S was written before move 30. Marlin's 16-block ring holds at most 15 moves (one slot is
+    # kept empty: planner.h moves_free()), moves 15..29, so the S lands at the end of move 14.
+    assert real[:15] == [1] * 15
+    assert real[15:] == [2] * 25
+    assert r.switches.t_s[-1] == r.moves["t1_s"][14]
 
 
 def test_immediate_after_a_drain_is_exact(make_profile):
@@ -115,7 +117,8 @@ def test_immediate_lands_planner_blocks_moves_early(make_profile, blocks):
     prof = make_profile(IMMEDIATE + JD_PLANNER + f"planner_blocks = {blocks}\n")
     lines = _file(line_moves(30), {0: ["M42 P5 S255\n", "M42 P4 S255\n"], 20: ["M42 P5 S0\n", "M42 P4 S255\n"]})
     real = simulate(lines, prof).moves["realised"].tolist()
-    assert real.index(2) == 20 - blocks
+    # moves 20 - (blocks - 1) .. 19 are queued when the S is parsed
+    assert real.index(2) == 20 - (blocks - 1)
 
 
 def test_m400_m42_stops_and_the_files_own_m400(make_profile):
