@@ -17,6 +17,7 @@ from ..gcode.features import PAUSE_CODES
 from ..gcode.reader import GcodeReader, Kind
 from ..profiles import Profile
 from . import planner as pl
+from .fwretract import RETRACTION_CODES, apply_retraction_command
 from .placement import classify
 from .rows import POL_CODE, SIM_DTYPE
 from .targets import TargetPlacer, coordinate_decimals, tolerance_mm
@@ -187,6 +188,10 @@ class EventReader:
             if code in pl.LIMIT_CODES:
                 new = pl.apply_limit_command(self.limits, code, words, lines[i], profile.firmware)
                 self.n_limit_commands += 1
+                self._set_limits(new, k, base, limits_ids)
+                continue
+            if code in RETRACTION_CODES:
+                new = apply_retraction_command(self.limits, code, words, lines[i], profile.firmware)
                 self._set_limits(new, k, base, limits_ids)
                 continue
             if code[0] == ";":

@@ -63,6 +63,10 @@ class Limits:
     retract_length_mm: float
     retract_speed_mm_s: float
     home_time_s: float
+    # G11 recovers retract_length_mm + unretract_extra_mm at unretract_speed_mm_s (None: the
+    # retract speed); set by the file's M207/M208/SET_RETRACTION (.fwretract)
+    unretract_extra_mm: float = 0.0
+    unretract_speed_mm_s: float | None = None
 
     @property
     def mode(self) -> str:
@@ -279,6 +283,11 @@ def block_statics(moves: np.ndarray, lim_ids: np.ndarray, limits: list[Limits],
         rs = col("retract_speed_mm_s")
         d[fw, 3] = np.where(kind[fw] == Kind.FW_RETRACT, -rl[fw], rl[fw])
         feed[fw] = rs[fw]
+        un = np.nonzero(kind == Kind.FW_UNRETRACT)[0]
+        if len(un):
+            d[un, 3] += col("unretract_extra_mm")[un]
+            feed[un] = np.array([x.retract_speed_mm_s if x.unretract_speed_mm_s is None
+                                 else x.unretract_speed_mm_s for x in L])[lim_ids[un]]
     xyz = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + d[:, 2] ** 2)
     # Arcs: the path length is the arc's, its direction at each end the tangent there.
     arcs = np.nonzero(moves["arc"] != 0)[0]
