@@ -98,6 +98,8 @@ class EventReader:
         self.layer_seen: set[int] = set()
         self.pauses = 0
         self.any_coil_drain = False
+        self.home_share: dict[int, float] = {}     # G28 move k -> share of a full homing's time
+        self.n_homes = 0
 
     def read(self, buf: list[str]) -> ReadChunk | None:
         if "; filament_diameter = " in "".join(buf):  # one C-level search per chunk
@@ -117,6 +119,9 @@ class EventReader:
         if not m:
             return None
         st = pl.block_statics(mv, limits_ids, self.limits_seen, self.planner_carry)
+        for k, share in self.home_share.items():
+            st["fixed_s"][k - base] *= share
+        self.home_share = {}
         rows = np.zeros(m, dtype=SIM_DTYPE)
         for name in ("line", "kind", "feature", "x0", "y0", "z0", "x1", "y1", "z1", "e_mm"):
             rows[name] = mv[name]
@@ -193,6 +198,14 @@ class EventReader:
             if code in RETRACTION_CODES:
                 new = apply_retraction_command(self.limits, code, words, lines[i], profile.firmware)
                 self._set_limits(new, k, base, limits_ids)
+                continue
+            if code == "G28":
+                # The profile's home_time_s is a full homing; "G28 X0" (or "G28 X0 U0" on an XYZ
+                # machine: U is no axis there) homes one axis of three. The reader makes the G28's
+                # own move the one this event comes before.
+                n_axes = sum(1 for a in "XYZ" if a in words) or 3
+                self.home_share[k] = n_axes / 3.0
+                self.n_homes += 1
                 continue
             if code[0] == ";":
                 if code == ";LAYER" and k not in self.layer_seen:

@@ -179,6 +179,13 @@ class MovePlacer:
                 acc.target_e_mm[code] += float(e_ext[target[ext] == code].sum())
         for code in range(3):
             acc.realised_e_mm[code] += float(e_ext[real[ext] == code].sum())
+        # A move a switch cuts counts by piece, not all to its longest piece's polarity.
+        for k, rp in pieces_r.items():
+            if is_ext[k]:
+                e_k = float(e[k])
+                acc.realised_e_mm[int(real[k])] -= e_k
+                for u, v, p in rp:
+                    acc.realised_e_mm[p] += e_k * (v - u)
         lines = rows["line"]
         pos = np.nonzero(mis > 0)[0]
         self.worst.add(-mis[pos], lambda i: {

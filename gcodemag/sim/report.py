@@ -42,6 +42,8 @@ LIMIT_ADVICE = {
 
 #: A line per figure of the summary, for ``check --explain``.
 FIGURES = {
+    "estimated time": "the print's time by the profile's planner, with each G28 charged the profile's "
+                      "home_time_s for a full homing (a third of it per axis homed: G28 X0 is one)",
     "fidelity": "share of the extruded filament (by E) laid down with the map's polarity",
     "misplaced": "bead length (and volume) laid with another polarity than the map's",
     "undefined after switches": "bead laid while the coil was still changing (the profile's "
@@ -53,8 +55,8 @@ FIGURES = {
     "domains reached": "map domains (region and stripe) the part's beads pass through; missing: ones "
                        "never laid with their polarity",
     "toggles": "coil state changes; duty: the share of time the coil is on (worst window too)",
-    "peak / steady": "the coil's hottest simulated temperature, and where it would settle at the "
-                     "worst duty",
+    "peak / steady": "the coil's hottest simulated temperature, and the peak it would reach if the "
+                     "worst duty window repeated (on, then off, window after window)",
 }
 
 
@@ -126,9 +128,13 @@ class CheckReport:
             from ..frame import Placement
             out.append("frame part: map " + Placement(tuple(s["frame_offset_mm"]),
                                                       s["frame_offset_source"]).text())
+        notes = []
+        if s.get("home_s"):
+            notes.append(f"incl. {s['home_s']:,.0f} s G28 homing")
+        if s["sync"] == "stop":
+            notes.append(f"coil stops {s['stops']:,}, adding {_no_neg_zero(s['stops_time_added_s']):,.1f} s")
         out.append(f"estimated time {format_time(s['total_time_s'])}"
-                   + (f" (coil stops {s['stops']:,}, adding {_no_neg_zero(s['stops_time_added_s']):,.1f} s)"
-                      if s["sync"] == "stop" else ""))
+                   + (f" ({'; '.join(notes)})" if notes else ""))
         if s.get("fidelity_r") is not None:
             b = s["boundaries"]
             out.append(f"placement: fidelity {s['fidelity_r']:.5f} by E, misplaced {s['misplaced_mm']:,.1f} "

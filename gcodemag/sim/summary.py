@@ -10,7 +10,7 @@ import numpy as np
 from . import planner as pl
 from .rows import POL_NAME
 from .sync import Switches
-from .thermal import Segment, ThermalIntegrator, coil_params, steady_state_c
+from .thermal import Segment, ThermalIntegrator, coil_params, periodic_peak_c
 
 __all__ = ["summarise"]
 
@@ -114,6 +114,16 @@ def summarise(core, total: float) -> dict:
 def _duty_now(switcher, a: int, b: int) -> np.ndarray:
     """Duty in effect after switches a..b (0 when the switch turns the coil off)."""
     return np.where(switcher.switch_pol.view[a:b] > 0, switcher.switch_duty_r.block(a, b), 0.0)
+
+def _largest_on_duty(switcher) -> float:
+    n = switcher.switch_t_s.n
+    largest = 0.0
+    for a in range(0, n, 65536):
+        d = _duty_now(switcher, a, min(a + 65536, n))
+        if len(d):
+            largest = max(largest, float(d.max()))
+    return largest
+
 
 def _duty_stats(switcher, total: float, window_s: float) -> tuple[float, float, float]:
     """:func:`.thermal.duty_stats` block by block over the stored switches."""
@@ -234,7 +244,13 @@ def _thermal(core, total: float):
     res = integ.result()
     fan_off_while_on = off_on
     r_th = p.r_th_nofan_k_w if (p.fan_follows_file and fan_off_while_on) else p.r_th_fan_k_w
-    ss = steady_state_c(p, worst, r_th)
+    # The worst window repeated: on at the largest duty the file switches to, for as much of the
+    # window as gives its mean duty, then off; the peak of that periodic state (its mean, the
+    # constant-duty steady state, understates the peak the coil reaches).
+    on_duty = _largest_on_duty(switcher)
+    window_s = float(limits["duty_window_s"])
+    ss = periodic_peak_c(p, on_duty, min(worst / on_duty, 1.0) if on_duty > 0 else 0.0,
+                         min(window_s, total) if total > 0 else window_s, r_th)
     summary = {
         "coil_peak_c": res.peak_c, "coil_peak_t_s": res.peak_t_s, "coil_above_limit_s": res.above_s,
         "coil_first_above_t_s": res.first_above_t_s, "coil_end_c": res.end_temp_c,

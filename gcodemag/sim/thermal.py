@@ -22,7 +22,7 @@ import numpy as np
 from ..profiles import Profile
 
 __all__ = ["CoilParams", "coil_params", "Segment", "integrate", "integrate_arrays", "ThermalIntegrator", "ThermalResult", "duty_stats",
-           "steady_state_c", "step_response_c"]
+           "steady_state_c", "periodic_peak_c", "step_response_c"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +69,28 @@ def steady_state_c(p: CoilParams, duty_r: float, r_th: float) -> float:
     if b >= 0:
         return math.inf
     return -a / b
+
+
+def periodic_peak_c(p: CoilParams, on_duty_r: float, on_r: float, period_s: float, r_th: float) -> float:
+    """Peak of the periodic steady state of a square wave: on at ``on_duty_r`` for ``on_r`` of each
+    ``period_s``, then off (inf if the coil runs away).
+
+    Over a period the temperature rises towards T1 = steady_state_c(on) for t1 = on_r * period_s
+    and falls towards T2 = ambient for t2 = the rest; in the periodic state the peak (the end of
+    the on part) P and trough Q satisfy P = T1 + (Q - T1) E1, Q = T2 + (P - T2) E2 with
+    Ei = exp(bi ti), so P = (T1 (1 - E1) + E1 T2 (1 - E2)) / (1 - E1 E2).
+    """
+    if on_r <= 0 or on_duty_r <= 0:
+        return steady_state_c(p, 0.0, r_th)
+    if on_r >= 1 or period_s <= 0:
+        return steady_state_c(p, on_duty_r, r_th)
+    a1, b1 = _coeffs(p, on_duty_r, r_th)
+    if b1 >= 0:
+        return math.inf
+    a2, b2 = _coeffs(p, 0.0, r_th)
+    t1_c, t2_c = -a1 / b1, -a2 / b2
+    e1, e2 = math.exp(b1 * on_r * period_s), math.exp(b2 * (1.0 - on_r) * period_s)
+    return (t1_c * (1.0 - e1) + e1 * t2_c * (1.0 - e2)) / (1.0 - e1 * e2)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,9 +1,12 @@
 """Bead laid down while the coil's field is still changing: from each change of state until the
-switch time (plus the transition length) has passed, or the next change comes first."""
+switch time (plus the transition length) has passed, or the next change comes first. Times become
+bead positions through each move's own motion profile (:func:`.planner.distance_at`)."""
 
 from __future__ import annotations
 
 import numpy as np
+
+from .planner import distance_at
 
 __all__ = ["UndefinedTally"]
 
@@ -26,16 +29,21 @@ class UndefinedTally:
         """Bead positions of the change times that fall in these placed rows (all of them when
         ``final``, else those before ``t_bound``)."""
         t0 = rows["t0_s"]
-        t1 = rows["t1_s"]
         L = rows["length_mm"]
 
         def s_at(tt):
+            """Bead position at times tt: where the move's trapezoid has got to (not linear in
+            time: a change during a deceleration lands nearer the move's end)."""
             tt = np.asarray(tt, dtype=np.float64)
             m = np.clip(np.searchsorted(t0, tt, side="right") - 1, 0, len(t0) - 1)
-            dur = t1[m] - t0[m]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                f = np.clip(np.where(dur > 0, (tt - t0[m]) / dur, 1.0), 0.0, 1.0)
-            return s_start[m] + np.where(is_ext[m], f * L[m], 0.0)
+            along = np.empty(len(tt))
+            for i, (k, t) in enumerate(zip(m.tolist(), tt.tolist())):
+                row = rows[k]
+                length = float(L[k])
+                along[i] = distance_at(t - float(row["t0_s"]), length, float(row["accel_mm_s2"]),
+                                       float(row["v_in_mm_s"]), float(row["v_out_mm_s"]),
+                                       float(row["v_nom_mm_s"])) if is_ext[k] and length > 0 else 0.0
+            return s_start[m] + along
 
         for q, r, plus in ((self.from_t_s, self.from_mm, 0.0), (self.to_t_s, self.to_mm, self.transition_mm)):
             if not q:

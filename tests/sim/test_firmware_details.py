@@ -51,3 +51,81 @@ def test_without_m207_the_profile_figures_stay(make_profile):
     prof = make_profile(JD_PLANNER + "retract_length_mm = 1.0\nretract_speed_mm_s = 20\n")
     r = simulate(HEAD + ["G10\n", "G11\n"], prof)
     assert r.total_time_s == pytest.approx(2 * _trapezoid_s(1, 20, 1000), abs=REST_S)
+
+
+# ---------------------------------------------------------------------------------------- reporting
+def test_g28_is_charged_by_the_axes_it_homes(make_profile):
+    # home_time_s = 15 is a full homing; G28 X0 U0 homes X alone (U is no axis of an XYZ
+    # printer), a third of it: 15 + 5 s.
+    prof = make_profile(JD_PLANNER + "home_time_s = 15\n")
+    r = simulate(HEAD + ["G28\n", "G28 X0 U0\n"], prof)
+    assert r.summary["home_s"] == pytest.approx(20.0)
+    assert r.total_time_s == pytest.approx(20.0)
+
+
+def test_check_text_says_the_time_includes_homing(tmp_path):
+    from gcodemag.sim import check
+    f = tmp_path / "home.gcode"
+    f.write_text("G28\nG28 Y0\nG1 X10 F6000\n")
+    text = check(str(f)).text()
+    assert "incl. 20 s G28 homing" in text
+
+
+RRF_SLOW_COIL = JD_PLANNER + "[coil]\nswitch_time_s = 0.05\ntransition_mm = 0\n"
+
+
+def test_undefined_follows_the_motion_profile(make_profile):
+    # The coil turns N before a 10 mm move at 100 mm/s from rest (1000 mm/s^2: 0.1 s of ramp) and
+    # takes 0.05 s to settle: the head is still accelerating, 1/2 a t^2 = 1.25 mm along (linear
+    # in time over the 0.2 s move would say 2.5 mm).
+    prof = make_profile(RRF_SLOW_COIL, extends="reprapfirmware")
+    r = simulate(HEAD + ["M42 P0 S1\n", "M42 P1 S1\n", "G1 X10 E0.1 F6000\n"], prof)
+    assert r.summary["undefined_mm"] == pytest.approx(0.5 * 1000 * 0.05 ** 2, rel=1e-6)
+
+
+def test_realised_e_counts_each_piece_of_a_move(make_profile):
+    # Klipper's 0.1 s gate: N before move 20 (x = 16 mm), S asked for before move 21 is held until
+    # 0.1 s after the N: 10 mm later at 100 mm/s, x = 26 mm, the middle of move 32 (25.6..26.4).
+    # E is 0.01 per mm: off 16 mm, N 10 mm, S 48 - 26 = 22 mm (by the move's majority the half
+    # move would go all to N: 0.104 / 0.216).
+    from .conftest import line_moves
+    prof = make_profile("", extends="klipper")
+    moves = line_moves(60, dx=0.8)    # absolute E
+    lines = ["G21\n", "G90\n", "M82\n", "G92 E0\n"]
+    for i, m in enumerate(moves):
+        if i == 20:
+            lines += ["SET_PIN PIN=coil_dir VALUE=1\n", "SET_PIN PIN=coil_enable VALUE=1\n"]
+        if i == 21:
+            lines += ["SET_PIN PIN=coil_dir VALUE=0\n", "SET_PIN PIN=coil_enable VALUE=1\n"]
+        lines.append(m)
+    r = simulate(lines, prof)
+    e = r.summary["realised_e_mm"]
+    assert e["off"] == pytest.approx(0.16, rel=1e-6)
+    assert e["N"] == pytest.approx(0.10, rel=1e-6)
+    assert e["S"] == pytest.approx(0.22, rel=1e-6)
+
+
+def test_periodic_peak_of_a_square_wave():
+    # No temperature coefficient: 10 W into 2 K/W settles 20 K up; C = 30 J/K, tau = R C = 60 s.
+    # On 30 s, off 30 s: with E = exp(-30/60) the periodic peak is 20 (1 - E) / (1 - E^2) =
+    # 20 / (1 + E) = 12.45 K up, where the mean is 10 K.
+    import math
+    from gcodemag.sim.thermal import CoilParams, periodic_peak_c, steady_state_c
+    p = CoilParams(current_a=1.0, r20_ohm=10.0, alpha_per_k=0.0, r_th_fan_k_w=2.0, r_th_nofan_k_w=2.0,
+                   heat_capacity_j_k=30.0, ambient_c=25.0, fan_follows_file=False)
+    assert periodic_peak_c(p, 1.0, 0.5, 60.0, 2.0) == pytest.approx(25 + 20 / (1 + math.exp(-0.5)), rel=1e-12)
+    assert steady_state_c(p, 0.5, 2.0) == pytest.approx(35.0)
+    assert periodic_peak_c(p, 1.0, 1.0, 60.0, 2.0) == pytest.approx(45.0)
+    assert periodic_peak_c(p, 1.0, 0.0, 60.0, 2.0) == pytest.approx(25.0)
+
+
+def test_check_reports_the_periodic_peak_at_the_worst_duty(make_profile):
+    import math
+    body = JD_PLANNER + ("[coil]\ncurrent_a = 1.0\nresistance_20c_ohm = 10.0\n"
+                         "[thermal]\nr_th_fan_k_w = 2.0\nheat_capacity_j_k = 30.0\nalpha_per_k = 0.0\n"
+                         "ambient_c = 25.0\n")
+    prof = make_profile(body)
+    # on for 30 s of the worst 60 s window, then off: the window's duty is 0.5
+    r = simulate(HEAD + ["G1 X1 F6000\n", "M3 S255\n", "G4 S30\n", "M5\n", "G4 S90\n"], prof)
+    assert r.summary["duty_worst_r"] == pytest.approx(0.5, rel=1e-6)
+    assert r.summary["coil_steady_worst_c"] == pytest.approx(25 + 20 / (1 + math.exp(-0.5)), rel=1e-5)
