@@ -29,6 +29,10 @@ __all__ = ["Profile", "SCHEMA", "BOUNDS", "DEFAULT_PROFILE", "load_profile", "li
 DEFAULT_PROFILE = "sandraw-s180"
 SYNC_MODES = ("stop", "inline", "immediate")
 FIRMWARES = ("marlin", "klipper", "reprapfirmware")
+#: What the firmware does at a direct N <-> S change: "direct" switches, "off_first" switches the
+#: output off, waits direction_change_dwell_s, then on the other way (Marlin built with
+#: SPINDLE_STOP_ON_DIR_CHANGE, feature/spindle_laser.cpp SpindleLaser::set_reverse).
+DIRECTION_CHANGES = ("direct", "off_first")
 
 # section -> key -> (type, default, help). A default of ... means required (after `extends`).
 _NUM = (int, float)
@@ -53,6 +57,10 @@ SCHEMA: dict[str, dict[str, tuple[Any, Any, str]]] = {
         "switch_time_s": (_NUM, 0.005, "driver switching time (relay or H-bridge), s"),
         "transition_mm": (_NUM, 0.2, "material after a switch whose orientation is undefined, mm"),
         "min_interval_s": (_NUM, 0.0, "firmware's minimum time between output changes, s"),
+        "direction_change": (str, "direct", "direct | off_first: an N <-> S change with no off between "
+                                            "(off_first: Marlin SPINDLE_STOP_ON_DIR_CHANGE)"),
+        "direction_change_dwell_s": (_NUM, 0.0, "off_first: time the output stays off at such a change "
+                                                "(the build's spindle power-down + power-up delays), s"),
     },
     "variables": {},  # free-form: values substituted into {name} fields of the coil commands
     "planner": {
@@ -123,6 +131,7 @@ BOUNDS: dict[str, dict[str, dict[str, float]]] = {
         "switch_time_s": {"minval": 0, "maxval": 60},
         "transition_mm": {"minval": 0, "maxval": 1000},
         "min_interval_s": {"minval": 0, "maxval": 3600},
+        "direction_change_dwell_s": {"minval": 0, "maxval": 3600},
     },
     "planner": {
         # Klipper (toolhead.py): max_velocity and max_accel above=0.
@@ -400,6 +409,9 @@ def _check_semantics(d: dict, source: str) -> None:
         raise err(f"[profile] firmware must be one of {', '.join(FIRMWARES)}")
     if d["coil"]["sync"] not in SYNC_MODES:
         raise err(f"[coil] sync must be one of {', '.join(SYNC_MODES)}, got {d['coil']['sync']!r}")
+    if d["coil"]["direction_change"] not in DIRECTION_CHANGES:
+        raise err(f"[coil] direction_change must be one of {', '.join(DIRECTION_CHANGES)}, "
+                  f"got {d['coil']['direction_change']!r}")
     for k in ("n", "s", "off"):
         cmds = d["coil"][k]
         if not cmds or not all(isinstance(c, str) and c.strip() for c in cmds):

@@ -98,6 +98,8 @@ class EventReader:
         self.layer_seen: set[int] = set()
         self.pauses = 0
         self.any_coil_drain = False
+        self.requested_pol = 0                       # polarity code of the last coil request
+        self.n_direction_changes = 0                 # off_first changes N <-> S with no off between
         self.home_share: dict[int, float] = {}     # G28 move k -> share of a full homing's time
         self.n_homes = 0
 
@@ -187,6 +189,8 @@ class EventReader:
         # the raw line (a processed file repeats a few of them by the ten thousand).
         cache = self.coil_line_cache if self.single_line else None
         req = self.requests
+        off_first = profile["coil"]["direction_change"] == "off_first"
+        dir_dwell_s = float(profile["coil"]["direction_change_dwell_s"])
         for (i, code, words), k in zip(events, ev_k):
             if k != cur_k:
                 cur_k, cur_off = k, 0.0
@@ -240,7 +244,19 @@ class EventReader:
                         e[_COIL_STOPS] += 1
                         last_drain = k
                     e[_REQUESTS] += 1
-                    req.append((k, cur_off, last_drain, coil[1], coil[2], first_line + i))
+                    pol = coil[1]
+                    if off_first and pol and self.requested_pol and pol != self.requested_pol:
+                        # SPINDLE_STOP_ON_DIR_CHANGE: the output goes off, the firmware dwells
+                        # (head stopped), then comes on the other way.
+                        req.append((k, cur_off, last_drain, 0, 0.0, first_line + i))
+                        e[_DRAINS] += 1
+                        e[_COIL_STOPS] += 1
+                        last_drain = k
+                        self.dwell_before_s[k] = self.dwell_before_s.get(k, 0.0) + dir_dwell_s
+                        cur_off += dir_dwell_s
+                        self.n_direction_changes += 1
+                    self.requested_pol = pol
+                    req.append((k, cur_off, last_drain, pol, coil[2], first_line + i))
                     self.n_requests += 1
                 continue
             if code == "G4":

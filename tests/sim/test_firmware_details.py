@@ -129,3 +129,36 @@ def test_check_reports_the_periodic_peak_at_the_worst_duty(make_profile):
     r = simulate(HEAD + ["G1 X1 F6000\n", "M3 S255\n", "G4 S30\n", "M5\n", "G4 S90\n"], prof)
     assert r.summary["duty_worst_r"] == pytest.approx(0.5, rel=1e-6)
     assert r.summary["coil_steady_worst_c"] == pytest.approx(25 + 20 / (1 + math.exp(-0.5)), rel=1e-5)
+
+
+# --------------------------------------------------------------- Marlin M3 -> M4 direction change
+DIR_BODY = JD_PLANNER.replace("junction_deviation_mm = 0.05", "jerk_mm_s = { x = 8, y = 8, z = 0.4, e = 5 }")
+DIR_FILE = HEAD + ["G1 X10 F6000\n", "M3 S255\n", "G1 X20\n", "M4 S255\n", "G1 X30\n", "M5\n"]
+
+
+def test_direction_change_direct_is_the_default(make_profile):
+    r = simulate(DIR_FILE, make_profile(DIR_BODY))
+    assert r.switches.pol.tolist() == [1, 2, 0]
+
+
+def test_direction_change_off_first_turns_off_and_dwells(make_profile):
+    # SPINDLE_STOP_ON_DIR_CHANGE with 0.2 + 0.3 s of power delays: at the M4 the output goes off
+    # when move 1 ends, the head waits 0.5 s, then S; the M3 (from off) and the M5 are as before.
+    # The motion is the same (both drain at each command), so the print is 0.5 s longer.
+    direct = simulate(DIR_FILE, make_profile(DIR_BODY))
+    prof = make_profile(DIR_BODY + '[coil]\ndirection_change = "off_first"\ndirection_change_dwell_s = 0.5\n')
+    r = simulate(DIR_FILE, prof)
+    assert r.switches.pol.tolist() == [1, 0, 2, 0]
+    t1 = r.moves["t1_s"]
+    assert r.switches.t_s.tolist()[:3] == pytest.approx([t1[0], t1[1], t1[1] + 0.5])
+    assert r.moves["t0_s"][2] == pytest.approx(t1[1] + 0.5)
+    assert r.total_time_s == pytest.approx(direct.total_time_s + 0.5, rel=1e-12)
+    assert r.summary["toggles"] == direct.summary["toggles"] + 1 == 4
+    assert r.summary["stops_time_added_s"] == pytest.approx(direct.summary["stops_time_added_s"] + 0.5)
+    assert r.summary["coil_commands"] == direct.summary["coil_commands"] == 3
+
+
+def test_direction_change_must_be_known(make_profile):
+    from gcodemag.errors import ProfileError
+    with pytest.raises(ProfileError, match="direction_change"):
+        make_profile('[coil]\ndirection_change = "sometimes"\n')
