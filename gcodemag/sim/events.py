@@ -17,6 +17,7 @@ from ..gcode.features import PAUSE_CODES
 from ..gcode.reader import GcodeReader, Kind
 from ..profiles import Profile
 from . import planner as pl
+from .code_queue import CodeQueue, queued_by_rrf
 from .fwretract import RETRACTION_CODES, apply_retraction_command
 from .placement import classify
 from .rows import POL_CODE, SIM_DTYPE
@@ -98,6 +99,9 @@ class EventReader:
         self.layer_seen: set[int] = set()
         self.pauses = 0
         self.any_coil_drain = False
+        # RepRapFirmware's queue of codes run with the motion (reported, not timed)
+        self.code_queue = (CodeQueue(limits.planner_blocks) if profile.firmware == "reprapfirmware"
+                           else None)
         self.requested_pol = 0                       # polarity code of the last coil request
         self.n_direction_changes = 0                 # off_first changes N <-> S with no off between
         self.home_share: dict[int, float] = {}     # G28 move k -> share of a full homing's time
@@ -191,9 +195,12 @@ class EventReader:
         req = self.requests
         off_first = profile["coil"]["direction_change"] == "off_first"
         dir_dwell_s = float(profile["coil"]["direction_change_dwell_s"])
+        code_queue = self.code_queue
         for (i, code, words), k in zip(events, ev_k):
             if k != cur_k:
                 cur_k, cur_off = k, 0.0
+            if code_queue is not None and queued_by_rrf(code, words):
+                code_queue.note(k, first_line + i, idle=last_drain == k)
             if code in pl.LIMIT_CODES:
                 new = pl.apply_limit_command(self.limits, code, words, lines[i], profile.firmware)
                 self.n_limit_commands += 1

@@ -166,6 +166,11 @@ class CheckReport:
                    f"{s['duty_window_s']:.0f} s window {s['duty_worst_r']:.3f}; peak {s['coil_peak_c']:.1f} "
                    f"C, above limit {s['coil_above_limit_s']:.0f} s, steady at worst duty "
                    f"{s['coil_steady_worst_c']:.1f} C")
+        cq = s.get("code_queue")
+        if cq and cq["waits"]:
+            out.append(f"RepRapFirmware code queue: {cq['waits']:,} of {cq['codes']:,} queued codes find its "
+                       f"{cq['places']} places full and wait (as few as {cq['fewest_moves_left']} moves still "
+                       f"queued then; the time it costs is not estimated)")
         if s["delayed_switches"] or s["dropped_switches"] or s["too_close_count"]:
             out.append(f"firmware gating: {s['too_close_count']} toggles closer than "
                        f"{s['min_interval_s']:g} s, {s['delayed_switches']} delayed, "

@@ -98,6 +98,8 @@ def summarise(core, total: float) -> dict:
         **duty,
         **therm["summary"],
     }
+    if events.code_queue is not None:
+        summary["code_queue"] = events.code_queue.summary()
     # The applied switches as arrays, made last (the only per-switch arrays of the result).
     n_sw = switcher.switch_t_s.n
     sw = Switches(switcher.switch_t_s.view, switcher.switch_pol.view, switcher.switch_duty_r.block(0, n_sw),

@@ -162,3 +162,39 @@ def test_direction_change_must_be_known(make_profile):
     from gcodemag.errors import ProfileError
     with pytest.raises(ProfileError, match="direction_change"):
         make_profile('[coil]\ndirection_change = "sometimes"\n')
+
+
+# ------------------------------------------------------------ RepRapFirmware's queue of 16 codes
+def _fan_pairs_file(n_moves, drain_before=None):
+    from .conftest import line_moves
+    lines = ["G21\n", "G90\n", "M82\n", "G92 E0\n"]
+    for i, m in enumerate(line_moves(n_moves)):
+        if i == drain_before:
+            lines.append("M400\n")
+        if i >= 1:
+            lines += ["M106 S255\n", "M107\n"]   # both queued by RRF (GCodeQueue::ShouldQueueCode)
+        lines.append(m)
+    return lines
+
+
+def test_reprapfirmware_code_queue_full(make_profile):
+    # Two queued codes before each of moves 1..19: 38 codes. With the motion queue 16 moves deep, code
+    # j >= 16 is read while the code 16 before it (8 moves earlier, 8 < 16) has not run: all 22 of
+    # them wait, each with 8 moves still queued.
+    prof = make_profile(JD_PLANNER, extends="reprapfirmware")
+    q = simulate(_fan_pairs_file(20), prof).summary["code_queue"]
+    assert (q["places"], q["depth_moves"]) == (16, 16)
+    assert (q["codes"], q["waits"], q["fewest_moves_left"]) == (38, 22, 8)
+
+
+def test_reprapfirmware_code_queue_empties_at_a_drain(make_profile):
+    # An M400 before move 10: the two codes right after it run at once (nothing is moving) and the
+    # queue is empty; codes before moves 1..9 (18) wait from the 17th on (2), those from move 11 on
+    # (18) from their 17th on (2).
+    prof = make_profile(JD_PLANNER, extends="reprapfirmware")
+    q = simulate(_fan_pairs_file(20, drain_before=10), prof).summary["code_queue"]
+    assert (q["codes"], q["waits"]) == (36, 4)
+
+
+def test_marlin_has_no_code_queue(make_profile):
+    assert "code_queue" not in simulate(_fan_pairs_file(20), make_profile(JD_PLANNER)).summary
