@@ -136,8 +136,9 @@ def test_cli_text_and_json(tmp_path):
     path = str(SAMPLES / "prusaslicer_bar.gcode")
     r = CliRunner().invoke(main, ["info", path])
     assert r.exit_code == 0, r.output
+    # home_time_s = 15 for a full G28; the closing "G28 X0" homes one axis of three: 5 s
     for want in ("PrusaSlicer 2.5.0", "layers      10, Z 0.200 .. 2.000 mm", "Skirt/Brim", "part frame",
-                 "of which 30 s for 2 G28"):
+                 "of which 20 s for 2 G28"):
         assert want in r.output, (want, r.output)
     r = CliRunner().invoke(main, ["info", path, "--json", "--no-time"])
     d = json.loads(r.output)
