@@ -6,9 +6,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from .planner import distance_at
 
-__all__ = ["UndefinedTally"]
+__all__ = ["UndefinedTally", "distances_at"]
+
+
+def distances_at(tau_s, L, a, v_in, v_out, v_nom) -> np.ndarray:
+    """:func:`.planner.distance_at` over arrays: the distance ``tau_s`` seconds into each block."""
+    tau_s, L, a, v_in, v_out, v_nom = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in
+                                                            (tau_s, L, a, v_in, v_out, v_nom)))
+    a = np.where(a > 0, a, 1.0)
+    s_acc = (v_nom ** 2 - v_in ** 2) / (2 * a)
+    s_dec = (v_nom ** 2 - v_out ** 2) / (2 * a)
+    cruise = s_acc + s_dec <= L
+    v_top = np.where(cruise, v_nom, np.sqrt(np.maximum((2 * a * L + v_in ** 2 + v_out ** 2) / 2.0, 0.0)))
+    s_acc = np.where(cruise, s_acc, (v_top ** 2 - v_in ** 2) / (2 * a))
+    s_dec = np.where(cruise, s_dec, (v_top ** 2 - v_out ** 2) / (2 * a))
+    t_acc = (v_top - v_in) / a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_cr = np.where(v_top > 0, (L - s_acc - s_dec) / np.where(v_top > 0, v_top, 1.0), 0.0)
+    td = tau_s - t_acc - t_cr
+    t_dec = (v_top - v_out) / a
+    out = np.where(tau_s < t_acc, v_in * tau_s + 0.5 * a * tau_s ** 2,
+                   np.where(tau_s < t_acc + t_cr, s_acc + v_top * (tau_s - t_acc),
+                            np.where(td >= t_dec, L,
+                                     np.minimum(L, s_acc + v_top * t_cr + v_top * td - 0.5 * a * td ** 2))))
+    return np.where((L <= 0) | (tau_s <= 0), 0.0, out)
 
 
 class UndefinedTally:
@@ -36,14 +58,11 @@ class UndefinedTally:
             time: a change during a deceleration lands nearer the move's end)."""
             tt = np.asarray(tt, dtype=np.float64)
             m = np.clip(np.searchsorted(t0, tt, side="right") - 1, 0, len(t0) - 1)
-            along = np.empty(len(tt))
-            for i, (k, t) in enumerate(zip(m.tolist(), tt.tolist())):
-                row = rows[k]
-                length = float(L[k])
-                along[i] = distance_at(t - float(row["t0_s"]), length, float(row["accel_mm_s2"]),
-                                       float(row["v_in_mm_s"]), float(row["v_out_mm_s"]),
-                                       float(row["v_nom_mm_s"])) if is_ext[k] and length > 0 else 0.0
-            return s_start[m] + along
+            along = distances_at(tt - t0[m], L[m], rows["accel_mm_s2"][m].astype(np.float64),
+                                 rows["v_in_mm_s"][m].astype(np.float64),
+                                 rows["v_out_mm_s"][m].astype(np.float64),
+                                 rows["v_nom_mm_s"][m].astype(np.float64))
+            return s_start[m] + np.where(is_ext[m], along, 0.0)
 
         for q, r, plus in ((self.from_t_s, self.from_mm, 0.0), (self.to_t_s, self.to_mm, self.transition_mm)):
             if not q:

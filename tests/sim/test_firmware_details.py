@@ -198,3 +198,20 @@ def test_reprapfirmware_code_queue_empties_at_a_drain(make_profile):
 
 def test_marlin_has_no_code_queue(make_profile):
     assert "code_queue" not in simulate(_fan_pairs_file(20), make_profile(JD_PLANNER)).summary
+
+
+def test_distances_at_is_the_planners_distance_at_over_arrays():
+    import numpy as np
+    from gcodemag.sim.planner import distance_at
+    from gcodemag.sim.undefined import distances_at
+    rng = np.random.default_rng(13)
+    n = 2000
+    L = rng.uniform(0.01, 20, n)
+    a = rng.uniform(100, 5000, n)
+    v_nom = rng.uniform(1, 200, n)
+    v_in = v_nom * rng.uniform(0, 1, n)
+    v_out = v_nom * rng.uniform(0, 1, n)
+    tau = rng.uniform(-0.01, 0.5, n)
+    got = distances_at(tau, L, a, v_in, v_out, v_nom)
+    want = [distance_at(*x) for x in zip(tau, L, a, v_in, v_out, v_nom)]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
