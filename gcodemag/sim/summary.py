@@ -10,7 +10,7 @@ import numpy as np
 from . import planner as pl
 from .rows import POL_NAME
 from .sync import Switches
-from .thermal import Segment, ThermalIntegrator, coil_params, periodic_peak_c
+from .thermal import Segment, ThermalIntegrator, coil_params, periodic_peak_c, steady_state_c
 
 __all__ = ["summarise"]
 
@@ -251,8 +251,11 @@ def _thermal(core, total: float):
     # constant-duty steady state, understates the peak the coil reaches).
     on_duty = _largest_on_duty(switcher)
     window_s = float(limits["duty_window_s"])
-    ss = periodic_peak_c(p, on_duty, min(worst / on_duty, 1.0) if on_duty > 0 else 0.0,
-                         min(window_s, total) if total > 0 else window_s, r_th)
+    if worst >= on_duty - 1e-9:    # the worst window is on throughout: its constant steady state
+        ss = steady_state_c(p, worst, r_th)
+    else:
+        ss = periodic_peak_c(p, on_duty, worst / on_duty, min(window_s, total) if total > 0 else window_s,
+                             r_th)
     summary = {
         "coil_peak_c": res.peak_c, "coil_peak_t_s": res.peak_t_s, "coil_above_limit_s": res.above_s,
         "coil_first_above_t_s": res.first_above_t_s, "coil_end_c": res.end_temp_c,
