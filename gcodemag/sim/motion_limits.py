@@ -37,6 +37,10 @@ class Limits:
     retract_length_mm: float
     retract_speed_mm_s: float
     home_time_s: float
+    # G11 recovers retract_length_mm + unretract_extra_mm at unretract_speed_mm_s (None: the
+    # retract speed); set by the file's M207/M208/SET_RETRACTION (.fwretract)
+    unretract_extra_mm: float = 0.0
+    unretract_speed_mm_s: float | None = None
     # Klipper only (None / False elsewhere): toolhead.py minimum_cruise_ratio, and whether
     # SET_VELOCITY_LIMIT ACCEL_TO_DECEL still sets it (Klipper before commit 3ef760c18, 2025-08-04).
     min_cruise_ratio_r: float | None = None

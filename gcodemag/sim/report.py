@@ -43,6 +43,8 @@ LIMIT_ADVICE = {
 
 #: A line per figure of the summary, for ``check --explain``.
 FIGURES = {
+    "estimated time": "the print's time by the profile's planner, with each G28 charged the profile's "
+                      "home_time_s for a full homing (a third of it per axis homed: G28 X0 is one)",
     "fidelity": "share of the extruded filament (by E) laid down with the map's polarity",
     "misplaced": "bead length (and volume) laid with another polarity than the map's",
     "undefined after switches": "bead laid while the coil was still changing (the profile's "
@@ -54,8 +56,8 @@ FIGURES = {
     "domains reached": "map domains (region and stripe) the part's beads pass through; missing: ones "
                        "never laid with their polarity",
     "toggles": "coil state changes; duty: the share of time the coil is on (worst window too)",
-    "peak / steady": "the coil's hottest simulated temperature, and where it would settle at the "
-                     "worst duty",
+    "peak / steady": "the coil's hottest simulated temperature, and the peak it would reach if the "
+                     "worst duty window repeated (on, then off, window after window)",
 }
 
 
@@ -127,9 +129,13 @@ class CheckReport:
             from ..frame import Placement
             out.append("frame part: map " + Placement(tuple(s["frame_offset_mm"]),
                                                       s["frame_offset_source"]).text())
+        notes = []
+        if s.get("home_s"):
+            notes.append(f"incl. {s['home_s']:,.0f} s G28 homing")
+        if s["sync"] == "stop":
+            notes.append(f"coil stops {s['stops']:,}, adding {_no_neg_zero(s['stops_time_added_s']):,.1f} s")
         out.append(f"estimated time {format_time(s['total_time_s'])}"
-                   + (f" (coil stops {s['stops']:,}, adding {_no_neg_zero(s['stops_time_added_s']):,.1f} s)"
-                      if s["sync"] == "stop" else ""))
+                   + (f" ({'; '.join(notes)})" if notes else ""))
         if s.get("fidelity_r") is not None:
             b = s["boundaries"]
             out.append(f"placement: fidelity {s['fidelity_r']:.5f} by E, misplaced {s['misplaced_mm']:,.1f} "
@@ -161,6 +167,11 @@ class CheckReport:
                    f"{s['duty_window_s']:.0f} s window {s['duty_worst_r']:.3f}; peak {s['coil_peak_c']:.1f} "
                    f"C, above limit {s['coil_above_limit_s']:.0f} s, steady at worst duty "
                    f"{s['coil_steady_worst_c']:.1f} C")
+        cq = s.get("code_queue")
+        if cq and cq["waits"]:
+            out.append(f"RepRapFirmware code queue: {cq['waits']:,} of {cq['codes']:,} queued codes find its "
+                       f"{cq['places']} places full and wait (as few as {cq['fewest_moves_left']} moves still "
+                       f"queued then; the time it costs is not estimated)")
         if s["delayed_switches"] or s["dropped_switches"] or s["too_close_count"]:
             out.append(f"firmware gating: {s['too_close_count']} toggles closer than "
                        f"{s['min_interval_s']:g} s, {s['delayed_switches']} delayed, "
