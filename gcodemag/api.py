@@ -265,7 +265,8 @@ def _box_text(lo, hi) -> str:
 
 def _extrusion_bounds(path: str, name: str, prof: Profile):
     """(min (3,), max (3,)) of the file's extrusion moves, or None without any."""
-    from .gcode.reader import GcodeReader, Kind
+    from .gcode.moves import Kind
+    from .gcode.reader import GcodeReader
     reader = GcodeReader(file=name, firmware=prof.firmware)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     chunk: list[str] = []

@@ -19,7 +19,8 @@ import numpy as np
 from .errors import InputError
 from .gcode.features import NO_EXTRUSION_WHY, object_feature_mask
 from .gcode.header import HEADER_SCAN_LINES, Header, find_header, round_offset
-from .gcode.reader import GcodeReader, Kind
+from .gcode.moves import Kind
+from .gcode.reader import GcodeReader
 from .polemap.model import PoleMap
 
 __all__ = ["part_offset", "arc_bounds", "move_bounds", "Placement", "place_map", "map_name", "describe_placement",

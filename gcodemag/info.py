@@ -22,7 +22,8 @@ import numpy as np
 from .errors import InputError
 from .frame import move_bounds
 from .gcode.features import NO_EXTRUSION_WHY, object_feature_mask
-from .gcode.reader import FLAG_INCH, FLAG_REL_E, GcodeReader, Kind
+from .gcode.moves import FLAG_INCH, FLAG_REL_E, Kind
+from .gcode.reader import GcodeReader
 
 __all__ = ["FileInfo", "ObjectInfo", "info", "scan"]
 

@@ -151,7 +151,8 @@ def _innermost_mm(lines, centre_xy, file: str, firmware: str) -> float | None:
     """Least distance from the vertical axis through ``centre_xy`` to the object's extrusion
     (straight segments exactly; arcs by their end points)."""
     from .gcode.features import object_feature_mask
-    from .gcode.reader import GcodeReader, Kind
+    from .gcode.moves import Kind
+    from .gcode.reader import GcodeReader
     reader = GcodeReader(file=file, firmware=firmware)
     best = np.inf
     it = iter(lines)

@@ -16,7 +16,8 @@ from .coil import COIL_STATES, CoilMatcher
 from .errors import InputError
 from .gcode.arcs import arc_geometry
 from .gcode.features import PAUSE_CODES
-from .gcode.reader import GcodeReader, Kind
+from .gcode.moves import Kind
+from .gcode.reader import GcodeReader
 from .polemap.model import PoleMap
 from .profiles import Profile
 from .split import arc_pieces, joined, line_pieces

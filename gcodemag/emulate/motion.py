@@ -20,7 +20,7 @@ import math
 from collections.abc import Mapping
 
 from gcodemag.gcode.arcs import arc_geometry
-from gcodemag.gcode.reader import EMode
+from gcodemag.gcode.modes import EMode
 
 __all__ = ["MotionState", "DEFAULT_FEED_MM_MIN"]
 

@@ -19,7 +19,7 @@ from typing import Iterator
 import numpy as np
 
 from ..gcode.features import object_feature_mask
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 
 __all__ = ["Elements", "element_chunks", "MAX_ELEMENT_MM", "MOVES_PER_CHUNK"]
 

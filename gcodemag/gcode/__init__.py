@@ -7,7 +7,7 @@ only lexes (the streamer's protocol) should not load numpy through this package.
 import importlib
 
 _LAZY = {"lex": "lexer", "Words": "lexer",
-         "GcodeReader": "reader", "Chunk": "reader", "Kind": "reader", "MOVE_DTYPE": "reader"}
+         "GcodeReader": "reader", "Chunk": "reader", "Kind": "moves", "MOVE_DTYPE": "moves"}
 
 __all__ = list(_LAZY)
 

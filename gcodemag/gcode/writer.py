@@ -8,7 +8,7 @@ import numpy as np
 
 from .arcs import arc_geometry, arc_point
 from .lexer import lex, number_decimals
-from .reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE
+from .moves import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, MOVE_DTYPE
 
 __all__ = ["fmt_number", "split_e_relative", "split_relative", "line_ending", "piece_texts",
            "batch_piece_texts", "SPLIT_MARK"]

@@ -20,7 +20,8 @@ from typing import Iterable
 import numpy as np
 
 from ..gcode.features import NO_EXTRUSION_WHY, object_feature_mask
-from ..gcode.reader import GcodeReader, Kind
+from ..gcode.moves import Kind
+from ..gcode.reader import GcodeReader
 from ..polemap.model import POLARITY_CODE, PoleMap, polarity_codes
 from ..profiles import Profile
 

@@ -17,7 +17,7 @@ import re
 import numpy as np
 
 from ..errors import InputError
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from ..polemap.model import PoleMap
 from ..profiles import Profile
 from .data import POL_OFF, SEG_DTYPE, Toolpath, _finish

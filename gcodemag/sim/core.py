@@ -27,7 +27,8 @@ import math
 import numpy as np
 
 from ..coil import CoilMatcher
-from ..gcode.reader import GcodeReader, Kind
+from ..gcode.moves import Kind
+from ..gcode.reader import GcodeReader
 from ..gcode.features import PAUSE_CODES
 from ..profiles import Profile
 from . import planner as pl

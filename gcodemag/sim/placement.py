@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from .targets import TargetPlacer
 
 __all__ = ["classify", "flatten", "sequence", "overlay"]

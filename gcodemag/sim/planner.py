@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from ..profiles import Profile
 from ..gcode.arcs import arc_geometry
 

@@ -25,7 +25,9 @@ from typing import Iterable, Iterator
 
 from ..errors import InputError
 from ..gcode.header import HEADER_PREFIX
-from ..gcode.reader import EMode, GcodeReader, Kind
+from ..gcode.modes import EMode
+from ..gcode.moves import Kind
+from ..gcode.reader import GcodeReader
 from ..gcode.writer import line_ending
 from .gap import (CHANGE_COMMENTS, DROP, EPS_MM, MOTION_HEAD, REWRITE, SHORTEN, TEMP_CODES, TOWER_END,
                   TOWER_FEATURES, TOWER_START, GapLine, balance, decide_temperature)

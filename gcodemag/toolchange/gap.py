@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass
 
 from ..gcode.header import MARK
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 
 __all__ = ["GapLine", "KEEP", "DROP", "SHORTEN", "REWRITE", "decide_temperature", "balance"]
 

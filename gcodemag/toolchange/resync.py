@@ -11,7 +11,8 @@ import bisect
 
 from ..gcode.header import MARK
 from ..gcode.lexer import lex, number_decimals
-from ..gcode.reader import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, GcodeReader, Kind
+from ..gcode.moves import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ, Kind
+from ..gcode.reader import GcodeReader
 from ..gcode.writer import fmt_number, line_ending
 from .gap import E_WORD, EPS_MM, MOTION_HEAD, GapLine, code_part
 from .report import CleanReport

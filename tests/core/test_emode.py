@@ -1,7 +1,7 @@
 """G90/G91/M82/M83 and the E mode, per firmware (issue 11, item 5).
 
 The expectations in TABLE are worked out by hand from the firmware sources (see
-:class:`gcodemag.gcode.reader.EMode` for the files): Marlin 2 lets the later of G90/G91 and M82/M83
+:class:`gcodemag.gcode.modes.EMode` for the files): Marlin 2 lets the later of G90/G91 and M82/M83
 decide, Klipper makes E relative when either G91 or M83 is in force, RepRapFirmware only listens to
 M82/M83. Each sequence is followed by two moves ``G1 X1 E1`` / ``G1 X2 E1``: if E is relative the
 second one extrudes 1 mm, if absolute it extrudes nothing (E stays at 1).
@@ -16,7 +16,8 @@ import sys
 import pytest
 
 import gcodemag
-from gcodemag.gcode.reader import EMode, GcodeReader
+from gcodemag.gcode.modes import EMode
+from gcodemag.gcode.reader import GcodeReader
 
 R, A = "rel", "abs"
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from gcodemag.gcode.lexer import lex
-from gcodemag.gcode.reader import GcodeReader, Kind
+from gcodemag.gcode.moves import Kind
+from gcodemag.gcode.reader import GcodeReader
 
 from .oracle import CORPUS, SAMPLES
 

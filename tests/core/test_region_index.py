@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import gcodemag
-from gcodemag.gcode.reader import MOVE_DTYPE
+from gcodemag.gcode.moves import MOVE_DTYPE
 from gcodemag.polemap.shapes import TOL_MM
 from gcodemag.split import arc_pieces, line_pieces
 

@@ -33,7 +33,7 @@ from hypothesis import strategies as st
 
 import gcodemag
 from gcodemag.gcode.arcs import arc_geometry, arc_point
-from gcodemag.gcode.reader import MOVE_DTYPE
+from gcodemag.gcode.moves import MOVE_DTYPE
 from gcodemag.polemap.shapes import TOL_MM
 from gcodemag.split import arc_pieces, line_pieces
 

@@ -5,7 +5,7 @@ membership finds along every move."""
 import numpy as np
 import pytest
 
-from gcodemag.gcode.reader import Kind
+from gcodemag.gcode.moves import Kind
 from gcodemag.polemap import load_pole_map, parse_pole_map
 from gcodemag.sim.core import SIM_DTYPE
 from gcodemag.sim.placement import classify

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import gcodemag
-from gcodemag.gcode.reader import Kind
+from gcodemag.gcode.moves import Kind
 from gcodemag.io import read_text_lines
 from gcodemag.polemap import load_pole_map
 from gcodemag.profiles import load_profile

@@ -254,7 +254,7 @@ def test_lines_agree_with_dense_sampling_including_degenerate_beads():
 
 def test_arcs_agree_with_dense_sampling_flat_and_helical():
     from gcodemag.gcode.arcs import arc_geometry, arc_point
-    from gcodemag.gcode.reader import MOVE_DTYPE
+    from gcodemag.gcode.moves import MOVE_DTYPE
     pmap = parse_pole_map(MIXED)
     rng = np.random.default_rng(6)
     n = 300
@@ -314,7 +314,7 @@ def test_pieces_shorter_than_the_tolerance_are_not_targets():
 
 
 def test_coordinate_decimals_and_tolerance():
-    from gcodemag.gcode.reader import MOVE_DTYPE
+    from gcodemag.gcode.moves import MOVE_DTYPE
     m = np.zeros(3, dtype=MOVE_DTYPE)
     m["x1"], m["y1"], m["z1"] = [95.123, 10.5, 3.0], [1.25, 2.0, 7.0], [0.2, 0.4, 0.6]
     assert coordinate_decimals(m) == 3

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from gcodemag.coil import CoilMatcher
-from gcodemag.gcode.reader import GcodeReader, Kind
+from gcodemag.gcode.moves import Kind
+from gcodemag.gcode.reader import GcodeReader
 from gcodemag.gcode.features import NON_OBJECT_FEATURES
 from gcodemag.profiles import load_profile
 
