@@ -10,7 +10,7 @@ import numpy as np
 from ..errors import ParseError
 from .lexer import _col_of
 
-__all__ = ["arc_geometry", "arc_point", "arc_turns", "arc_centre", "check_on_circle", "MAX_ARC_P",
+__all__ = ["arc_geometry", "arc_geometries", "arc_point", "arc_turns", "arc_centre", "check_on_circle", "MAX_ARC_P",
            "ARC_RADIUS_SLACK_MM"]
 
 #: Marlin's bound on a G2/G3 P word (gcode/motion/G2_G3.cpp, ARC_P_CIRCLES).
@@ -34,6 +34,18 @@ def arc_geometry(x0, y0, x1, y1, cx, cy, clockwise: bool, turns: int = 0) -> tup
             sweep += 2 * math.pi
         sweep += 2 * math.pi * turns
     return r, a0, sweep
+
+
+def arc_geometries(rows: np.ndarray) -> np.ndarray:
+    """(n, 4) radius, start angle, signed sweep over every turn and length (mm, helical) of arc
+    move records (``MOVE_DTYPE`` rows with ``arc`` != 0), each exactly as :func:`arc_geometry` gives
+    it (math.atan2 and math.hypot: numpy's may differ in the last bit)."""
+    cols = [rows[k].tolist() for k in ("x0", "y0", "x1", "y1", "cx", "cy", "arc", "turns", "z0", "z1")]
+    out = [0.0] * len(rows)
+    for j, (x0, y0, x1, y1, cx, cy, arc, turns, z0, z1) in enumerate(zip(*cols)):
+        r, a0, sweep = arc_geometry(x0, y0, x1, y1, cx, cy, arc == 2, turns)
+        out[j] = (r, a0, sweep, math.hypot(abs(sweep) * r, z1 - z0))
+    return np.array(out, dtype=np.float64).reshape(len(rows), 4)
 
 
 def arc_point(cx, cy, r, a0, sweep, z0, z1, t):

@@ -36,7 +36,7 @@ __all__ = ["Chunk", "GcodeReader", "marks_features", "BOM"]
 
 _MOTION = {"G0": 0, "G1": 1, "G2": 2, "G3": 3}
 BOM = "\ufeff"  # UTF-8 byte-order mark, as Python decodes it
-_PLAIN_HEADS = ("G1 ", "G0 ")
+_PLAIN_HEADS = ("G1 ", "G0 ", "G2 ", "G3 ")
 _E_MODE = ("M82", "M83")
 _MODE_CODES = frozenset(("G90", "G91", "M82", "M83"))
 #: Codes whose effect on the reader goes beyond their event (not cached by text, see _event_line).
@@ -115,8 +115,9 @@ class GcodeReader:
         segments: list[np.ndarray] = []
         rows: list[tuple] = []           # records of the careful path, in order
         events: list[tuple[int, str, dict[str, str]]] = []
-        # Plain motion lines ("G1 X.. Y.. E..", no comment) are the bulk of every file: they are read
-        # in runs, in bulk (read_plain_run). Only the other lines are visited one by one.
+        # Plain motion lines ("G1 X.. Y.. E..", "G2 X.. Y.. I.. J.. E..", no comment) are the bulk of
+        # every file: they are read in runs, in bulk (read_plain_run). Only the other lines are
+        # visited one by one.
         n = len(lines)
         heads = _PLAIN_HEADS
         others = [i for i, raw in enumerate(lines) if not raw.startswith(heads) or ";" in raw]

@@ -97,6 +97,82 @@ def test_bulk_reader_equals_careful_reader(path):
         assert np.array_equal(a[name], b[name]), name
 
 
+def _read_both(text: str, chunk: int = 7):
+    """(moves, error text) of the bulk and the careful reader, fed ``chunk`` lines at a time."""
+    lines = text.splitlines(keepends=True)
+    out = []
+    for vectorised in (True, False):
+        r = GcodeReader(firmware="klipper")
+        r.vectorised = vectorised
+        moves, err = [], None
+        try:
+            for k in range(0, len(lines), chunk):
+                moves.append(r.read_chunk(lines[k:k + chunk]).moves)
+        except Exception as e:  # noqa: BLE001 - the two paths must fail alike
+            err = f"{type(e).__name__}: {e}"
+        out.append((np.concatenate(moves) if moves else None, err, r.pos, r.motion, r.feed_mm_s))
+    return out
+
+
+def test_bulk_arcs_equal_careful_arcs():
+    """G2/G3 lines are read in bulk too: random I/J arcs (partial and full circles, helical, with
+    comments, after G92 offsets, in both E modes) give what the lexer path gives, field by field."""
+    rng = np.random.default_rng(15)
+    text = ["G90", "M83", "G1 X0 Y0 Z0.2 F3000"]
+    x = y = 0.0
+    for k in range(400):
+        if k % 97 == 50:  # a G92 offset: the logical position is the one given
+            x, y = round(rng.uniform(-5, 5), 3), round(rng.uniform(-5, 5), 3)
+            text.append(f"G92 X{x:.3f} Y{y:.3f}")
+        if k % 131 == 70:
+            text.append("M82" if k % 2 else "M83")
+        cx, cy = x + rng.uniform(-20, 20), y + rng.uniform(-20, 20)
+        r = math.hypot(x - cx, y - cy)
+        a = math.atan2(y - cy, x - cx) + rng.choice([0.0, rng.uniform(-6, 6)])
+        nx, ny = round(cx + r * math.cos(a), 3), round(cy + r * math.sin(a), 3)
+        words = [rng.choice(["G2", "G3"]), f"X{nx:.3f}", f"Y{ny:.3f}", f"I{cx - x:.3f}", f"J{cy - y:.3f}"]
+        if rng.random() < 0.3:
+            words.append(f"Z{0.2 + 0.01 * k:.2f}")
+        if rng.random() < 0.8:
+            words.append(f"E{rng.uniform(-0.1, 1):.4f}")
+        if rng.random() < 0.2:
+            words.append(f"F{rng.integers(600, 6000)}")
+        line = " ".join(words) + (" ; arc" if rng.random() < 0.1 else "")
+        text += [line, f"G1 X{nx:.3f} Y{ny:.3f} E0.1"]
+        x, y = nx, ny
+    (a, err_a, *state_a), (b, err_b, *state_b) = _read_both("\n".join(text) + "\n")
+    assert err_a is None and err_b is None
+    arc = a["arc"] != 0
+    assert arc.sum() == 400
+    for name in a.dtype.names:
+        # A straight move's centre is no centre: the careful path leaves the G92 offset there.
+        keep = arc if name in ("cx", "cy") else slice(None)
+        assert np.array_equal(a[name][keep], b[name][keep]), name
+    assert state_a == state_b
+
+
+@pytest.mark.parametrize("arc, message", [
+    ("G2 X11 Y0 I0 J0 E1", "zero I/J centre offset"),
+    ("G2 X11 Y0 E1", "needs I/J or R"),
+    ("G2 X11.06 Y0 I5 J0", "not on the arc's circle"),      # radius 5.06 against 5: refused
+    ("G2 X11.05 Y0 I5 J0", None),                           # within the 0.05 mm (+ 1e-6 |cx|)
+    ("G2 X11.050006 Y0 I5 J0", "?"),                        # on the bound: both paths alike
+    ("G2 X11 Y0 I5 J0 P2", None),                           # P: read line by line
+    ("G3 X11 Y0 I5 J0 ; comment", None),                   # a commented arc: in the run too
+    ("G3 X11 Y0 I5 J0 E1e-1", None),                        # an exponent: line by line
+    ("G2 X1 Y0 I2000000 J0", "move out of range"),           # the centre is 2 km away
+])
+def test_bulk_arcs_refused_like_careful_arcs(arc, message):
+    text = f"G90\nG1 X0 Y0 Z0.2 F600\nG1 X1 Y0 E1\n{arc}\nG1 X5 Y5 E1\n"
+    (a, err_a, *state_a), (b, err_b, *state_b) = _read_both(text, chunk=10)
+    assert err_a == err_b
+    assert (err_a is None) if message is None else (message == "?" or message in err_a), err_a
+    if err_a is None:
+        for name in a.dtype.names:
+            assert np.array_equal(a[name], b[name]), name
+        assert state_a == state_b
+
+
 ORACLE_FILES = [p for p in FILES if "fullcontrol" not in p.name][:6]  # FullControl: E on every move
 
 
