@@ -14,7 +14,7 @@ import numpy as np
 
 from .coil import COIL_STATES, CoilMatcher
 from .errors import InputError
-from .gcode.arcs import arc_geometry
+from .gcode.arcs import arc_geometries
 from .gcode.features import PAUSE_CODES
 from .gcode.moves import Kind
 from .gcode.reader import GcodeReader
@@ -79,6 +79,7 @@ class ChunkAnalyser:
         ext = moves[moves["kind"] == Kind.EXTRUDE]
         doms = np.zeros(len(ext), dtype=np.int32)
         splits: dict[int, list] = {}
+        arc_geo = None
         if len(ext):
             is_arc = ext["arc"] != 0
             lr = np.nonzero(~is_arc)[0]
@@ -93,7 +94,8 @@ class ChunkAnalyser:
                     splits[int(lr[r])] = pieces
             if is_arc.any():
                 ar = np.nonzero(is_arc)[0]
-                d, sp = arc_pieces(self.map, ext[ar])
+                arc_geo = arc_geometries(ext[ar])
+                d, sp = arc_pieces(self.map, ext[ar], arc_geo)
                 doms[ar] = d
                 for r, pieces in sp.items():
                     splits[int(ar[r])] = pieces
@@ -126,7 +128,7 @@ class ChunkAnalyser:
             travel_mm = np.sqrt((tr["x1"] - tr["x0"]) ** 2 + (tr["y1"] - tr["y0"]) ** 2 +
                                 (tr["z1"] - tr["z0"]) ** 2)
         return ChunkAnalysis(chunk.first_line, ext["idx"], doms, splits, keys, ext[keys],
-                             move_lengths(ext), ext["e_mm"], specials, travel_idx, travel_mm,
+                             move_lengths(ext, arc_geo), ext["e_mm"], specials, travel_idx, travel_mm,
                              reader.offset_log[n_offsets:], coil_in=coil_in)
 
     def _refuse_coil_command(self, raw: str, line_no: int) -> InputError:
@@ -164,15 +166,15 @@ def merge_same_polarity(doms: np.ndarray, splits: dict[int, list], pol_of: list[
             summary.pieces_added += len(merged) - 1
 
 
-def move_lengths(rows) -> np.ndarray:
+def move_lengths(rows, arc_geo: np.ndarray | None = None) -> np.ndarray:
+    """Length (mm) of each move record, arcs along their sweep (``arc_geo``: their
+    ``arcs.arc_geometries``, in order, if known)."""
     dx = rows["x1"] - rows["x0"]
     dy = rows["y1"] - rows["y0"]
     dz = rows["z1"] - rows["z0"]
     length = np.sqrt(dx * dx + dy * dy + dz * dz)
     arcs = np.nonzero(rows["arc"] != 0)[0]
-    for j in arcs.tolist():
-        r = rows[j]
-        rad, _, sweep = arc_geometry(r["x0"], r["y0"], r["x1"], r["y1"], r["cx"], r["cy"],
-                                     r["arc"] == 2, int(r["turns"]))
-        length[j] = float(np.hypot(abs(sweep) * rad, dz[j]))
+    if len(arcs):
+        geo = arc_geometries(rows[arcs]) if arc_geo is None else arc_geo
+        length[arcs] = np.hypot(np.abs(geo[:, 2]) * geo[:, 0], dz[arcs])
     return length

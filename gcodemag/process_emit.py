@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from .gcode.arcwriter import batch_arc_piece_texts
 from .gcode.header import MARK
 from .gcode.marks import annotated
 from .gcode.writer import batch_piece_texts, line_ending, piece_texts
@@ -140,8 +141,10 @@ class CoilEmitter:
         events.sort()
         annotate = self.opt.annotate_moves
         # G92 shifts in the file: the general writer handles offsets
-        ready = batch_piece_texts(lines, splits, a.split_keys, a.split_recs, self.nl) \
-            if splits and len(self._offsets) == 1 else {}
+        ready = {}
+        if splits and len(self._offsets) == 1:
+            ready = batch_piece_texts(lines, splits, a.split_keys, a.split_recs, self.nl)
+            ready.update(batch_arc_piece_texts(lines, splits, a.split_keys, a.split_recs, self.nl))
         rec_at = {k: j for j, k in enumerate(a.split_keys.tolist())} if len(ready) < len(splits) \
             else {}
         stretch = -1 if self._carry is None else 0   # position in out where the stretch starts

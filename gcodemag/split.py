@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from .gcode.arcs import arc_geometry, arc_point
+from .gcode.arcs import arc_geometries, arc_geometry, arc_point
 from .polemap.model import PoleMap
 from .polemap.shapes import TOL_MM, Cylinder, MeshShape
 
@@ -255,8 +255,10 @@ def _merge(ts: list[float], ids: list[int]) -> Pieces:
     return pieces
 
 
-def arc_pieces(pmap: PoleMap, rows: np.ndarray) -> tuple[np.ndarray, dict[int, Pieces]]:
-    """Domains of arc moves (MOVE_DTYPE rows with arc != 0). Same return shape as line_pieces.
+def arc_pieces(pmap: PoleMap, rows: np.ndarray,
+               geo: np.ndarray | None = None) -> tuple[np.ndarray, dict[int, Pieces]]:
+    """Domains of arc moves (MOVE_DTYPE rows with arc != 0; ``geo`` their arcs.arc_geometries if
+    known). Same return shape as line_pieces.
 
     Every boundary that has a closed form is solved exactly on the arc, over all its turns: the
     map's planes (A cos a + B sin a = C on a flat arc; linear in t for a z-plane; between the
@@ -269,40 +271,38 @@ def arc_pieces(pmap: PoleMap, rows: np.ndarray) -> tuple[np.ndarray, dict[int, P
     out: dict[int, Pieces] = {}
     if n == 0:
         return dom, out
-    geo = np.array([_arc_geo(row) for row in rows], dtype=np.float64).reshape(n, 4)
+    geo = arc_geometries(rows) if geo is None else geo
     found = [_arc_plane_roots(pmap, rows, geo), _arc_wall_roots(pmap, rows, geo)]
     if _has_unsolved(pmap):
         found.append(_arc_sampled_changes(pmap, rows, geo))
     cand = np.concatenate(found)
+    tol_t = TOL_MM / np.maximum(geo[:, 3], 1e-12)
+    row_c = cand[:, 0].astype(np.int64)
+    cand = cand[(cand[:, 1] > tol_t[row_c]) & (cand[:, 1] < 1.0 - tol_t[row_c])]
     cand = cand[np.lexsort((cand[:, 1], cand[:, 0]))]
     split_at = np.searchsorted(cand[:, 0], np.arange(n + 1), side="left")
-    bounds = []
-    for j in range(n):
-        tol_t = TOL_MM / max(geo[j, 3], 1e-12)
-        ts = cand[split_at[j]:split_at[j + 1], 1]
-        ts = ts[(ts > tol_t) & (ts < 1.0 - tol_t)]
-        bounds.append(_dedupe([0.0, *ts.tolist(), 1.0], tol_t))
-    n_int = np.array([len(b) - 1 for b in bounds])
+    # Most arcs meet no boundary: one interval (0, 1) each; only the others are walked one by one.
+    bounds = {j: _dedupe([0.0, *cand[split_at[j]:split_at[j + 1], 1].tolist(), 1.0], tol_t[j])
+              for j in np.flatnonzero(split_at[1:] > split_at[:-1]).tolist()}
+    n_int = np.ones(n, dtype=np.int64)
+    for j, b in bounds.items():
+        n_int[j] = len(b) - 1
+    first = np.cumsum(n_int) - n_int
     row_of = np.repeat(np.arange(n), n_int)
-    ta = np.concatenate([b[:-1] for b in bounds])
-    tb = np.concatenate([b[1:] for b in bounds])
-    ids = pmap.domain_ids(_arc_points(rows[row_of], geo[row_of], (ta + tb) * 0.5)).tolist()
-    k = 0
-    for j, m in enumerate(n_int.tolist()):
-        pieces = _merge(bounds[j], ids[k:k + m])
-        k += m
+    ta, tb = np.zeros(len(row_of)), np.ones(len(row_of))
+    for j, b in bounds.items():
+        ta[first[j]:first[j] + n_int[j]] = b[:-1]
+        tb[first[j]:first[j] + n_int[j]] = b[1:]
+    ids = pmap.domain_ids(_arc_points(rows[row_of], geo[row_of], (ta + tb) * 0.5))
+    dom[:] = ids[first]
+    ids = ids.tolist()
+    for j, b in bounds.items():
+        pieces = _merge(b, ids[first[j]:first[j] + n_int[j]])
         if len(pieces) > 1:
             out[j] = pieces
         else:
             dom[j] = pieces[0][2]
     return dom, out
-
-
-def _arc_geo(row) -> tuple[float, float, float, float]:
-    """(radius, start angle, signed sweep over every turn, length mm) of one arc row."""
-    r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
-                                row["arc"] == 2, int(row["turns"]))
-    return r, a0, sweep, math.hypot(abs(sweep) * r, row["z1"] - row["z0"])
 
 
 def _arc_points(rows: np.ndarray, geo: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -347,11 +347,26 @@ _ARC_PAIRS = 1 << 16
 
 
 def _arc_bounds(rows: np.ndarray, geo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A box around each arc's whole circle and its z range (a superset of the arc): (n, 3) x 2."""
-    r = geo[:, 0]
-    lo = np.column_stack([rows["cx"] - r, rows["cy"] - r, np.minimum(rows["z0"], rows["z1"])])
-    hi = np.column_stack([rows["cx"] + r, rows["cy"] + r, np.maximum(rows["z0"], rows["z1"])])
-    return lo, hi
+    """A box around each arc: its end points and the circle's axis extremes its sweep passes, and its
+    z range, grown by _ANCHOR_MM against rounding ((n, 3) x 2). Only the planes and walls of regions
+    whose bounds meet it can change the domain along the arc."""
+    r, a0, sweep = geo[:, 0], geo[:, 1], geo[:, 2]
+    cx, cy = rows["cx"], rows["cy"]
+    xs = [cx + r * np.cos(a0), cx + r * np.cos(a0 + sweep)]
+    ys = [cy + r * np.sin(a0), cy + r * np.sin(a0 + sweep)]
+    lo_a = np.minimum(a0, a0 + sweep)
+    hi_a = np.maximum(a0, a0 + sweep)
+    full = np.abs(sweep) >= 2 * math.pi
+    for q, (ux, uy) in enumerate(((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))):
+        ang = q * math.pi / 2
+        # the first angle of this extreme at or above lo_a: is it within the sweep?
+        within = full | (ang + np.ceil((lo_a - ang) / (2 * math.pi)) * 2 * math.pi <= hi_a)
+        xs.append(np.where(within, cx + r * ux, xs[0]))
+        ys.append(np.where(within, cy + r * uy, ys[0]))
+    X, Y = np.array(xs), np.array(ys)
+    lo = np.column_stack([X.min(axis=0), Y.min(axis=0), np.minimum(rows["z0"], rows["z1"])])
+    hi = np.column_stack([X.max(axis=0), Y.max(axis=0), np.maximum(rows["z0"], rows["z1"])])
+    return lo - _ANCHOR_MM, hi + _ANCHOR_MM
 
 
 def _arc_plane_roots(pmap: PoleMap, rows: np.ndarray, geo: np.ndarray) -> np.ndarray:

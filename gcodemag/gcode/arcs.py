@@ -10,8 +10,8 @@ import numpy as np
 from ..errors import ParseError
 from .lexer import _col_of
 
-__all__ = ["arc_geometry", "arc_geometries", "arc_point", "arc_turns", "arc_centre", "check_on_circle", "MAX_ARC_P",
-           "ARC_RADIUS_SLACK_MM"]
+__all__ = ["arc_geometry", "arc_geometries", "arc_point", "arc_turns", "arc_centre", "check_on_circle",
+           "MAX_ARC_P", "ARC_RADIUS_SLACK_MM"]
 
 #: Marlin's bound on a G2/G3 P word (gcode/motion/G2_G3.cpp, ARC_P_CIRCLES).
 MAX_ARC_P = 100
@@ -41,10 +41,21 @@ def arc_geometries(rows: np.ndarray) -> np.ndarray:
     move records (``MOVE_DTYPE`` rows with ``arc`` != 0), each exactly as :func:`arc_geometry` gives
     it (math.atan2 and math.hypot: numpy's may differ in the last bit)."""
     cols = [rows[k].tolist() for k in ("x0", "y0", "x1", "y1", "cx", "cy", "arc", "turns", "z0", "z1")]
-    out = [0.0] * len(rows)
-    for j, (x0, y0, x1, y1, cx, cy, arc, turns, z0, z1) in enumerate(zip(*cols)):
-        r, a0, sweep = arc_geometry(x0, y0, x1, y1, cx, cy, arc == 2, turns)
-        out[j] = (r, a0, sweep, math.hypot(abs(sweep) * r, z1 - z0))
+    out = []
+    atan2, hypot, turn = math.atan2, math.hypot, 2 * math.pi
+    for x0, y0, x1, y1, cx, cy, arc, turns, z0, z1 in zip(*cols):  # arc_geometry, inlined
+        r = hypot(x0 - cx, y0 - cy)
+        a0 = atan2(y0 - cy, x0 - cx)
+        sweep = atan2(y1 - cy, x1 - cx) - a0
+        if arc == 2:
+            if sweep >= -1e-12:
+                sweep -= turn
+            sweep -= turn * turns
+        else:
+            if sweep <= 1e-12:
+                sweep += turn
+            sweep += turn * turns
+        out.append((r, a0, sweep, hypot(abs(sweep) * r, z1 - z0)))
     return np.array(out, dtype=np.float64).reshape(len(rows), 4)
 
 

@@ -120,7 +120,10 @@ class GcodeReader:
         # visited one by one.
         n = len(lines)
         heads = _PLAIN_HEADS
-        others = [i for i, raw in enumerate(lines) if not raw.startswith(heads) or ";" in raw]
+        # An R or P arc is no plain line: it is read on its own (in a run it would send the whole
+        # run to the careful path).
+        others = [i for i, raw in enumerate(lines) if not raw.startswith(heads) or ";" in raw
+                  or (raw[1] in "23" and ("R" in raw or "P" in raw))]
         motion = np.ones(n, dtype=bool)      # the lines a run reads (commented ones added below)
         motion[others] = False
         others.append(n)
@@ -150,7 +153,8 @@ class GcodeReader:
             if not raw.strip():
                 text[i] = ""
                 continue
-            if raw.startswith(heads):  # a motion line with a comment: the run reads its code
+            if raw.startswith(heads) and not (raw[1] in "23" and ("R" in raw or "P" in raw)):
+                # a motion line with a comment: the run reads its code
                 if run_start < 0:
                     run_start, run_feature = i, self.feature
                 motion[i] = True

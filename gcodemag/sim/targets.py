@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from ..gcode.arcs import arc_geometry, arc_point
+from ..gcode.arcs import arc_geometries, arc_point
 from ..polemap.shapes import _ON_MM, Box, Cylinder, MeshShape, Prism
 from .bounds import box_membership_bound, halfspace_ray_mm, membership_bound
 
@@ -286,13 +286,7 @@ class TargetPlacer:
     def arcs(self, recs: np.ndarray, tol_mm: float = 0.0) -> tuple[np.ndarray, dict[int, Pieces]]:
         """G2/G3 beads (the reader's move records with ``arc`` != 0, helical in Z too); same answer
         shape as :meth:`lines`."""
-        n = len(recs)
-        geo = np.zeros((n, 4))
-        for j, row in enumerate(recs):
-            r, a0, sweep = arc_geometry(row["x0"], row["y0"], row["x1"], row["y1"], row["cx"], row["cy"],
-                                        row["arc"] == 2, int(row["turns"]))
-            geo[j] = r, a0, sweep, math.hypot(abs(sweep) * r, row["z1"] - row["z0"])
-        r, a0, sweep, length = geo.T
+        r, a0, sweep, length = arc_geometries(recs).T
         cx, cy, z0, z1 = (recs[k].astype(float) for k in ("cx", "cy", "z0", "z1"))
         blo, bhi = _arc_boxes(cx, cy, r, a0, sweep, z0, z1)
 

@@ -192,13 +192,14 @@ def test_arc_pieces_hold_one_domain_each(data):
     """Arcs have no simple dense reference; instead every piece holds one domain: points sampled
     inside each piece (away from its ends by the splitter's tolerance) all take the piece's domain
     by walking every region, and neighbouring pieces differ."""
-    from gcodemag.split import _arc_geo, _arc_points
+    from gcodemag.gcode.arcs import arc_geometries
+    from gcodemag.split import _arc_points
     pmap = random_map(data, 8, 25)
     rng = np.random.default_rng(data.draw(st.integers(0, 2**31)))
     rows = arc_rows(rng, 40)
     dom, splits = arc_pieces(pmap, rows)
     for j in range(len(rows)):
-        geo = np.array(_arc_geo(rows[j]))
+        geo = arc_geometries(rows[j:j + 1])[0]
         pieces = splits.get(j, [(0.0, 1.0, int(dom[j]))])
         tol = 2 * TOL_MM / max(geo[3], 1e-12)
         for (t0, t1, d), nxt in zip(pieces, pieces[1:] + [None]):
