@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..gcode.arcs import arc_geometry
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from .junctions import jd_junction, jerk_junction, klipper_junction, safe_speed
 from .motion_limits import Limits
 

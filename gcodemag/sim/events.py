@@ -14,7 +14,8 @@ import numpy as np
 
 from ..coil import CoilMatcher
 from ..gcode.features import PAUSE_CODES
-from ..gcode.reader import GcodeReader, Kind
+from ..gcode.moves import Kind
+from ..gcode.reader import GcodeReader
 from ..profiles import Profile
 from . import motion_limits as ml
 from .block_statics import block_statics, new_prev

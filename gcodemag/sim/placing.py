@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from .accumulate import TopN
 from .boundary_match import BoundaryMatcher
 from .domain_tally import DomainTally

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 from .planner import make_planner
 from .accumulate import GrowingArray
 from .events import EventReader, ReadChunk
