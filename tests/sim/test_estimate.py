@@ -1,9 +1,15 @@
-"""Time estimates against PrusaSlicer's own (`; estimated printing time (normal mode) =`), +-5 %."""
+"""Time estimates against PrusaSlicer's own (`; estimated printing time (normal mode) =`), within 1 %
+(issue 13) on every PrusaSlicer sample, whose machine limits are in the file.
+
+PrusaSlicer's estimate gives no time to G10/G11 (GCodeProcessor::process_G10/process_G11 only mark a
+retraction for the viewer), while the firmware moves the extruder: on the firmware-retraction sample
+the comparison leaves out the check's own G10/G11 moves (35 of them, about 2 s of 116 s)."""
 
 import re
 
 import pytest
 
+from gcodemag.gcode.moves import Kind
 from gcodemag.io import read_text_lines
 from gcodemag.sim import simulate
 
@@ -37,9 +43,14 @@ def test_within_five_percent_of_prusaslicer(name, base, make_profile):
     prof = make_profile("[planner]\nhome_time_s = 0\n", extends=base)
     lines = read_text_lines(str(SAMPLES / f"{name}.gcode"))
     assert any(raw.startswith("M201") for raw in lines)  # the limits are in the file
-    ours = simulate(lines, prof, file=name).total_time_s
+    res = simulate(lines, prof, file=name)
+    mv = res.moves
+    fw = (mv["kind"] == Kind.FW_RETRACT) | (mv["kind"] == Kind.FW_UNRETRACT)
+    assert fw.any() == (name == "prusaslicer_bar_fwretract")
+    ours = res.total_time_s - float((mv["t1_s"][fw] - mv["t0_s"][fw]).sum())
     theirs = _prusa_estimate_s(lines)
-    assert ours == pytest.approx(theirs, rel=0.05), (ours, theirs)
+    # PrusaSlicer prints whole seconds: half a second of its rounding on top of the 1 %
+    assert abs(ours - theirs) <= 0.01 * theirs + 0.5, (ours, theirs)
 
 
 def test_layers_and_line_ranges_cover_the_print(make_profile):
