@@ -90,11 +90,25 @@ class TargetPlacer:
         def hull(rows, s):
             return blo[rows], bhi[rows]
 
-        return self._trace(length, point, hull, None, tol_mm, arc_centres=(cx, cy))
+        def stretch_box(s0):
+            # the box of the sub-arc the tracer looks at (s0 to length - s0), grown by rounding's
+            # worth so that every point arc_point gives on it lies inside
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t0 = np.where(length > 0, s0 / length, 0.0)
+            t1 = 1.0 - t0
+            lo, hi = _arc_boxes(cx, cy, r, a0 + sweep * t0, sweep * (t1 - t0),
+                                z0 + (z1 - z0) * t0, z0 + (z1 - z0) * t1)
+            pad = 1e-12 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)) + r[:, None])
+            return lo - pad, hi + pad
 
-    def _trace(self, length, point, hull, u, tol_mm, start_box=None, arc_centres=None):
+        return self._trace(length, point, hull, None, tol_mm, arc_centres=(cx, cy),
+                           stretch_box=stretch_box)
+
+    def _trace(self, length, point, hull, u, tol_mm, start_box=None, arc_centres=None,
+               stretch_box=None):
         """``start_box``: the beads' boxes, hull(all, 0), when the caller has them at hand;
-        ``arc_centres``: (cx, cy) per bead for arcs."""
+        ``arc_centres``: (cx, cy) per bead for arcs; ``stretch_box(s0)``: for arcs, the boxes of the
+        stretch traced (straight beads: the box of its two ends)."""
         m = len(length)
         domain_ids = self.pmap.domain_ids
         allr = np.arange(m)
@@ -122,6 +136,8 @@ class TargetPlacer:
             traced &= ~regions.constant_over_box(pb, pr, np.minimum(q0, q1), np.maximum(q0, q1), m)
         else:
             dom = domain_ids(q0).astype(np.int64)
+            if stretch_box is not None:
+                traced &= ~regions.constant_over_box(pb, pr, *stretch_box(s0), m)
         # active beads: rows, their position s, current domain, stall counter
         rows = allr[traced]
         s = s0[rows]

@@ -116,3 +116,56 @@ def test_the_shortcut_takes_most_beads_of_a_processed_layer():
     assert seen["const"].all()
     assert pieces == {}
     assert [pmap.polarity_of[d] for d in dom] == ["N", "S", "N"]
+
+
+@st.composite
+def board_and_arcs(draw):
+    from gcodemag.gcode.moves import MOVE_DTYPE
+    n = draw(st.integers(2, 4))
+    cell = draw(st.sampled_from([1.0, 2.5, 4.0]))
+    extent = n * cell
+    band = None
+    if draw(st.booleans()):
+        band = (draw(st.sampled_from("xyz")), [0.25 * extent, 0.25 * extent, 0.5],
+                [0.75 * extent, 0.75 * extent, 1.5])
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    m = 80
+    grid = np.arange(n + 1) * cell
+    c = rng.uniform(0, extent, (m, 2))
+    r = rng.uniform(0.1, cell, m)
+    a0 = rng.uniform(0, 2 * np.pi, m)
+    a1 = a0 + rng.uniform(-4, 4, m)
+    # arcs that start on a face (the pieces of a processed file): centre placed so that the start
+    # point's x lies on a grid line
+    k = m // 3
+    x_face = rng.choice(grid, k)
+    c[:k, 0] = x_face - r[:k] * np.cos(a0[:k])
+    recs = np.zeros(m, dtype=MOVE_DTYPE)
+    recs["cx"], recs["cy"] = c[:, 0], c[:, 1]
+    recs["x0"], recs["y0"] = c[:, 0] + r * np.cos(a0), c[:, 1] + r * np.sin(a0)
+    recs["x0"][:k] = x_face
+    recs["x1"], recs["y1"] = c[:, 0] + r * np.cos(a1), c[:, 1] + r * np.sin(a1)
+    recs["z0"] = rng.choice([0.0, 0.5, 1.0, 1.5, 2.0, 0.7], m)
+    recs["z1"] = np.where(np.arange(m) % 4 == 0, recs["z0"] + 0.3, recs["z0"])
+    recs["arc"] = np.where(a1 < a0, 2, 3)
+    return _checkerboard(n, cell, band), recs
+
+
+@SETTINGS
+@given(board_and_arcs())
+def test_box_shortcut_changes_no_arc_answer(case):
+    from gcodemag.gcode.arcs import arc_geometries, arc_point
+    pmap, recs = case
+    dom, pieces = TargetPlacer(pmap).arcs(recs)
+    full = TargetPlacer(pmap)
+    full.regions.constant_over_box = lambda pb, pr, hlo, hhi, m: np.zeros(m, dtype=bool)
+    dom_full, pieces_full = full.arcs(recs)
+    assert np.array_equal(dom, dom_full)
+    assert pieces == pieces_full
+    r, a0, sweep, L = arc_geometries(recs).T
+
+    def p_of(k, t):
+        q = recs[k]
+        return arc_point(q["cx"], q["cy"], r[k], a0[k], sweep[k], q["z0"], q["z1"], t)
+
+    assert _oracle_errors(pmap, p_of, L, dom, pieces) == []
