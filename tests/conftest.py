@@ -4,6 +4,11 @@ from typing import Any, NamedTuple
 
 import pytest
 
+# One BLAS thread per test process (before anything imports numpy; child processes inherit it).
+# OpenBLAS otherwise starts a thread per core for every matrix product, and on a 2-core machine
+# those threads spin while they wait: the point-in-polytope oracles cost three times the CPU.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SAMPLES = ROOT / "samples"
 CORPUS = ROOT / "tests" / "corpus"

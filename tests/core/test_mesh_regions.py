@@ -54,16 +54,31 @@ def sphere(tmp_path, subdivisions: int, name: str):
 
 
 class _Convex(Shape):
-    """Oracle solid: a convex polytope by its face planes (closed, 1e-9 mm slack as the shapes)."""
+    """Oracle solid: a convex polytope by its face planes (closed, 1e-9 mm slack as the shapes).
+
+    Only points in the shell between the faces' inner radius and the vertices' outer radius (about
+    the centroid) need the planes: nearer is inside every face plane, and farther than the outer
+    radius grown by the slack is outside one. That shell is thin for a sphere's mesh."""
+
+    SLACK_MM = 1e-9
 
     def __init__(self, mesh, offset):
         self.n = mesh.face_normals
         self.d = np.einsum("ij,ij->i", self.n, mesh.triangles[:, 0]) + self.n @ offset
+        self.c = mesh.vertices.mean(axis=0) + offset
+        r_in = float(np.min(self.d - self.n @ self.c))   # > 0: the centroid is inside
+        r_out = float(np.max(np.linalg.norm(mesh.vertices + offset - self.c, axis=1)))
+        # {n.x <= d + slack} is the polytope scaled about c by at most 1 + slack / r_in
+        self.r_in = r_in * (1 - 1e-12)
+        self.r_out = r_out * (1 + self.SLACK_MM / r_in) * (1 + 1e-12)
 
     def contains(self, pts):
-        out = np.empty(len(pts), dtype=bool)
-        for a in range(0, len(pts), 2000):
-            out[a:a + 2000] = np.max(pts[a:a + 2000] @ self.n.T - self.d, axis=1) <= 1e-9
+        r = np.linalg.norm(pts - self.c, axis=1)
+        out = r <= self.r_in
+        shell = np.flatnonzero(~out & (r <= self.r_out))
+        for a in range(0, len(shell), 2000):
+            k = shell[a:a + 2000]
+            out[k] = np.max(pts[k] @ self.n.T - self.d, axis=1) <= self.SLACK_MM
         return out
 
 
