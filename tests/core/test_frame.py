@@ -122,16 +122,17 @@ def test_a_bed_map_header_has_no_offset(tmp_path):
 
 # -- check agrees with process, for every part-frame case ---------------------------------------------
 @pytest.fixture(scope="module")
-def part_frame_runs(tmp_path_factory):
+def part_frame_runs(tmp_path_factory, processed):
     """Every part-frame case (each sample with its map, the corpus arc files and the D shape with the
-    bar map) processed, and processed again with --reprocess: [(source, map, [(file, summary), ...])]."""
+    bar map) processed, and processed again with --reprocess: [(source, map, [(file, summary), ...])].
+    The first pass is the session's run of that file and map (the sample tests read it too)."""
     tmp = tmp_path_factory.mktemp("part_frame")
     cases = [(p, map_for(p.name)) for p in sorted(SAMPLES.glob("*.gcode"))]
     cases += [(p, BAR_MAP) for p in arc_inputs(tmp)]
     runs = []
     for src, pmap in cases:
-        out, again = tmp / (src.stem + ".mag.gcode"), tmp / (src.stem + ".re.gcode")
-        s = gcodemag.process(str(src), pmap, output=str(out), jobs=1)
+        out, s, _ = processed(src, pmap, jobs=1)
+        again = tmp / (src.stem + ".re.gcode")
         s_re = gcodemag.process(str(out), pmap, output=str(again), reprocess=True, jobs=1)
         runs.append((src, pmap, [(out, s), (again, s_re)]))
     return runs

@@ -1,8 +1,9 @@
-"""Shared inputs of the field tests: the PrusaSlicer samples processed by the real command, and
+"""Shared inputs of the field tests: the PrusaSlicer samples processed with their maps, and
 hand-written G-code whose moments are known by hand."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -28,15 +29,16 @@ def gcodemag_cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="session")
-def processed(tmp_path_factory) -> dict[str, Path]:
-    """bar (SNNS), capsule (NSSN/SNNS) and capsule8 (NSSNNSSN), by ``gcodemag process``."""
+def processed(tmp_path_factory, processed) -> dict[str, Path]:
+    """bar (SNNS), capsule (NSSN/SNNS) and capsule8 (NSSNNSSN), processed with the defaults (the
+    session's runs, which other tests read too), under the names the field reports print."""
     d = tmp_path_factory.mktemp("field_processed")
     out = {}
     for name, src, pmap in (("bar", "prusaslicer_bar.gcode", BAR_MAP),
                             ("capsule", "prusaslicer_capsule.gcode", CAPSULE_MAP),
                             ("capsule8", "prusaslicer_capsule.gcode", CAPSULE8_MAP)):
         target = d / f"{name}.mag.gcode"
-        gcodemag_cli("process", str(SAMPLES / src), "--pole-map", str(pmap), "-o", str(target))
+        shutil.copyfile(processed(SAMPLES / src, pmap).path, target)
         out[name] = target
     return out
 

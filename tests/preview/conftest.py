@@ -1,10 +1,10 @@
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
 
-import gcodemag
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "samples"
@@ -13,14 +13,15 @@ CAPSULE_MAP = SAMPLES / "capsule-nssn-snns.toml"
 
 
 @pytest.fixture(scope="session")
-def processed(tmp_path_factory) -> dict[str, Path]:
-    """The bar and capsule samples processed with their maps (made once per test session)."""
+def processed(tmp_path_factory, processed) -> dict[str, Path]:
+    """The bar and capsule samples processed with their maps (the session's runs, which other tests
+    read too), under the names the previews print."""
     d = tmp_path_factory.mktemp("processed")
     out = {}
     for name, src, pmap in (("bar", "prusaslicer_bar.gcode", BAR_MAP),
                             ("capsule", "prusaslicer_capsule.gcode", CAPSULE_MAP)):
         target = d / f"{name}.mag.gcode"
-        gcodemag.process(str(SAMPLES / src), str(pmap), output=str(target))
+        shutil.copyfile(processed(SAMPLES / src, pmap).path, target)
         out[name] = target
     return out
 

@@ -8,7 +8,6 @@ import pathlib
 
 import pytest
 
-import gcodemag
 from gcodemag.sim import check
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -36,9 +35,8 @@ def _param(src, pmap):
 
 
 @pytest.mark.parametrize("src,pmap", [_param(s, m) for s, m in CASES])
-def test_processed_file_realises_its_map(tmp_path, src, pmap):
-    out = tmp_path / "out.gcode"
-    gcodemag.process(str(src), str(pmap), output=str(out))
+def test_processed_file_realises_its_map(processed, src, pmap):
+    out = processed(src, pmap).path   # the run tests/core/test_samples.py reads too
     report = check(str(out), str(pmap), min_fidelity=MIN_FIDELITY)
     s = report.summary
     assert s["fidelity_r"] >= MIN_FIDELITY, (s["fidelity_r"], s["worst_moves"][:3])
