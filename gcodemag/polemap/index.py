@@ -112,7 +112,9 @@ class RegionIndex:
         ok = np.all((hi[rows] >= self.lo[regs] - _ON_MM) & (lo[rows] <= self.hi[regs] + _ON_MM),
                     axis=1)
         rows, regs = rows[ok], regs[ok]
-        key = np.unique(rows * len(self.lo) + regs)
+        # sorted, repeats dropped: np.unique hashes first (numpy >= 2.3), many times slower here
+        key = np.sort(rows * len(self.lo) + regs)
+        key = key[np.diff(key, prepend=-1) != 0]   # keys are >= 0
         return key // len(self.lo), key % len(self.lo)
 
     def _grid_pairs(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
