@@ -1,5 +1,8 @@
+import fcntl
+import hashlib
 import os
 import pathlib
+import pickle
 from typing import Any, NamedTuple
 
 import pytest
@@ -38,12 +41,30 @@ def processed(tmp_path_factory):
     checks); processing is deterministic, so they share one run. Options left at None are the
     defaults, and the default jobs is one process for a file under 2 MB (documented), so those
     calls share a run too. The output is for reading only: a test that changes it copies it first.
+    Under pytest-xdist the workers share the runs through one folder (a lock per run).
     """
     import gcodemag
     from gcodemag.api import AUTO_JOBS_MIN_BYTES
 
-    folder = tmp_path_factory.mktemp("processed")
+    if os.environ.get("PYTEST_XDIST_WORKER"):   # the workers' base folders share a parent
+        folder = tmp_path_factory.getbasetemp().parent / "processed"
+        folder.mkdir(exist_ok=True)
+    else:
+        folder = tmp_path_factory.mktemp("processed")
     runs = {}
+
+    def make(key, options) -> Processed:
+        name = hashlib.sha1(repr(key).encode()).hexdigest()[:12] + "-" + pathlib.Path(key[0]).stem
+        out, made = folder / f"{name}.gcode", folder / f"{name}.pickle"
+        with open(folder / f"{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)       # another worker may be making this run
+            if made.exists():
+                return Processed(out, *pickle.loads(made.read_bytes()))
+            before = _FORKS[0]
+            summary = gcodemag.process(key[0], key[1], output=str(out), **options)
+            run = Processed(out, summary, _FORKS[0] - before)
+            made.write_bytes(pickle.dumps(run[1:]))
+            return run
 
     def run(src, pole_map, **options):
         options = {k: v for k, v in options.items() if v is not None}
@@ -51,10 +72,7 @@ def processed(tmp_path_factory):
             del options["jobs"]
         key = (str(src), None if pole_map is None else str(pole_map), tuple(sorted(options.items())))
         if key not in runs:
-            out = folder / f"{len(runs)}-{pathlib.Path(src).stem}.gcode"
-            before = _FORKS[0]
-            summary = gcodemag.process(str(src), key[1], output=str(out), **options)
-            runs[key] = Processed(out, summary, _FORKS[0] - before)
+            runs[key] = make(key, options)
         return runs[key]
 
     return run
