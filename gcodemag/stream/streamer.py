@@ -4,8 +4,9 @@ The scheduling loop: the calling thread runs the protocol (:class:`gcodemag.stre
 and blocks on a single event queue until a line arrives (the reader thread of
 :class:`gcodemag.stream.transport.SerialTransport` posts them), a deadline passes, or a request comes
 (:meth:`Streamer.cancel`, :meth:`~Streamer.pause`, :meth:`~Streamer.resume`, from any thread or a
-signal handler). Nothing polls in a loop. Pausing switches the coil off and resuming restores it, at
-the duty it had. Stopping is :mod:`gcodemag.stream.safety`'s job.
+signal handler; :mod:`gcodemag.stream.events`). Nothing polls in a loop. Pausing switches the coil
+off and resuming restores it, at the duty it had (:mod:`gcodemag.stream.pausing`). Stopping is
+:mod:`gcodemag.stream.safety`'s job.
 
 The streamer installs no signal handlers and never reads the terminal: the ``gcodemag stream``
 command maps Ctrl-C, signals and keys to these requests (:mod:`gcodemag.cli.terminal`), and a
@@ -23,6 +24,7 @@ from gcodemag.errors import GcodemagError, StreamError
 from gcodemag.coil import DEFAULT_COIL_COMMANDS, CoilTracker
 from gcodemag.stream.config import DEFAULT_CANCEL_SCRIPT, StreamConfig
 from gcodemag.stream.connection import Connection
+from gcodemag.stream.events import Events
 from gcodemag.stream.link import Ack, Outgoing, ProtocolFault
 from gcodemag.stream.pausing import Pausing
 from gcodemag.stream.progress import Progress
@@ -36,7 +38,7 @@ from gcodemag.stream.transport import LinkLost, SerialTransport, WireLog
 __all__ = ["Streamer", "stream"]
 
 
-class Streamer(Connection, Pausing, SafetySequence):
+class Streamer(Events, Connection, Pausing, SafetySequence):
     """Sends G-code lines to a printer and keeps the coil safe.
 
     Parameters
@@ -96,20 +98,6 @@ class Streamer(Connection, Pausing, SafetySequence):
         self._last_progress_s = 0.0
         self._source_done = False
         self._ran = False
-
-    # -- requests (any thread, or a signal handler: SimpleQueue.put is reentrant) ----------------
-
-    def cancel(self, reason: str = "cancelled") -> None:
-        """Stop the job safely. Safe to call from any thread."""
-        self._events.put(("cancel", reason))
-
-    def pause(self) -> None:
-        """Stop sending and switch the coil off. Safe to call from any thread."""
-        self._events.put(("pause",))
-
-    def resume(self) -> None:
-        """Restore the coil state and carry on. Safe to call from any thread."""
-        self._events.put(("resume",))
 
     # -- main entry -------------------------------------------------------------------------------
 
@@ -209,68 +197,6 @@ class Streamer(Connection, Pausing, SafetySequence):
         for line in self._coil.commands_for(state, duty_r):
             self._coil.feed(line)
             self._proto.submit(line, Sent(role, self._coil.state), kind="safety", oob=True)
-
-    # -- waiting and events -----------------------------------------------------------------------
-
-    def _wait(self, deadline_s: float | None) -> None:
-        """Block until an event arrives or the deadline (or the next progress tick) passes."""
-        now = self._now()
-        limit = None if deadline_s is None else max(0.0, deadline_s - now)
-        if self._on_progress is not None and self._state in ("streaming", "paused"):
-            tick = self.config.progress_interval_s
-            limit = tick if limit is None else min(limit, tick)
-        try:
-            event = self._events.get(timeout=limit) if limit is None or limit > 0 else self._events.get_nowait()
-        except queue.Empty:
-            self._progress()
-            return
-        self._handle(event)
-        while True:
-            try:
-                event = self._events.get_nowait()
-            except queue.Empty:
-                break
-            self._handle(event)
-        self._progress()
-
-    def _drain_events(self) -> None:
-        while True:
-            try:
-                event = self._events.get_nowait()
-            except queue.Empty:
-                return
-            self._handle(event)
-
-    def _handle(self, event: tuple) -> None:
-        kind = event[0]
-        if kind == "rx":
-            if event[1] != self._link.generation:
-                return
-            first: Abort | None = None
-            for text in event[3]:
-                # the rest of the batch still counts (Klipper acks the line it refused with "!!")
-                try:
-                    self._receive(text, event[2])
-                except Abort as stop:
-                    first = first or stop
-            if first is not None:
-                raise first
-        elif kind == "lost":
-            if event[1] == self._link.generation:
-                raise Abort(f"link lost: {event[2]}", "reconnect", "disconnect")
-        elif kind == "cancel":
-            self._request_cancel(event[1])
-        elif kind == "pause":
-            self._request_pause()
-        elif kind == "resume":
-            self._resume()
-
-    def _request_cancel(self, reason: str) -> None:
-        if self._state in ("stopping",):
-            self._hurry = True
-            self._message("second cancel: sending the coil-off line raw and leaving")
-            return
-        raise Abort(reason, "inband", "cancel")
 
     def _receive(self, text: str, at_s: float) -> None:
         self._log("<", text, at_s)

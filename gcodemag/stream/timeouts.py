@@ -10,8 +10,10 @@ it works on the link's in-flight transmissions and send pointer, which the state
 
 from __future__ import annotations
 
+import re
+
 from gcodemag.stream.link import ProtocolFault
-from gcodemag.stream.wire import POLL_COMMAND
+from gcodemag.stream.wire import POLL_COMMAND, command_text
 
 __all__ = ["AckTimeouts"]
 
@@ -69,6 +71,12 @@ class AckTimeouts:
         if keepalive > 0 and (self.busy_seen or self._timeouts_in_row == 0):
             return keepalive + self.config.keepalive_margin_s
         return self.config.long_command_timeout_s
+
+    def _follow_m113(self, command: str) -> None:
+        # Marlin gcode/host/M113.cpp: S<seconds> sets host_keepalive_interval, capped at 60; S0 disables
+        m = re.search(r"\bS\s*(\d+)", command_text(command).upper())
+        if m:
+            self._keepalive_s = float(min(int(m.group(1)), 60))
 
     def _append_poll(self, now_s: float) -> None:
         # A numbered M105 is a probe: accepted, its "ok T:" proves every earlier line was taken;
