@@ -9,13 +9,13 @@ the coil on.
 
 Unchanged lines are copied in slices; work is done only at the events. Output since the last
 extrusion is held back (the "stretch"), since the coil-off after the file's last extrusion, or
-before a long travel, goes at its start.
+before a long travel, goes at its start. Where a long travel's coil-off goes is
+:mod:`gcodemag.process_travel`'s job.
 """
 
 from __future__ import annotations
 
 import bisect
-import math
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from .gcode.writer import batch_piece_texts, line_ending, piece_texts
 from .process_analysis import ChunkAnalysis, merge_same_polarity
 from .process_options import ProcessOptions
 from .process_summary import ProcessSummary, tally
+from .process_travel import TravelCoilOff
 from .profiles import Profile
 
 __all__ = ["CoilEmitter"]
@@ -32,7 +33,7 @@ __all__ = ["CoilEmitter"]
 _AFTER_LAST = "after the last extrusion"
 
 
-class CoilEmitter:
+class CoilEmitter(TravelCoilOff):
     """Writes the chunks back in order, inserting the profile's coil commands.
 
     ``pols`` and ``labels``: each domain's polarity and its name for the coil lines' comments (the
@@ -236,45 +237,6 @@ class CoilEmitter:
         self._stretch_state = state_at_stretch
         self._stretch_why = why
         return out[:stretch]
-
-    def _long_travels(self, tidx, lens, idx, limit, on_in=()) -> list[tuple[int, float, int]]:
-        """(line where the off goes, travel mm, next row) for every gap between extrusions longer
-        than limit; ``tidx``, ``lens``: line index and length of the chunk's travel moves. The off
-        goes right after the gap's last input coil command that can switch the coil on (``on_in``,
-        sorted line indices), if there is one, else right after the extrusion."""
-        # Each gap's length is math.fsum of its moves' lengths (the travel begun in the previous
-        # chunk carried as its parts, not their sum): correctly rounded whatever the grouping, so
-        # the off and the "travel of N mm" text do not depend on where a chunk ends.
-        lens = lens.tolist() if hasattr(lens, "tolist") else list(lens)
-        out = []
-        bounds = [-1] + list(idx)
-        for k in range(len(bounds)):
-            a = bounds[k]
-            b = bounds[k + 1] if k + 1 < len(bounds) else None
-            lo = int(np.searchsorted(tidx, a, side="right"))
-            if b is None:
-                self._carry_travel_parts.extend(lens[lo:])
-                break
-            parts = lens[lo:int(np.searchsorted(tidx, b))]
-            if k == 0:
-                parts = self._carry_travel_parts + parts
-                self._carry_travel_parts = []
-            dist = math.fsum(parts)
-            j = bisect.bisect_left(on_in, b) - 1
-            last_on = on_in[j] if j >= 0 and on_in[j] > a else None
-            if k == 0:
-                if dist > limit and last_on is not None:
-                    out.append((last_on + 1, dist, k))  # the input switched the coil in this chunk
-                elif dist > limit and self._carry is not None and self._stretch_state != "off":
-                    # The travel began in the previous chunk: switch off at the held-back start.
-                    # Pause coil-offs held back after it are then moot (as within one chunk).
-                    self._drop_carry_offs()
-                    self._carry[:0] = self._off_lines(f"travel of {dist:.1f} mm")
-                    self._stretch_state = "off"
-                continue
-            if dist > limit:
-                out.append((a + 1 if last_on is None else last_on + 1, dist, k))
-        return out
 
     def _piece_texts(self, raw: str, row, pieces) -> list[str]:
         offset = _offset_at(self._offsets, int(row["line"]))
