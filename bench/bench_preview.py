@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 import gcodemag  # noqa: E402
 from gcodemag.gcode.reader import GcodeReader  # noqa: E402
-from gcodemag.io import open_gcode_lines  # noqa: E402
+from gcodemag.files.inputs import open_gcode_lines  # noqa: E402
 from gcodemag.preview import preview  # noqa: E402
 
 # The bench block is 120 x 120 x 30 mm centred at (100, 100): lower half striped along X, upper along Y.

@@ -15,8 +15,8 @@ from .gcode.header import header_text, round_offset
 from .gcode.reader import marks_features
 import numpy as np
 
-from .io import (Outputs, check_input, input_files, json_text, open_gcode_lines, spooled,
-                 write_json)
+from .files.inputs import check_input, open_gcode_lines, spooled
+from .files.outputs import Outputs, input_files, json_text, write_json
 from .polemap import PoleMap, resolve_map
 from .gcode.marks import restore_lines
 from .process import Processor

@@ -179,7 +179,7 @@ def describe_placement(path: str, pole_map=None, profile=None) -> str | None:
     """One line saying where a part-frame map goes for ``path`` (for ``stream``): with
     ``pole_map`` (processed on the fly) the offset ``process`` computes; without, the offset in the
     file's header. None for a bed-frame map or a file whose header has no offset."""
-    from .io import open_gcode_lines
+    from .files.inputs import open_gcode_lines
     if pole_map is None:
         with open_gcode_lines(path) as lines:
             header = find_header(lines)

@@ -327,7 +327,7 @@ def info(path: str, profile=None, *, estimate: bool = True) -> FileInfo:
     estimate : bool
         Also simulate the file for the estimated time (a second pass).
     """
-    from .io import open_gcode_lines
+    from .files.inputs import open_gcode_lines
     from .profiles import resolve_profile
     prof = resolve_profile(profile)
     with open_gcode_lines(path) as lines:

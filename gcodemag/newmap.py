@@ -96,7 +96,7 @@ def new_map(file: str | None = None, *, extent_mm: Sequence[float] | None = None
         if output != "-" and os.path.isfile(output) and not force:
             raise InputError("exists: a map you may have edited is kept; give another name or --force",
                              file=output)
-        from .io import Outputs, input_files
+        from .files.outputs import Outputs, input_files
         with Outputs(input_files(file)) as outs:
             outs.add(output, "pole map").write([text])
     return text
@@ -115,7 +115,7 @@ def _extent(extent_mm, frame: str):
 
 def _fit(file: str, frame: str, grow_mm: float, profile, *, want_bore: bool):
     from .info import scan
-    from .io import open_gcode_lines
+    from .files.inputs import open_gcode_lines
     from .profiles import resolve_profile
     prof = resolve_profile(profile)
     with open_gcode_lines(file) as lines:

@@ -40,7 +40,8 @@ def test_nothing_below_the_cli_imports_it():
 
 def test_the_reader_of_imports_sees_every_form():
     source = ("import gcodemag.process\nfrom gcodemag import api\ndef f():\n    from ..frame import part_offset\n"
-              "    from . import lexer\nclass C:\n    def g(self):\n        import gcodemag.io as io\n")
+              "    from . import lexer\nclass C:\n    def g(self):\n"
+              "        import gcodemag.files.inputs as inputs\n")
     found = imports(PKG / "gcode" / "example.py", source)
     assert {"gcodemag.process", "gcodemag.api", "gcodemag.frame", "gcodemag.frame.part_offset",
-            "gcodemag.gcode.lexer", "gcodemag.io"} <= found
+            "gcodemag.gcode.lexer", "gcodemag.files.inputs"} <= found

@@ -64,7 +64,7 @@ def _register_stream() -> None:
 
 def _stream_process(input, pole_map, profile):
     from ..api import process_iter, resolve_map, resolve_profile
-    from ..io import check_input
+    from ..files.inputs import check_input
     # Bad paths fail here, before the port is opened (the lines are made as they are sent).
     check_input(input, "G-code file")
     return process_iter(input, resolve_map(pole_map), profile=resolve_profile(profile))

@@ -34,7 +34,8 @@ def check_command(file, pole_map, profile, json_path, min_fidelity, every_lines,
     The placement is judged against the --pole-map. Exit 0 when every limit of the profile passes,
     1 when one fails, 2 on bad input.
     """
-    from ..io import Outputs, check_input, input_files, json_text
+    from ..files.inputs import check_input
+    from ..files.outputs import Outputs, input_files, json_text
     from ..sim import check as run
     check_input(file, "G-code file")
     # the JSON is staged before the file is read (its folder proven writable, not an input)
@@ -67,7 +68,7 @@ def coil_fit(csv_path, profile, fan):
     (or resistance_ohm); the --profile gives the figures the file lacks (current, R20, alpha).
     Prints the profile lines to paste.
     """
-    from ..io import check_input
+    from ..files.inputs import check_input
     from ..profiles import resolve_profile
     from ..sim.fit import fit_coil, read_heating_csv
     check_input(csv_path, "CSV file")

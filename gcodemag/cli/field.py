@@ -57,7 +57,8 @@ def field_command(files, pole_maps, profile, model, tilt_deg, frame, m0_ka_m, li
     from ..field import compare_text, field
     from ..field.evaluate import SWITCH_MM
     from ..field.render import check_picture_path
-    from ..io import Outputs, check_input, input_files, json_text
+    from ..files.inputs import check_input
+    from ..files.outputs import Outputs, input_files, json_text
     if len(pole_maps) not in (0, 1, len(files)):
         raise InputError(f"give --pole-map once, or once per file ({len(files)}), not {len(pole_maps)} times")
     maps = list(pole_maps) * len(files) if len(pole_maps) == 1 else (list(pole_maps) or [None] * len(files))

@@ -14,7 +14,7 @@ import threading
 import click
 
 from ..errors import GcodemagError
-from ..io import display_name, remove_spools
+from ..files.inputs import display_name, remove_spools
 from . import exitcodes
 
 __all__ = ["MainGroup", "Terminated"]

@@ -19,7 +19,8 @@ def info_command(file, profile, as_json, no_time):
     part-frame map goes, and the estimated time (the profile gives the firmware's E-mode rule and
     the timing)."""
     from ..info import info
-    from ..io import check_input, json_text
+    from ..files.inputs import check_input
+    from ..files.outputs import json_text
     check_input(file, "G-code file")
     fi = info(file, profile, estimate=not no_time)
     if as_json:

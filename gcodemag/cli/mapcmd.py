@@ -62,7 +62,7 @@ def new_command(file, extent_mm, stripes, halves, stripe_axis, polarity, shape, 
       gcodemag map new capsule.gcode --shape shell --halves z SNNS NSSN -o capsule.toml
       gcodemag map new capsule.gcode --shape shell --stripes z NSSNNSSN -o capsule8.toml
     """
-    from ..io import check_input
+    from ..files.inputs import check_input
     from ..newmap import new_map
     if file is not None:
         check_input(file, "G-code file")

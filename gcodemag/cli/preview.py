@@ -31,7 +31,8 @@ def preview_command(file, pole_map, profile, output, layer, z_mm, layers, side_a
 
     With --pole-map the map's domains are drawn and beads that disagree with it highlighted.
     """
-    from ..io import Outputs, check_input, input_files, readable_path
+    from ..files.inputs import check_input, readable_path
+    from ..files.outputs import Outputs, input_files
     from ..preview import preview as run
     check_input(file, "G-code file")
     # refuse an output that names an input, or that cannot be written, before any work

@@ -1,11 +1,11 @@
 """A progress bar with ETA for long commands on a terminal (tqdm), fed without touching the readers.
 
-A watcher thread polls :func:`gcodemag.io.reading_progress` (the operating system's position in the
-input being read) a few times a second and moves a tqdm bar, which appears only once the command
-has run for ``GCODEMAG_PROGRESS_DELAY_S`` seconds (2 by default), so short commands print nothing.
-Nothing is shown unless stderr is a terminal, nor when a slicer runs gcodemag as its
-post-processing script (PrusaSlicer and its forks set ``SLIC3R_PP_OUTPUT_NAME``), nor with
-``GCODEMAG_PROGRESS=0``.
+A watcher thread polls :func:`gcodemag.files.read_progress.reading_progress` (the operating
+system's position in the input being read) a few times a second and moves a tqdm bar, which appears
+only once the command has run for ``GCODEMAG_PROGRESS_DELAY_S`` seconds (2 by default), so short
+commands print nothing. Nothing is shown unless stderr is a terminal, nor when a slicer runs
+gcodemag as its post-processing script (PrusaSlicer and its forks set ``SLIC3R_PP_OUTPUT_NAME``),
+nor with ``GCODEMAG_PROGRESS=0``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def input_progress(label: str, stream=None) -> Iterator[None]:
         return
     from tqdm import tqdm
 
-    from ..io import reading_progress
+    from ..files.read_progress import reading_progress
     delay_s = float(os.environ.get("GCODEMAG_PROGRESS_DELAY_S", "2"))
     # Polled a few times a second; more often when the bar is due at once (a short delay).
     poll_s = min(_POLL_S, max(delay_s / 10.0, 0.02))

@@ -119,7 +119,8 @@ def _add_stream(group, resolve, process_input, estimate_time, describe_placement
         Without --profile, a file that `process` wrote is streamed with the profile its header
         names (the coil commands it holds are that profile's).
         """
-        from gcodemag.io import Outputs, readable_path
+        from gcodemag.files.inputs import readable_path
+        from gcodemag.files.outputs import Outputs
         from gcodemag.stream.config import StreamConfig
         from gcodemag.stream.link import ProtocolConfig
         from gcodemag.stream.source import scan
@@ -254,7 +255,7 @@ def _add_emulate(group, resolve) -> None:
                         reconnect_after_s, coil_log_path, run_for_s):
         """Run a Marlin-like virtual printer on a pseudo-terminal and print its path."""
         from gcodemag.emulate import EmulatorConfig, Faults, VirtualPrinter
-        from gcodemag.io import Outputs
+        from gcodemag.files.outputs import Outputs
 
         prof = resolve(profile)
         Outputs({"profile": profile}).probe(coil_log_path, "coil log")

@@ -78,7 +78,7 @@ def field(path: str, pole_map: str | os.PathLike | PoleMap | None = None,
         Longest element along a bead.
     """
     from ..api import resolve_map, resolve_profile
-    from ..io import check_input, open_gcode_lines
+    from ..files.inputs import check_input, open_gcode_lines
     from ..sim import simulate
     if path == "-":
         raise InputError("field reads a file, not stdin")

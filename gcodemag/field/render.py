@@ -53,7 +53,7 @@ def field_figure(result, *, palette: str | None = None, title: str | None = None
 
 def write_picture(result, output: str, *, palette: str | None = None) -> None:
     """Write the figure through a temporary file beside ``output`` (no half-written pictures)."""
-    from ..io import write_through_temporary
+    from ..files.outputs import write_through_temporary
     check_picture_path(output)
     fig = field_figure(result, palette=palette)
     write_through_temporary(output, lambda tmp: save_figure(fig, tmp))

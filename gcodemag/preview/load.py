@@ -47,7 +47,7 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
 
     ``pole_map`` as loaded (a frame="part" map is placed by the simulator, as ``process`` does).
     """
-    from ..io import open_gcode_lines
+    from ..files.inputs import open_gcode_lines
     from ..sim import simulate
     with open_gcode_lines(path) as lines:
         res = simulate(lines, profile, pole_map, file=path, with_stop_baseline=False)
@@ -135,7 +135,7 @@ def _has_arcs(path: str) -> bool:
 
     from ..errors import ParseError
     from ..gcode.lexer import lex
-    from ..io import ENCODING, ERRORS
+    from ..files.inputs import ENCODING, ERRORS
     with open(path, "rb") as f:
         try:
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)

@@ -12,7 +12,7 @@ from ..gcode.features import NO_EXTRUSION_WHY
 from ..polemap import PoleMap
 from ..profiles import Profile
 from .data import Toolpath
-from ..io import write_through_temporary
+from ..files.outputs import write_through_temporary
 from .load import load_toolpath
 
 __all__ = ["preview", "PreviewResult", "parse_layers", "FORMATS"]

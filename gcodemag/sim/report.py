@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..io import open_gcode_lines
+from ..files.inputs import open_gcode_lines
 from ..polemap.model import PoleMap
 from ..profiles import Profile
 from .timeline import SimResult, run

@@ -59,7 +59,7 @@ def install_cura(folder: str | os.PathLike | None = None, *, command: list[str] 
     else:
         target_dir = Path(folder)
     target_dir.mkdir(parents=True, exist_ok=True)
-    from ..io import atomic_write
+    from ..files.outputs import atomic_write
     target = target_dir / SCRIPT_NAME
     atomic_write(str(target), [cura_script_text(command)])
     return target

@@ -15,7 +15,7 @@ from gcodemag.frame import arc_bounds, part_offset, place_map
 from gcodemag.gcode.arcs import arc_geometry, arc_point
 from gcodemag.gcode.header import HEADER_PREFIX, find_header
 from gcodemag.gcode.reader import GcodeReader
-from gcodemag.io import open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
 from gcodemag.polemap import load_pole_map
 from gcodemag.preview.load import load_toolpath
 from gcodemag.sim import check

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 
 import gcodemag
-from gcodemag.io import open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
 from gcodemag.preview import load_toolpath, preview
 from gcodemag.preview.data import collect
 from gcodemag.preview.style import PALETTES, hex_to_rgb

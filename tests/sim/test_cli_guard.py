@@ -8,7 +8,7 @@ from click.testing import CliRunner
 
 import gcodemag
 from gcodemag.errors import CheckError, InputError
-from gcodemag.io import read_text_lines
+from gcodemag.files.inputs import read_text_lines
 from gcodemag.polemap import load_pole_map
 from gcodemag.sim import check, evaluate_limits, simulate
 from gcodemag.cli.check import check_command, coil_group

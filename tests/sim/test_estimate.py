@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from gcodemag.io import read_text_lines
+from gcodemag.files.inputs import read_text_lines
 from gcodemag.sim import simulate
 
 from .conftest import SAMPLES

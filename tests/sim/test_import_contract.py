@@ -27,10 +27,10 @@ def test_the_contract_sees_imports_in_every_form():
         "    from . import planner\n"
         "class C:\n"
         "    def g(self):\n"
-        "        import gcodemag.io as io\n")
+        "        import gcodemag.files.inputs as inputs\n")
     found = imports(PKG / "sim" / "example.py", source)
     assert {"gcodemag.process", "gcodemag.api", "gcodemag.split", "gcodemag.process_analysis"} <= found
-    assert {"gcodemag.sim.planner", "gcodemag.io"} <= found
+    assert {"gcodemag.sim.planner", "gcodemag.files.inputs"} <= found
     assert _forbidden("gcodemag.process_emit") and not _forbidden("gcodemag.profiles")
 
 

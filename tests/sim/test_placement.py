@@ -5,7 +5,7 @@ import pytest
 
 import gcodemag
 from gcodemag.gcode.reader import Kind
-from gcodemag.io import read_text_lines
+from gcodemag.files.inputs import read_text_lines
 from gcodemag.polemap import load_pole_map
 from gcodemag.profiles import load_profile
 from gcodemag.sim import simulate

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from gcodemag.api import resolve_map, resolve_profile
-from gcodemag.io import open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
 from gcodemag.polemap import PoleMap
 from gcodemag.frame import part_offset
 from gcodemag.process import Processor

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import gcodemag
 from gcodemag.api import resolve_profile
 from gcodemag.errors import GcodemagError
-from gcodemag.io import open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
 from gcodemag.polemap import parse_pole_map, PoleMap
 from gcodemag.process import Processor
 from gcodemag.process_options import ProcessOptions

@@ -9,7 +9,7 @@ import pytest
 import gcodemag
 from gcodemag.api import resolve_profile
 from gcodemag.errors import InputError, ParseError
-from gcodemag.io import open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
 from gcodemag.polemap import parse_pole_map
 from gcodemag.process import Processor
 from gcodemag.process_options import ProcessOptions

@@ -27,7 +27,8 @@ from click.testing import CliRunner
 import gcodemag
 from gcodemag.cli import main as cli_main
 from gcodemag.errors import GcodemagError
-from gcodemag.io import atomic_write, open_gcode_lines
+from gcodemag.files.inputs import open_gcode_lines
+from gcodemag.files.outputs import atomic_write
 from gcodemag.process import ProcessOptions
 
 from .support import (BAR, CAPSULE, LINUX_FORK, PIPE_BUF, ROOT, SAMPLES, _FORKS, _KILL_NEXT_CHILD,
