@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 from gcodemag.cli import main
-from gcodemag.profiles import BOUNDS, SCHEMA, _NUM
+from gcodemag.profile_schema import BOUNDS, SCHEMA, _NUM
 
 from .oracle import SAMPLES
 

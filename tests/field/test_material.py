@@ -9,7 +9,8 @@ import pytest
 
 from gcodemag.errors import ProfileError
 from gcodemag.field.material import material_from_profile
-from gcodemag.profiles import SCHEMA, list_profiles, load_profile
+from gcodemag.profile_schema import SCHEMA
+from gcodemag.profiles import list_profiles, load_profile
 
 from .conftest import ROOT
 
