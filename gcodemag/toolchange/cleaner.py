@@ -7,7 +7,7 @@ The slice holds what a second physical extruder would need and this printer must
   it (the E of the part's extrusions is unchanged; see :func:`gcodemag.toolchange.gap.balance`);
 - wipe-tower / prime-tower moves (PrusaSlicer ``;TYPE:Wipe tower``, OrcaSlicer/Bambu
   ``; FEATURE: Prime tower``, Cura ``;TYPE:PRIME-TOWER``) up to the next feature comment, and the
-  travel to the tower - with a warning naming the setting;
+  travel to the tower - with a warning naming the setting (:mod:`gcodemag.toolchange.tower`);
 - temperatures addressed to a tool other than the one printing (``M104 T1 S175`` while T0 prints,
   Cura's standby ``M104 T0 S0`` while T1 prints). The real nozzle is T0 and it always follows the
   *printing* tool: a command addressed to the printing tool T1 is rewritten without the T word;
@@ -27,15 +27,15 @@ from ..errors import InputError
 from ..gcode.header import HEADER_PREFIX
 from ..gcode.reader import EMode, GcodeReader, Kind
 from ..gcode.writer import line_ending
-from .gap import (CHANGE_COMMENTS, DROP, EPS_MM, MOTION_HEAD, REWRITE, SHORTEN, TEMP_CODES, TOWER_END,
-                  TOWER_FEATURES, TOWER_START, GapLine, balance, decide_temperature)
-from .report import TOWER_SETTINGS, CleanReport, RemovedBlock
+from .gap import CHANGE_COMMENTS, DROP, EPS_MM, REWRITE, SHORTEN, TEMP_CODES, GapLine, balance, decide_temperature
+from .report import CleanReport, RemovedBlock
 from .resync import Resync
+from .tower import WipeTower
 
 __all__ = ["ToolChangeCleaner"]
 
 
-class ToolChangeCleaner:
+class ToolChangeCleaner(WipeTower):
     """Removes from a multi-tool slice what a one-nozzle printer must not do (see the module docs).
 
     Parameters
@@ -136,24 +136,7 @@ class ToolChangeCleaner:
         """Tower runs, the active tool, the E mode and the original position at G92 lines."""
         raw = ln.raw
         if raw[:1] == ";":
-            text = raw.strip()
-            if ln.code == ";TYPE":
-                name = ln.words[""].lower()
-                slicer = next((s for k, s in TOWER_FEATURES.items() if k in name), None)
-                if slicer is None:
-                    self._tower = 0
-                elif not self._tower:
-                    self._start_tower(slicer, ln.no)
-            elif ln.code == ";LAYER" or text.startswith(";TIME_ELAPSED:"):
-                self._tower = 0  # a tower never outlives its layer (nor eats the end G-code)
-            elif text.startswith(TOWER_START) and not self._tower:
-                self._start_tower("prusaslicer" if text.startswith("; CP") else "orca", ln.no)
-                self._tower_by_marker = True
-            ln.tower = self._tower
-            # A tower under a feature comment lasts until the next feature: PrusaSlicer prints the
-            # tower's brim and sparse layers after "; CP ... END", still under ;TYPE:Wipe tower.
-            if self._tower and self._tower_by_marker and text.startswith(TOWER_END):
-                self._tower = 0
+            self._tower_comment(ln, raw.strip())
         else:
             ln.tower = self._tower
         if ln.tower:
@@ -176,15 +159,6 @@ class ToolChangeCleaner:
         ln.rel_e = self._modes.rel_e
         if ln.row is not None:
             self._last_row = (ln.row, None)
-
-    def _start_tower(self, slicer: str, line_no: int) -> None:
-        self._tower_by_marker = False
-        self._towers += 1
-        self._tower = self._towers
-        self._tower_slicer = slicer
-        self._tower_ranges.setdefault(slicer, [0, 0])
-        if not self._tower_ranges[slicer][0]:
-            self._tower_ranges[slicer][0] = line_no
 
     # -- deciding ----------------------------------------------------------------------------------
     def _close_gap(self, closing: GapLine | None) -> Iterator[str]:
@@ -227,27 +201,6 @@ class ToolChangeCleaner:
         if closing is not None:
             self._write(closing, out)
         yield from out
-
-    def _travel_to_tower(self, gap: list[GapLine], start: int) -> None:
-        """The slicer travels to the tower before its feature comment: those travels go too."""
-        for ln in reversed(gap[:start]):
-            if ln.tower:
-                break
-            r = ln.row
-            if r is None:
-                if ln.raw[:1] != ";" and MOTION_HEAD.match(ln.raw):
-                    break  # a motion line that moves nothing: leave the search to be safe
-                continue
-            if r["kind"] == Kind.TRAVEL:
-                ln.action, ln.reason = DROP, "wipe/prime tower"
-            elif r["kind"] not in (Kind.RETRACT, Kind.UNRETRACT):
-                break
-
-    def _tower_line(self, ln: GapLine) -> None:
-        if ln.row is not None or (ln.raw[:1] != ";" and MOTION_HEAD.match(ln.raw)):
-            ln.action, ln.reason = DROP, "wipe/prime tower"
-        elif ln.code in TEMP_CODES:
-            decide_temperature(ln, ln.tool if ln.tool >= 0 else 0, self._nl)
 
     # -- writing -----------------------------------------------------------------------------------
     def _write(self, ln: GapLine, out: list[str]) -> None:
@@ -296,13 +249,7 @@ class ToolChangeCleaner:
             b.e_mm = round(b.e_mm, 6)
             if len(b.excerpt) > 80:
                 b.excerpt = b.excerpt[:77] + "..."
-        if self._tower_ranges:
-            self.report.wipe_tower = True
-            for slicer, (lo, hi) in self._tower_ranges.items():
-                n = sum(b.lines for b in self.report.blocks if b.reason == "wipe/prime tower")
-                self.report.warnings.append(
-                    f"{self.file}:{lo}-{hi}: the slice has a wipe/prime tower ({n} lines removed); a "
-                    f"one-nozzle print does not need it - switch it off in {TOWER_SETTINGS[slicer]}")
+        self._tower_warnings()
         unknown = sorted(self._seen_tools - self.tools)
         if unknown and self.tools:
             self.report.warnings.append(
