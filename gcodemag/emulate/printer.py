@@ -8,6 +8,7 @@ command blocks, ``start`` and a banner when it boots (also when the port is open
 DTR), coil commands with a time-stamped coil-state log, and seeded fault injection.
 
 Its parts: :mod:`~gcodemag.emulate.link` (the pty and the transmit queue),
+:mod:`~gcodemag.emulate.connection` (a pty per connection, its receive thread, drops and reconnects),
 :mod:`~gcodemag.emulate.receive` (receive buffer, checks, command buffer; framing in
 :mod:`~gcodemag.emulate.framing`), :mod:`~gcodemag.emulate.firmware` (running commands; timing in
 :mod:`~gcodemag.emulate.motion`) and :mod:`~gcodemag.emulate.faults`. This module starts them, runs the
@@ -25,24 +26,23 @@ Units: times in seconds (``_s``), lengths in mm, feed rates in mm/min as in G-co
 
 from __future__ import annotations
 
-import errno
 import os
-import select
 import threading
 import time
 from collections.abc import Callable
 
 from gcodemag.emulate.config import EmulatorConfig
+from gcodemag.emulate.connection import PtyConnection
 from gcodemag.emulate.faults import FaultInjector
 from gcodemag.emulate.firmware import Firmware
-from gcodemag.emulate.link import TIOCPKT_FLUSHREAD, PtyLink, Transmitter
+from gcodemag.emulate.link import PtyLink, Transmitter
 from gcodemag.emulate.receive import CommandQueue
 from gcodemag.emulate.records import Accepted, CoilLogEntry, EmulatorStats, Executed, RunState, new_counters
 
 __all__ = ["VirtualPrinter"]
 
 
-class VirtualPrinter:
+class VirtualPrinter(PtyConnection):
     """The virtual printer. :meth:`start` it, point a streamer at :attr:`port`, :meth:`stop` it.
 
     Parameters
@@ -157,88 +157,14 @@ class VirtualPrinter:
         with self._cv:
             self._drop_link(reconnect_after_s)
 
-    # -- the link ---------------------------------------------------------------------------------
-
-    def _new_link(self) -> None:
-        link = PtyLink(self.config.link_path)
-        self._links.append(link)
-        with self._cv:
-            self._link = link
-            self._run.link_gen += 1
-            self._counters["links"] += 1
-            gen = self._run.link_gen
-            self._cv.notify_all()
-        thread = threading.Thread(target=self._receive_loop, args=(link, gen), name="virtual-printer-receive",
-                                  daemon=True)
-        thread.start()
-        self._threads.append(thread)
-
-    def _drop_link(self, reconnect_after_s: float | None) -> None:
-        link = self._link
-        if link is not None:
-            link.close()
-        if self.config.link_path and os.path.islink(self.config.link_path):
-            # an unplugged USB device loses its by-id link too; a stale one could lead a host to
-            # whatever pty gets the old number next
-            os.unlink(self.config.link_path)
-        self._run.link_gen += 1  # pending output for the old link is dropped
-        self._queue.drop_input()
-        if reconnect_after_s is not None:
-            self._run.reconnect_at = time.monotonic() + reconnect_after_s
-        self._cv.notify_all()
-
-    def _reconnect_if_due(self) -> bool:
-        """Make the new pty if a reconnect is due (called holding the lock, which it lets go meanwhile)."""
-        run = self._run
-        if run.reconnect_at is None or time.monotonic() < run.reconnect_at:
-            return False
-        run.reconnect_at = None
-        self._cv.release()
-        try:
-            self._new_link()
-        finally:
-            self._cv.acquire()
-        return True
-
     def _on_line_fault(self, fault: str) -> None:
+        """An injected fault at a line: reboot, drop the link (:mod:`~gcodemag.emulate.connection`) or hang."""
         if fault == "reset":
             self._run.reboot_at = time.monotonic()
         elif fault == "disconnect":
             self._drop_link(self.config.faults.reconnect_after_s)
         else:
             self._run.hung = True
-
-    def _receive_loop(self, link: PtyLink, gen: int) -> None:
-        while True:
-            try:
-                ready, _, _ = select.select([link.master, link.stop_r], [], [])
-            except (OSError, ValueError):
-                break
-            if link.stop_r in ready or not link.open:
-                break
-            try:
-                data = os.read(link.master, 4096)
-            except BlockingIOError:
-                continue
-            except OSError as err:
-                if err.errno in (errno.EIO, errno.EBADF):
-                    break
-                raise
-            if not data:
-                break
-            with self._cv:
-                if gen != self._run.link_gen or self._run.stopping:
-                    break
-                if data[0] != 0:  # a packet-mode status byte, not data
-                    if data[0] & TIOCPKT_FLUSHREAD and self.config.reset_on_open \
-                            and self.config.dialect == "marlin":
-                        self._run.reboot_at = time.monotonic()  # the host opened the port: DTR reset
-                        self._cv.notify_all()
-                    continue
-                self._queue.receive(data[1:], gen)
-
-    def _transmit_loop(self) -> None:
-        self._out.run(lambda: self._link)
 
     # -- the firmware's main loop -----------------------------------------------------------------
 
