@@ -19,7 +19,7 @@ from typing import Iterator
 import numpy as np
 
 from ..gcode.features import object_feature_mask
-from ..gcode.reader import Kind
+from ..gcode.moves import Kind
 
 __all__ = ["Elements", "element_chunks", "MAX_ELEMENT_MM", "MOVES_PER_CHUNK"]
 
@@ -193,7 +193,7 @@ def _realised_pieces(rows, idx, switches):
     if not len(inside):
         z = np.zeros(n)
         return np.arange(n), z, z + 1.0, start
-    from ..sim.planner import distance_at   # the planner's trapezoid: where in the move it lands
+    from ..sim.trapezoid import distance_at   # the planner's trapezoid: where in the move it lands
     cuts: dict[int, list[tuple[float, int]]] = {}
     for s in inside.tolist():
         k = int(mi[s])

@@ -20,7 +20,8 @@ from typing import Iterable
 import numpy as np
 
 from ..gcode.features import NO_EXTRUSION_WHY, object_feature_mask
-from ..gcode.reader import GcodeReader, Kind
+from ..gcode.moves import Kind
+from ..gcode.reader import GcodeReader
 from ..polemap.model import POLARITY_CODE, PoleMap, polarity_codes
 from ..profiles import Profile
 
@@ -61,6 +62,7 @@ class Toolpath:
 
     seg : (n,) SEG_DTYPE, extrusions and travels in file order (bed mm)
     layers_z_mm : (k,) float, the Z of each layer's bead tops, increasing
+        (``seg["layer"]`` indexes it from 0; the pictures and the CLI call index i layer i + 1)
     layer_height_mm : (k,) float
     """
 
@@ -80,22 +82,50 @@ class Toolpath:
     notes: list[str] = field(default_factory=list)
     #: where a frame = "part" map was placed (gcodemag.frame.Placement), None for a bed map
     placement: object | None = None
+    #: the check's limits on the simulated file (gcodemag.sim.LimitResult, as ``check`` prints them)
+    limits: list = field(default_factory=list)
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
     def extrusions(self) -> np.ndarray:
-        """The extrusion rows of ``seg`` (cached; ``seg`` is not changed after loading)."""
+        """The extrusion rows of ``seg`` (cached; ``seg`` is not changed after loading).
+
+        A copy of most of ``seg``: the pictures read single fields with :meth:`ext` instead, so
+        that a big file is not held twice.
+        """
         cached = self._cache.get("ext")
         if cached is None or cached[0] is not self.seg:
-            cached = self._cache["ext"] = (self.seg, self.seg[self.seg["kind"] == 1])
+            cached = self._cache["ext"] = (self.seg, self.seg[self.ext_mask])
         return cached[1]
+
+    @property
+    def ext_mask(self) -> np.ndarray:
+        """(n,) bool: which rows of ``seg`` are extrusions (cached)."""
+        cached = self._cache.get("mask")
+        if cached is None or cached[0] is not self.seg:
+            cached = self._cache["mask"] = (self.seg, self.seg["kind"] == 1)
+        return cached[1]
+
+    def ext(self, name: str) -> np.ndarray:
+        """One field of the extrusion rows (``extrusions[name]`` without copying every field)."""
+        return self.seg[name][self.ext_mask]
+
+    def rows(self, mask: np.ndarray, fields: tuple[str, ...]) -> np.ndarray:
+        """The rows of ``seg`` where ``mask`` (bool or indices), with only ``fields``, packed."""
+        out = np.empty(int(np.count_nonzero(mask)) if mask.dtype == bool else len(mask),
+                       dtype=[(f, SEG_DTYPE[f]) for f in fields])
+        for f in fields:
+            out[f] = self.seg[f][mask]
+        return out
 
     def lengths_mm(self, seg: np.ndarray | None = None) -> np.ndarray:
         s = self.seg if seg is None else seg
         return np.sqrt((s["x1"] - s["x0"]) ** 2 + (s["y1"] - s["y0"]) ** 2 + (s["z1"] - s["z0"]) ** 2)
 
     def layer_index(self, layer: int | None = None, z_mm: float | None = None) -> int:
-        """Layer index from a 0-based layer number or a Z (nearest layer top); the first by default."""
+        """0-based index into ``layers_z_mm`` of a layer number (1-based, bottom up, as the slicers'
+        layer sliders count; negative from the top) or of a Z (nearest layer top); the first by
+        default."""
         from ..errors import InputError
         k = len(self.layers_z_mm)
         if k == 0:
@@ -104,9 +134,10 @@ class Toolpath:
             return int(np.argmin(np.abs(self.layers_z_mm - z_mm)))
         if layer is None:
             return 0
-        if not -k <= layer < k:
-            raise InputError(f"--layer {layer}: the file has layers 0..{k - 1}", file=self.file)
-        return layer % k
+        if layer == 0 or not -k <= layer <= k:
+            raise InputError(f"--layer {layer}: the file has layers 1..{k} (numbered from 1 as in the "
+                             "slicer's layer slider; -1 is the top)", file=self.file)
+        return layer - 1 if layer > 0 else k + layer
 
     def bounds_mm(self) -> tuple[np.ndarray, np.ndarray]:
         """(min (3,), max (3,)) of the part's extrusions (all extrusions if none is marked part)."""
@@ -118,9 +149,9 @@ class Toolpath:
         return b
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        e = self.extrusions
-        if e["part"].any():
-            e = e[e["part"]]
+        part = self.ext("part")
+        sel = self.ext_mask & self.seg["part"] if part.any() else self.ext_mask
+        e = self.rows(sel, ("x0", "y0", "z0", "x1", "y1", "z1"))
         if not len(e):
             return np.zeros(3), np.ones(3)
         lo = np.array([min(e["x0"].min(), e["x1"].min()), min(e["y0"].min(), e["y1"].min()),
@@ -360,9 +391,9 @@ def _fidelity(tp: Toolpath) -> float | None:
     """Share of extruded length whose realised polarity is the map's target."""
     if tp.pole_map is None:
         return None
-    e = tp.extrusions
-    if not len(e):
+    length = tp.lengths_mm()[tp.ext_mask]
+    if not len(length):
         return None
-    length = tp.lengths_mm(e)
     total = float(length.sum())
-    return float(length[e["realised"] == e["target"]].sum() / total) if total > 0 else None
+    right = tp.ext("realised") == tp.ext("target")
+    return float(length[right].sum() / total) if total > 0 else None
