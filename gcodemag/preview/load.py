@@ -47,7 +47,7 @@ def load_toolpath(path: str, pole_map: str | os.PathLike | PoleMap | None = None
 def _header_profile(path: str) -> str | None:
     """The profile named in the file's gcodemag header, if any."""
     from ..gcode.header import find_header
-    from ..io import open_gcode_lines
+    from ..files.inputs import open_gcode_lines
     with open_gcode_lines(path) as lines:
         header = find_header(lines)
     return None if header is None else header.profile
@@ -58,7 +58,7 @@ def toolpath_from_sim(path: str, profile: Profile, pole_map: PoleMap | None) -> 
 
     ``pole_map`` as loaded (a frame="part" map is placed by the simulator, as ``process`` does).
     """
-    from ..io import open_gcode_lines
+    from ..files.inputs import open_gcode_lines
     from ..sim.timeline import run
     # The file is opened again for a part-frame map's placement (simulate() would hold all its lines).
     res = run(lambda: open_gcode_lines(path), profile, pole_map, file=path, keep=True,
@@ -154,7 +154,7 @@ def _has_arcs(path: str) -> bool:
 
     from ..errors import ParseError
     from ..gcode.lexer import lex
-    from ..io import ENCODING, ERRORS
+    from ..files.inputs import ENCODING, ERRORS
     with open(path, "rb") as f:
         try:
             mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)

@@ -10,7 +10,7 @@ import re
 import pytest
 
 from gcodemag.gcode.moves import Kind
-from gcodemag.io import read_text_lines
+from gcodemag.files.inputs import read_text_lines
 from gcodemag.sim import simulate
 
 from .conftest import SAMPLES
