@@ -16,7 +16,7 @@ from .gcode.reader import marks_features
 import numpy as np
 
 from .files.inputs import check_input, open_gcode_lines, spooled
-from .files.outputs import Outputs, input_files, json_text, write_json
+from .files.outputs import Outputs, input_files, json_text, same_file, write_json
 from .polemap import PoleMap, resolve_map
 from .gcode.marks import restore_lines
 from .process import Processor
@@ -144,12 +144,12 @@ def _output_of(input: str, output: str | None, in_place: bool) -> tuple[str, boo
     if in_place:
         if input == "-":
             raise InputError("--in-place needs a file, not stdin")
-        if output is not None and not _same_file(input, output):
+        if output is not None and not same_file(input, output):
             raise InputError("give either an output file or in-place editing, not both")
         output = input
     elif output is None:
         output = "-" if input == "-" else default_output_path(input)
-    elif output != "-" and input != "-" and _same_file(input, output):
+    elif output != "-" and input != "-" and same_file(input, output):
         output = input  # writing over the input is in-place editing; still atomic
         in_place = True
     if in_place and not os.path.isfile(input):
@@ -321,13 +321,6 @@ def _features_marked(path: str, tool_polarity) -> bool | None:
         return None
     with open_gcode_lines(path) as lines:
         return marks_features(lines)
-
-
-def _same_file(a: str, b: str) -> bool:
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
 
 
 def process_iter(input: str, pole_map: str | os.PathLike | PoleMap, *,

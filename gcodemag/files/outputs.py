@@ -14,7 +14,9 @@ import json
 import os
 import stat
 import sys
+import signal
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterable
 
@@ -38,7 +40,7 @@ class _Staged:
     targets that are not regular files, such as ``/dev/null`` or a FIFO, which cannot be renamed
     over)."""
 
-    def __init__(self, path: str, label: str) -> None:
+    def __init__(self, path: str, label: str, register=None) -> None:
         self.path = path
         self.label = label
         self.tmp: str | None = None
@@ -71,11 +73,16 @@ class _Staged:
         directory = os.path.dirname(self.target) or "."
         if not os.path.isdir(directory):
             raise InputError(f"cannot write the {label}: its folder does not exist", file=path)
-        try:
-            fd, self.tmp = tempfile.mkstemp(prefix=f".{os.path.basename(self.target)}.",
-                                            suffix=".tmp", dir=directory)
-        except OSError as exc:
-            raise InputError(f"cannot write {label} here: {exc.strerror}", file=path) from None
+        # A Ctrl-C between creating the temporary file and its owner knowing of it would leave it
+        # behind: the terminating signals wait until it is registered (the owner's abort removes it).
+        with _signals_held():
+            try:
+                fd, self.tmp = tempfile.mkstemp(prefix=f".{os.path.basename(self.target)}.",
+                                                suffix=".tmp", dir=directory)
+            except OSError as exc:
+                raise InputError(f"cannot write {label} here: {exc.strerror}", file=path) from None
+            if register is not None:
+                register(self)
         self.stream = os.fdopen(fd, "w", encoding=ENCODING, errors=ERRORS, newline="")
         #: temporaries of this target left by a run that was killed (SIGKILL, a power cut); they
         #: are reported, not removed, as another run may be writing one right now
@@ -149,6 +156,24 @@ class _Staged:
             self.tmp = None
 
 
+_HELD_SIGNALS = {getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)}
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT/SIGTERM/SIGHUP for a few system calls (they are delivered, and their handlers
+    run, when the block ends). Only the main thread runs Python's signal handlers; elsewhere, or
+    without pthread_sigmask, nothing is held."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _silence_stdout() -> None:
     """After stdout failed (a full disk, a closed pipe), keep Python's exit from failing again on
     the text still buffered there."""
@@ -202,8 +227,9 @@ class Outputs:
 
     def add(self, path: str, label: str) -> _Staged:
         self.check(path, label)
-        s = _Staged(path, label)
-        self.staged.append(s)
+        s = _Staged(path, label, register=self.staged.append)
+        if s not in self.staged:      # "-", a device or a FIFO: no temporary file to register
+            self.staged.append(s)
         return s
 
     def probe(self, path: str | None, label: str) -> None:

@@ -792,3 +792,26 @@ def test_one_job_record_and_keywords_give_the_same_file(tmp_path):
     with pytest.raises(TypeError):
         gcodemag.process(str(src), str(bar), annotate_move=True)
     assert {f.name for f in dataclasses.fields(ProcessJob)} >= {"output", "jobs", "thermal_guard"}
+
+
+def test_ctrl_c_just_after_the_temporary_is_made_leaves_nothing(tmp_path, monkeypatch):
+    """The race the Ctrl-C tests hit under load: a real SIGINT arriving between the temporary
+    output's creation and its registration. The signal waits for the registration, so the
+    interrupted run removes the file."""
+    import tempfile as _tempfile
+
+    from gcodemag.files import outputs
+
+    real = _tempfile.mkstemp
+
+    def mkstemp_then_sigint(*a, **kw):
+        made = real(*a, **kw)
+        os.kill(os.getpid(), signal.SIGINT)   # delivered at once unless held
+        return made
+
+    monkeypatch.setattr(outputs.tempfile, "mkstemp", mkstemp_then_sigint)
+    with pytest.raises(KeyboardInterrupt):
+        with outputs.Outputs([]) as outs:
+            outs.add(str(tmp_path / "out.gcode"), "output")
+            raise AssertionError("the interrupt should have come before this")
+    assert os.listdir(tmp_path) == []
