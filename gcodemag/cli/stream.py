@@ -210,7 +210,7 @@ def _run_job(config, prof, lines, remaining, total_bytes, log_path, no_keys, inp
     if result.completed:
         return
     where = "no line" if result.last_acked_line is None else f"line {result.last_acked_line}" + (
-        f", layer {result.last_acked_layer}" if result.last_acked_layer is not None else "")
+        f", layer {result.last_acked_layer + 1}" if result.last_acked_layer is not None else "")
     if result.cancelled:
         click.echo(f"gcodemag: cancelled; last acknowledged: {where}", err=True)
         sys.exit(INTERRUPTED)

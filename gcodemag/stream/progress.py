@@ -61,7 +61,8 @@ def format_duration(seconds: float | None) -> str:
 def _fields(p: Progress) -> list[str]:
     fields = []
     if p.layer is not None:
-        fields.append(f"layer {p.layer}" + (f" (Z {p.z_mm:g})" if p.z_mm is not None else ""))
+        # numbered from 1, as the slicers' layer sliders and gcodemag preview do (layer is 0-based)
+        fields.append(f"layer {p.layer + 1}" + (f" (Z {p.z_mm:g})" if p.z_mm is not None else ""))
     fields.append(f"coil {p.coil}")
     nozzle = next((t for t in p.temperatures if t.name in ("T", "T0")), None)
     if nozzle is not None:

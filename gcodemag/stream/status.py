@@ -142,13 +142,13 @@ class JobStatus:
         return self._acked_roles.get(role, 0)
 
     def where(self) -> str:
-        """The last acknowledged line in words: ``line 12 ('G1 X1'), layer 3 at Z 0.6 mm``."""
+        """The last acknowledged line in words: ``line 12 ('G1 X1'), layer 3 at Z 0.6 mm`` (layers numbered from 1)."""
         src = self.last_acked
         if src is None:
             return "no line yet"
         text = f"line {src.index + 1} ({src.command!r})"
         if src.layer is not None:
-            text += f", layer {src.layer}"
+            text += f", layer {src.layer + 1}"   # from 1, as the slicer's preview
         if src.z_mm is not None:
             text += f" at Z {src.z_mm:g} mm"
         return text

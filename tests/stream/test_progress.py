@@ -23,9 +23,10 @@ def test_format_duration():
 
 
 def test_bar_shows_percent_layer_coil_and_labelled_eta():
+    """(layer=12 is the 0-based index: shown as layer 13, numbered from 1 as in the slicer)"""
     bar = format_bar(snapshot(), width=10)
     assert bar.startswith("[####------]   42.0%")
-    assert "layer 12 (Z 2.4)" in bar and "coil N" in bar and "ETA 0:12:34 (simulated)" in bar
+    assert "layer 13 (Z 2.4)" in bar and "coil N" in bar and "ETA 0:12:34 (simulated)" in bar
     assert "ETA 0:12:34 (by bytes)" in format_bar(snapshot(eta_source="bytes"))
     assert "?" in format_bar(snapshot(percent=None))
     assert "PAUSED" in format_bar(snapshot(state="paused", coil="off"))
