@@ -14,9 +14,11 @@ import gcodemag
 PKG = Path(gcodemag.__file__).resolve().parent
 #: The CLI itself and the console script.
 OUTSIDE = ("cli", "_entry.py")
-#: The one exception, by module and offence: the virtual printer sets up the pseudo-terminal it
-#: *is* (raw mode on its own pty), not the user's terminal.
-ALLOWED = {"emulate/link.py": {"import termios", "import tty"}}
+#: The exceptions, by module and offence: the virtual printer sets up the pseudo-terminal it *is*
+#: (raw mode on its own pty), not the user's terminal; the staged outputs hold the terminating
+#: signals (pthread_sigmask) for the few system calls that make and register a temporary file, so a
+#: Ctrl-C cannot leave it behind. That installs no handler: what a signal does stays the CLI's.
+ALLOWED = {"emulate/link.py": {"import termios", "import tty"}, "files/outputs.py": {"import signal"}}
 #: Calls that talk to the user or end the process.
 CALLS = {"print", "input", "exit", "quit", "sys.exit", "os._exit", "signal.signal", "click.echo",
          "click.secho", "click.confirm", "click.prompt", "sys.stdin.read", "sys.stdin.readline",
