@@ -633,8 +633,15 @@ def test_keys_on_a_terminal_pause_resume_and_cancel(make_printer, monkeypatch):
         os.close(master)
         os.close(slave)
     assert run.result.aborted == "cancelled from the keyboard" and run.result.cancelled
-    assert any(m.startswith("paused after") for m in run.messages)
-    assert any(m.startswith("resumed; coil N restored") for m in run.messages)
+    paused = [m for m in run.messages if m.startswith("paused after")]
+    assert len(paused) == 1
+    # the key lands wherever the job is by then (under load, later): the resume restores what the
+    # pause found, N or S at its duty, or nothing when the coil was off
+    was = paused[0].rsplit("(was ", 1)[1].rstrip(")")
+    restored = [m for m in run.messages if m.startswith("resumed")]
+    assert restored == (["resumed"] if was == "off" else [m for m in restored
+                                                          if m.startswith(f"resumed; coil {was} restored at duty ")])
+    assert len(restored) == 1
     assert printer.coil_log()[-1].state == "off" and run.result.coil_off_confirmed
 
 
