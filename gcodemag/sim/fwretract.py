@@ -16,34 +16,11 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from .motion_limits import Limits
+from .motion_limits import Limits, klipper_params, number
 
 __all__ = ["RETRACTION_CODES", "apply_retraction_command"]
 
 RETRACTION_CODES = frozenset({"M207", "M208", "SET_RETRACTION"})
-
-
-def _num(words: dict[str, str], letter: str) -> float | None:
-    v = words.get(letter)
-    if v is None or v == "":
-        return None
-    try:
-        return float(v)
-    except ValueError:
-        return None
-
-
-def _klipper_params(raw: str) -> dict[str, float]:
-    out = {}
-    semi = raw.find(";")
-    for tok in (raw[:semi] if semi >= 0 else raw).split()[1:]:
-        key, sep, val = tok.partition("=")
-        if sep:
-            try:
-                out[key.upper()] = float(val)
-            except ValueError:
-                continue
-    return out
 
 
 def apply_retraction_command(limits: Limits, code: str, words: dict[str, str], raw: str,
@@ -53,7 +30,7 @@ def apply_retraction_command(limits: Limits, code: str, words: dict[str, str], r
     if code == "SET_RETRACTION":
         if firmware != "klipper":
             return limits
-        prm = _klipper_params(raw)
+        prm = klipper_params(raw)
         for key, field, lo in (("RETRACT_LENGTH", "retract_length_mm", 0.0),
                                ("RETRACT_SPEED", "retract_speed_mm_s", 1e-9),
                                ("UNRETRACT_EXTRA_LENGTH", "unretract_extra_mm", 0.0),
@@ -63,14 +40,14 @@ def apply_retraction_command(limits: Limits, code: str, words: dict[str, str], r
         return replace(limits, **kw) if kw else limits
     if firmware == "klipper":
         return limits    # Klipper has no M207/M208
-    s, f = _num(words, "S"), _num(words, "F")
+    s, f = number(words, "S"), number(words, "F")
     if code == "M207" and firmware == "reprapfirmware":
         # RRF (src/Tools/Tool.cpp, Tool::SetFirmwareRetraction): S, then R >= -S; F sets both
         # speeds, then T the recover speed; speeds at least 60 mm/min.
         length = max(s, 0.0) if s is not None else limits.retract_length_mm
         if s is not None:
             kw["retract_length_mm"] = length
-        r, t = _num(words, "R"), _num(words, "T")
+        r, t = number(words, "R"), number(words, "T")
         if r is not None:
             kw["unretract_extra_mm"] = max(r, -length)
         if f is not None:
