@@ -10,7 +10,7 @@ import numpy as np
 from .arcs import arc_geometries
 from .lexer import number_decimals
 from .moves import FLAG_INCH, FLAG_REL_E, FLAG_REL_XYZ
-from .writer import SPLIT_MARK, _e_pieces, fmt_number, line_ending
+from .writer import SPLIT_MARK, _e_pieces, fmt_number, simple_line
 
 __all__ = ["batch_arc_piece_texts"]
 
@@ -30,23 +30,10 @@ def batch_arc_piece_texts(lines: list[str], splits: dict[int, list], split_keys:
     for j, r, i in zip(simple.tolist(), split_keys[simple].tolist(), recs["idx"][simple].tolist()):
         if r not in splits:
             continue  # its pieces were all of one polarity: joined again
-        raw = lines[i]
-        nl = line_ending(raw)
-        body = raw[: len(raw) - len(nl)] if nl else raw
-        if ";" in body:
-            continue
-        parts = body.split()
-        if parts[0] not in ("G2", "G3"):
-            continue
-        words = {}
-        for w in parts[1:]:
-            if w[:1] not in _ARC_LETTERS or len(w) < 2 or not _plain_number(w[1:]):
-                break
-            words[w[:1]] = w[1:]
-        else:
-            if "E" in words:
-                parsed.append((r, parts[0], body, nl, words))
-                sel.append(j)
+        taken = simple_line(lines[i], ("G2", "G3"), _ARC_LETTERS)
+        if taken is not None:
+            parsed.append((r, *taken))
+            sel.append(j)
     if not parsed:
         return {}
     sub = recs[np.array(sel)]

@@ -197,23 +197,10 @@ def batch_piece_texts(lines: list[str], splits: dict[int, list], split_keys: np.
     for j, r, i in zip(simple.tolist(), keys.tolist(), line_idx):
         if r not in splits:
             continue  # its pieces were all of one polarity: joined again
-        raw = lines[i]
-        nl = line_ending(raw)
-        body = raw[: len(raw) - len(nl)] if nl else raw
-        if ";" in body:
-            continue
-        parts = body.split()
-        if parts[0] not in ("G0", "G1"):
-            continue
-        words = {}
-        for w in parts[1:]:
-            if w[:1] not in _PLAIN_LETTERS or len(w) < 2 or not _plain_number(w[1:]):
-                break  # "E0.5e1": the lexer reads that as two words; the general writer does too
-            words[w[:1]] = w[1:]
-        else:
-            if "E" in words:
-                parsed.append((r, parts[0], body, nl, words))
-                sel.append(j)
+        taken = simple_line(lines[i], ("G0", "G1"), _PLAIN_LETTERS)
+        if taken is not None:
+            parsed.append((r, *taken))
+            sel.append(j)
     if not parsed:
         return {}
     sub = recs[np.array(sel)]
@@ -285,6 +272,25 @@ def batch_piece_texts(lines: list[str], splits: dict[int, list], split_keys: np.
 _NAMES = MOVE_DTYPE.names
 _PLAIN_LETTERS = frozenset("XYZEF")
 _FMT = {d: f"%.{d}f" for d in range(0, 40)}  # by decimals; more than 39 is not a G-code number
+
+
+def simple_line(raw: str, codes: tuple[str, ...], letters: frozenset) -> tuple | None:
+    """(code, body, line ending, {letter: number text}) of a line the bulk writers take: one of
+    ``codes``, no comment, every word one of ``letters`` with a plain number, and an E word; None
+    for any other line (the general writer takes it)."""
+    nl = line_ending(raw)
+    body = raw[: len(raw) - len(nl)] if nl else raw
+    if ";" in body:
+        return None
+    parts = body.split()
+    if parts[0] not in codes:
+        return None
+    words = {}
+    for w in parts[1:]:
+        if w[:1] not in letters or len(w) < 2 or not _plain_number(w[1:]):
+            return None  # "E0.5e1": the lexer reads that as two words; the general writer does too
+        words[w[:1]] = w[1:]
+    return (parts[0], body, nl, words) if "E" in words else None
 
 
 def _plain_number(text: str) -> bool:

@@ -39,15 +39,9 @@ def safe_speed(v_ax: np.ndarray, v_nom: np.ndarray, jerk: np.ndarray) -> np.ndar
 def jerk_junction(v_in, v_out, v_nom, safe, jerk, prev: PrevBlock) -> np.ndarray:
     """Marlin 1.1 / PrusaSlicer classic-jerk junction speed between each block and the one before."""
     n = len(v_nom)
-    pv = np.empty((n, 4))
-    pv[1:] = v_out[:-1]
-    pv[0] = prev.v_axis
-    p_nom = np.empty(n)
-    p_nom[1:] = v_nom[:-1]
-    p_nom[0] = prev.v_nom if prev.valid else 0.0
-    p_safe = np.empty(n)
-    p_safe[1:] = safe[:-1]
-    p_safe[0] = prev.safe
+    pv = _before(v_out, prev.v_axis)
+    p_nom = _before(v_nom, prev.v_nom if prev.valid else 0.0)
+    p_safe = _before(safe, prev.safe)
     larger = p_nom > v_nom
     with np.errstate(divide="ignore", invalid="ignore"):
         factor = np.where(larger, v_nom / np.where(p_nom > 0, p_nom, 1.0), 1.0)
@@ -77,13 +71,8 @@ def jerk_junction(v_in, v_out, v_nom, safe, jerk, prev: PrevBlock) -> np.ndarray
 
 def jd_junction(u_in, u_out, v_nom, acc, jd, e_only, prev: PrevBlock) -> np.ndarray:
     """Marlin 2 junction deviation: v^2 = a * jd * sin(theta/2) / (1 - sin(theta/2))."""
-    n = len(v_nom)
-    pu = np.empty((n, 3))
-    pu[1:] = u_out[:-1]
-    pu[0] = prev.unit
-    p_nom = np.empty(n)
-    p_nom[1:] = v_nom[:-1]
-    p_nom[0] = prev.v_nom if prev.valid else 0.0
+    pu = _before(u_out, prev.unit)
+    p_nom = _before(v_nom, prev.v_nom if prev.valid else 0.0)
     cos_t = -np.einsum("ij,ij->i", pu, u_in)
     cos_t = np.clip(cos_t, -1.0, 1.0)
     sin_d2 = np.sqrt(np.maximum(0.5 * (1.0 - cos_t), 0.0))
@@ -107,22 +96,11 @@ def klipper_junction(u_in, u_out, v_nom, delta_v2, jd_v2, e_r, e_only, prev: Pre
     ``prev.max_start_v2 + prev.delta_v2`` that the look-ahead adds): both moves' cruise speeds, the
     extruder's instantaneous corner velocity over the change in E per mm, and where the moves are
     not in line the junction deviation and the "approximated centripetal velocity" of both moves."""
-    n = len(v_nom)
-    pu = np.empty((n, 3))
-    pu[1:] = u_out[:-1]
-    pu[0] = prev.unit
-    p_nom = np.empty(n)
-    p_nom[1:] = v_nom[:-1]
-    p_nom[0] = prev.v_nom if prev.valid else 0.0
-    p_dv2 = np.empty(n)
-    p_dv2[1:] = delta_v2[:-1]
-    p_dv2[0] = prev.delta_v2
-    p_jd = np.empty(n)
-    p_jd[1:] = jd_v2[:-1]
-    p_jd[0] = prev.jd_v2
-    p_er = np.empty(n)
-    p_er[1:] = np.where(e_only[:-1], 0.0, e_r[:-1])
-    p_er[0] = prev.e_r
+    pu = _before(u_out, prev.unit)
+    p_nom = _before(v_nom, prev.v_nom if prev.valid else 0.0)
+    p_dv2 = _before(delta_v2, prev.delta_v2)
+    p_jd = _before(jd_v2, prev.jd_v2)
+    p_er = _before(np.where(e_only, 0.0, e_r), prev.e_r)
     v2 = np.minimum(v_nom, p_nom) ** 2
     diff_r = np.abs(np.where(e_only, 0.0, e_r) - p_er)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -136,8 +114,15 @@ def klipper_junction(u_in, u_out, v_nom, delta_v2, jd_v2, e_r, e_only, prev: Pre
         lim = np.minimum(np.minimum(r_jd * jd_v2, r_jd * p_jd), np.minimum(delta_v2, p_dv2) * q_tan)
     v2 = np.where(bend, np.minimum(v2, lim), v2)
     # E-only moves are not kinematic: no junction on either side (the head starts from rest).
-    p_kin = np.empty(n, dtype=bool)
-    p_kin[1:] = ~e_only[:-1]
-    p_kin[0] = prev.kinematic
+    p_kin = _before(~e_only, prev.kinematic, dtype=bool)
     v2 = np.where(e_only | ~p_kin, 0.0, v2)
     return np.sqrt(np.maximum(v2, 0.0))
+
+
+def _before(values, first, dtype=np.float64) -> np.ndarray:
+    """Each block's predecessor's value: ``first`` (the previous chunk's last block) for the first
+    block, then ``values`` shifted by one."""
+    out = np.empty(np.shape(values), dtype=dtype)
+    out[1:] = values[:-1]
+    out[0] = first
+    return out
